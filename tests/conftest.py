@@ -1,0 +1,18 @@
+"""Shared fixtures. Tests that need ../shared skip cleanly where it is absent."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+SHARED = REPO.parent / "shared"
+
+
+@pytest.fixture
+def shared_dir() -> Path:
+    """The ``../shared`` folder beside the checkout (skips the test if absent)."""
+    if not SHARED.is_dir():
+        pytest.skip("../shared is not present in this checkout")
+    return SHARED

@@ -1,0 +1,66 @@
+import dataclasses
+
+import pytest
+
+from rbcvision.config import PipelineConfig, params_from_dict
+from rbcvision.errors import RbcVisionError
+
+
+def test_defaults_round_trip_through_toml(tmp_path):
+    cfg = PipelineConfig()
+    path = tmp_path / "c.toml"
+    path.write_text(cfg.to_toml())
+    assert PipelineConfig.from_toml(path) == cfg
+
+
+def test_overrides_are_applied_and_round_trip(tmp_path):
+    path = tmp_path / "c.toml"
+    path.write_text("[clusters]\nlength_factor = 2\nadhering_gap_um = 0.3\n")
+    cfg = PipelineConfig.from_toml(path)
+    assert cfg.clusters.length_factor == 2.0 and cfg.clusters.adhering_gap_um == 0.3
+    assert isinstance(cfg.clusters.length_factor, float)
+    again = tmp_path / "d.toml"
+    again.write_text(cfg.to_toml())
+    assert PipelineConfig.from_toml(again) == cfg
+
+
+def test_every_stage_table_is_written_with_every_default():
+    data = PipelineConfig().to_dict()
+    for name, params in data.items():
+        stage = getattr(PipelineConfig(), name)
+        optional = {f.name for f in dataclasses.fields(stage) if getattr(stage, f.name) is None}
+        assert set(params) | optional == {f.name for f in dataclasses.fields(stage)}, name
+
+
+@pytest.mark.parametrize("text, match", [
+    ("[clusters]\nlength_factr = 2\n", "unknown key"),
+    ("[clustrs]\nlength_factor = 2\n", "unknown table"),
+    ("[clusters]\nlength_factor = 'big'\n", "must be a number"),
+    ("[clusters\n", "not valid TOML"),
+])
+def test_bad_config_is_one_clear_error(tmp_path, text, match):
+    path = tmp_path / "c.toml"
+    path.write_text(text)
+    with pytest.raises(RbcVisionError, match=match):
+        PipelineConfig.from_toml(path)
+
+
+def test_missing_config_file(tmp_path):
+    with pytest.raises(RbcVisionError, match="no such config file"):
+        PipelineConfig.from_toml(tmp_path / "nope.toml")
+
+
+def test_params_from_dict_checks_types():
+    @dataclasses.dataclass(frozen=True)
+    class P:
+        n: int = 3
+        flag: bool = False
+        name: str = "a"
+        limit: float | None = None
+        sizes: tuple[int, ...] = (1, 2)
+
+    p = params_from_dict(P, {"n": 4, "flag": True, "limit": 2, "sizes": [3, 4]})
+    assert p == P(n=4, flag=True, limit=2.0, sizes=(3, 4))
+    for bad in ({"n": 1.5}, {"flag": 1}, {"name": 3}, {"n": True}):
+        with pytest.raises(RbcVisionError):
+            params_from_dict(P, bad)

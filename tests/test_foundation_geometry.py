@@ -1,0 +1,77 @@
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from rbcvision.geometry import (
+    Channel,
+    horizontal_channel,
+    line_crossings,
+    min_distance,
+    polygon_area,
+    polygon_centroid,
+)
+
+angles = st.floats(-math.pi, math.pi, allow_nan=False)
+coords = st.floats(-500, 500, allow_nan=False)
+
+
+def ellipse(cx, cy, a, b, n=400):
+    t = np.linspace(0, 2 * np.pi, n, endpoint=False)
+    return np.c_[cx + a * np.cos(t), cy + b * np.sin(t)]
+
+
+@settings(max_examples=50, deadline=None)
+@given(angles, coords, coords, coords, coords)
+def test_axis_coordinates_round_trip(theta, ox, oy, x, y):
+    ch = Channel(0, (ox, oy), (math.cos(theta), math.sin(theta)), 10.0, 100.0)
+    s, off = ch.to_axis(x, y)
+    back = ch.from_axis(s, off)
+    assert back[0] == pytest.approx(x, abs=1e-7) and back[1] == pytest.approx(y, abs=1e-7)
+    rev = ch.reversed()
+    s2, off2 = rev.to_axis(x, y)
+    assert s2 == pytest.approx(ch.length_px - s, abs=1e-7)
+    assert off2 == pytest.approx(-off, abs=1e-7)
+
+
+def test_offset_is_positive_to_the_left_of_downstream_on_screen():
+    right = horizontal_channel(0, y_axis=40, half_width_px=20, width_px=200)
+    assert right.to_axis(50, 30)[1] == pytest.approx(10)  # above the axis on screen
+    assert right.to_axis(-0.5, 40)[0] == pytest.approx(0)  # s = 0 at the upstream border
+    left = horizontal_channel(0, y_axis=40, half_width_px=20, width_px=200, flow=-1)
+    assert left.to_axis(50, 30)[1] == pytest.approx(-10)
+    assert left.to_axis(199.5, 40)[0] == pytest.approx(0)
+    down = Channel(0, (30, -0.5), (0, 1), 10, 100)  # flow down the screen
+    # facing down the screen, an observer's left hand points to the screen's right
+    assert down.to_axis(35, 10)[1] == pytest.approx(5)
+
+
+@settings(max_examples=30, deadline=None)
+@given(coords, coords, st.floats(1, 50), st.floats(1, 50))
+def test_polygon_area_and_centroid_of_ellipse(cx, cy, a, b):
+    xy = ellipse(cx, cy, a, b)
+    assert polygon_area(xy) == pytest.approx(math.pi * a * b, rel=1e-3)
+    assert polygon_area(xy[::-1]) == pytest.approx(-math.pi * a * b, rel=1e-3)
+    c = polygon_centroid(xy)
+    assert c[0] == pytest.approx(cx, abs=1e-6 * (1 + abs(cx)))
+    assert c[1] == pytest.approx(cy, abs=1e-6 * (1 + abs(cy)))
+
+
+def test_line_crossings_of_an_ellipse():
+    xy = ellipse(10, 0, 4, 2, n=2000)
+    s, off = xy[:, 0], -xy[:, 1]
+    np.testing.assert_allclose(line_crossings(s, off, 0.0), [6, 14], atol=1e-4)
+    half = 4 * math.sqrt(1 - 0.25)
+    np.testing.assert_allclose(line_crossings(s, off, 1.0), [10 - half, 10 + half], atol=1e-3)
+    assert line_crossings(s, off, 3.0).size == 0
+
+
+@pytest.mark.parametrize("gap", [0.0, 0.3, 2.0])
+def test_min_distance_between_ellipses(gap):
+    a = ellipse(0, 0, 4, 2, n=3000)
+    b = ellipse(8 + gap, 0, 4, 2, n=3000)
+    assert min_distance(a, b) == pytest.approx(gap, abs=2e-3)
+    overlapping = ellipse(7, 0, 4, 2)
+    assert min_distance(a, overlapping) == 0.0
