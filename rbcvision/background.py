@@ -1,11 +1,34 @@
 """Background model: what does not move (walls, dust, stuck debris).
 
-Stage not built yet: only its parameters are defined (see the measurement issue).
+The background is a robust temporal median of frames sampled across the
+recording, computed twice: the second pass leaves out, pixel by pixel, the
+samples where a cell covered that pixel in the first pass, so a crowded scene
+(cells over a pixel in up to ~2/3 of the samples) still gives the empty channel.
+Illumination drift is followed two ways: a scalar gain per frame (median ratio
+of the frame to the background, cheap and exact for lamp flicker and global
+drift) and, for slow spatial changes, medians over consecutive time windows
+interpolated linearly in time.
+
+Foreground is in contrast units, ``1 - frame / background``: absorbing cells
+are positive (a cell that takes 20 % of the light reads 0.2), halos negative,
+empty pixels ~0 whatever the bit depth or light level.
 """
 
 from __future__ import annotations
 
+import logging
+import warnings
 from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+from scipy import ndimage as ndi
+
+from .errors import RbcVisionError
+
+log = logging.getLogger(__name__)
+
+_MAD = 1.4826  # MAD to standard deviation for Gaussian noise
 
 
 @dataclass(frozen=True)
@@ -13,4 +36,340 @@ class BackgroundParams:
     """Parameters of this stage; every field is a TOML key of its table."""
 
     n_samples: int = 64
-    """Frames sampled for the temporal median."""
+    """Frames sampled for the temporal median (fewer if the recording is shorter or
+    the frames are large, see ``max_sample_mb``)."""
+    n_windows: int = 1
+    """Time windows with their own median, interpolated in time (slow spatial drift of
+    the illumination); 1 = one median for the whole recording. The per-frame gain
+    follows global drift in any case."""
+    per_frame_gain: bool = True
+    """Rescale the background of each frame by its median ratio to the frame."""
+    mask_sigma: float = 4.0
+    """Samples deviating by more than this many noise sigmas are left out of the
+    second median pass (cells over that pixel)."""
+    reference_quantile: float = 0.8
+    """Quantile of each pixel's samples that the first pass compares against (cells
+    darken: a high quantile is empty channel while cells cover the pixel < 80 %)."""
+    max_sample_mb: float = 512.0
+    """Memory bound of the sampled frames (float32)."""
+
+    def __post_init__(self):
+        if self.n_samples < 1 or self.n_windows < 1:
+            raise RbcVisionError("background.n_samples and n_windows must be >= 1, got "
+                                 f"{self.n_samples} and {self.n_windows}")
+
+
+class Background:
+    """Background of one recording.
+
+    Attributes
+    ----------
+    image : (H, W) float32
+        Median background in the recording's grey levels.
+    noise : float
+        Robust standard deviation of the foreground over empty pixels (contrast units).
+    activity : (H, W) float32
+        Fraction of the sampled frames in which something moved over each pixel.
+    cell_size_px : float
+        Median equivalent diameter of the moving blobs in the samples (NaN if none).
+    sample_indices : (n,) int64
+        Input frames the model was built from.
+    """
+
+    def __init__(self, windows: np.ndarray, centres: np.ndarray, *, step: int = 1,
+                 per_frame_gain: bool = True, noise: float = 0.0,
+                 activity: np.ndarray | None = None, cell_size_px: float = np.nan,
+                 sample_indices: np.ndarray | None = None):
+        self._windows = np.asarray(windows, np.float32)  # (n_windows, H, W)
+        self._centres = np.asarray(centres, float)
+        floor = max(float(np.median(self._windows)) * 1e-3, 1e-12)
+        self._inv = (1.0 / np.maximum(self._windows, floor)).astype(np.float32)
+        self.image = np.median(self._windows, axis=0).astype(np.float32) \
+            if len(self._windows) > 1 else self._windows[0]
+        self.step = int(step)
+        self.per_frame_gain = per_frame_gain
+        self.noise = float(noise)
+        self.activity = (np.zeros(self.image.shape, np.float32) if activity is None
+                         else activity.astype(np.float32))
+        self.cell_size_px = float(cell_size_px)
+        self.sample_indices = (np.zeros(0, np.int64) if sample_indices is None
+                               else np.asarray(sample_indices, np.int64))
+        # every 7th pixel is plenty for a median gain and 7x cheaper than all
+        self._gain_sel = np.arange(0, self.image.size, 7)
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return self.image.shape
+
+    def _weights(self, frame_indices):
+        """Linear interpolation weights (n, n_windows) of the windows at these frames."""
+        t = np.asarray(frame_indices, float)
+        c = self._centres
+        if len(c) == 1:
+            return np.ones((len(t), 1))
+        # linear in time, extrapolated by up to half a window beyond the end centres
+        pos = np.interp(t, c, np.arange(len(c)))
+        pos = np.where(t < c[0], (t - c[0]) / max(c[1] - c[0], 1e-9), pos)
+        pos = np.where(t > c[-1], len(c) - 1 + (t - c[-1]) / max(c[-1] - c[-2], 1e-9), pos)
+        pos = np.clip(pos, -0.5, len(c) - 0.5)
+        lo = np.clip(np.floor(pos).astype(int), 0, len(c) - 2)
+        frac = pos - lo
+        w = np.zeros((len(t), len(c)))
+        w[np.arange(len(t)), lo] = 1 - frac
+        w[np.arange(len(t)), lo + 1] = frac
+        return w
+
+    def at(self, frame_index: int) -> np.ndarray:
+        """Background at one input frame, (H, W) float32 (time windows interpolated;
+        without the per-frame gain, which needs the frame itself)."""
+        w = self._weights([frame_index])[0]
+        return np.tensordot(w, self._windows, axes=1).astype(np.float32)
+
+    def foreground(self, frames: np.ndarray, start_index: int, *,
+                   indices=None) -> np.ndarray:
+        """Cell signal of a chunk of frames in contrast units.
+
+        Parameters
+        ----------
+        frames : (n, H, W) ndarray
+            Grey frames, any dtype, as given by ``Recording.iter_chunks``.
+        start_index : int
+            Input index of ``frames[0]``; rows are ``step`` input frames apart.
+        indices : (n,) ints, optional
+            Input index of every row (overrides ``start_index`` and the step).
+
+        Returns
+        -------
+        (n, H, W) float32
+            ``1 - frame / (gain * background)``: cells positive, ~0 where empty.
+        """
+        frames = np.asarray(frames)
+        if frames.ndim == 2:
+            frames = frames[None]
+        if frames.shape[1:] != self.image.shape:
+            raise RbcVisionError(f"frames are {frames.shape[1:]}, the background is "
+                                 f"{self.image.shape}; use the same recording")
+        n = len(frames)
+        if indices is None:
+            indices = start_index + self.step * np.arange(n)
+        w = self._weights(indices)
+        lo = np.argmax(w > 0, axis=1).astype(np.int64)
+        hi = np.minimum(lo + 1, len(self._centres) - 1)
+        frac = w[np.arange(n), hi] if len(self._centres) > 1 else np.zeros(n)
+        flat = np.ascontiguousarray(frames).reshape(n, -1)
+        out = _contrast(flat, self._inv.reshape(len(self._inv), -1), lo, hi,
+                        frac.astype(np.float32), self._gain_sel, self.per_frame_gain)
+        return out.reshape(frames.shape)
+
+
+@njit(cache=True)
+def _contrast(frames, inv, lo, hi, frac, gain_sel, per_frame_gain):
+    """``1 - frame / (gain * background)`` per frame, in one pass (any input dtype).
+
+    ``inv`` holds ``1 / background`` of each time window (n_windows, P); frame ``k``
+    uses windows ``lo[k]``, ``hi[k]`` mixed by ``frac[k]``.
+    """
+    n, p = frames.shape
+    out = np.empty((n, p), np.float32)
+    sample = np.empty(len(gain_sel), np.float32)
+    for k in range(n):
+        a, b, t = lo[k], hi[k], frac[k]
+        mix = t != 0.0
+        gain = np.float32(1.0)
+        if per_frame_gain:
+            for m in range(len(gain_sel)):
+                j = gain_sel[m]
+                v = inv[a, j] if not mix else (1 - t) * inv[a, j] + t * inv[b, j]
+                sample[m] = np.float32(frames[k, j]) * v
+            gain = np.float32(np.median(sample))
+            if not gain > 0:
+                gain = np.float32(1.0)
+        g = np.float32(1.0) / gain
+        if mix:
+            for j in range(p):
+                v = (1 - t) * inv[a, j] + t * inv[b, j]
+                out[k, j] = 1.0 - np.float32(frames[k, j]) * v * g
+        else:
+            for j in range(p):
+                out[k, j] = 1.0 - np.float32(frames[k, j]) * inv[a, j] * g
+    return out
+
+
+def estimate_background(recording, *, params: BackgroundParams | None = None) -> Background:
+    """Build the background model of a recording from sampled frames.
+
+    Parameters
+    ----------
+    recording : Recording
+        From :func:`rbcvision.reading.open_recording`; its frame selection is honoured.
+    params : BackgroundParams, optional
+
+    Returns
+    -------
+    Background
+
+    Notes
+    -----
+    Pass 1: per-sample gain and median. Pass 2: the median again without the
+    samples that deviate by more than ``mask_sigma`` noise sigmas (dilated by
+    a pixel), per time window. A pixel covered in every sample keeps the pass-1
+    value.
+    """
+    params = params or BackgroundParams()
+    idx = recording.frame_indices
+    h, w = recording.shape
+    budget = max(1, int(params.max_sample_mb * 2**20 // (4 * h * w)))
+    n = int(min(params.n_samples, len(idx), budget))
+    pick = idx[np.unique(np.linspace(0, len(idx) - 1, n).round().astype(int))]
+    samples = recording.read(pick).astype(np.float32)
+    if len(samples) < 3:
+        warnings.warn(f"background from {len(samples)} frame(s): moving cells cannot be "
+                      "told from the background; give more frames", stacklevel=2)
+    return background_from_samples(samples, pick, params=params,
+                                   step=recording.params.step)
+
+
+def background_from_samples(samples: np.ndarray, indices, *,
+                            params: BackgroundParams | None = None,
+                            step: int = 1) -> Background:
+    """Background model from frames already in memory.
+
+    Parameters
+    ----------
+    samples : (n, H, W) ndarray
+        Frames sampled across the recording.
+    indices : (n,) ints
+        Their input indices (increasing).
+    params : BackgroundParams, optional
+    step : int
+        Input frames between consecutive rows of a chunk (``ReadParams.step``).
+    """
+    params = params or BackgroundParams()
+    s = np.asarray(samples, np.float32)
+    indices = np.asarray(indices, np.int64)
+    if s.ndim != 3 or len(s) == 0 or len(s) != len(indices):
+        raise RbcVisionError(f"expected (n, H, W) samples with n indices, got {s.shape} and "
+                             f"{indices.shape}")
+    n = len(s)
+    flat = s.reshape(n, -1)
+    # gain per sample against the median of a pixel subset (cheap, exact for flicker);
+    # the gain-normalised samples decide what moved, even when the model keeps the drift
+    sub = flat[:, ::7]
+    floor = max(float(np.median(sub)) * 1e-3, 1e-12)
+    gain = np.median(sub / np.maximum(np.median(sub, axis=0), floor), axis=1)
+    gain = np.where(gain > 0, gain, 1.0).astype(np.float32)
+    rows = np.sort((flat / gain[:, None]).T, axis=1)  # (P, n): each pixel's sorted samples
+    b0 = _row_median(rows)
+    noise = _robust_std(1.0 - sub / gain[:, None] / np.maximum(b0[::7], floor))
+    # Contrast noise grows where the light is dim (walls).
+    dim = np.sqrt(np.clip(np.median(b0) / np.maximum(b0, floor), 1.0, 100.0))
+    ref = _reference(rows, b0, max(noise, 1e-6) * dim, params)
+    tol = params.mask_sigma * max(noise, 1e-6) * dim * ref
+    band = (ref - tol, ref + tol)
+    whole = _band_median(rows, *band, min_count=1, fallback=b0)
+    n_windows = int(min(params.n_windows, max(1, n // 8)))  # a window needs ~8 samples
+    edges = np.linspace(0, n, n_windows + 1).round().astype(int)
+    windows, centres = [], []
+    for lo, hi in zip(edges[:-1], edges[1:], strict=True):
+        if n_windows == 1:
+            win = whole
+        else:
+            part = np.sort((flat[lo:hi] / gain[lo:hi, None]).T, axis=1)
+            win = _band_median(part, *band, min_count=max(1, min(3, (hi - lo) // 3)),
+                               fallback=None)
+            holes = np.isnan(win)  # too few free samples here: the whole-recording value
+            win[holes] = whole[holes]
+        if not params.per_frame_gain:  # keep the drift in the model itself
+            win = win * np.median(gain[lo:hi])
+        windows.append(win.reshape(s.shape[1:]))
+        centres.append(indices[lo:hi].mean())
+    windows = np.stack(windows).astype(np.float32)
+    centres = np.asarray(centres, float)
+    bg = Background(windows, centres, step=step, per_frame_gain=params.per_frame_gain)
+    fg = 1.0 - s * bg._inv[_nearest_window(indices, centres)]
+    if params.per_frame_gain:  # residual gain after the second pass
+        fg = 1.0 - (1.0 - fg) / np.median((1.0 - fg).reshape(len(s), -1)[:, ::7],
+                                          axis=1)[:, None, None]
+    bg.noise = _robust_std(fg)
+    # what moved, on lightly smoothed samples so that noisy cells come out whole
+    smooth = ndi.gaussian_filter(fg, (0, 1.5, 1.5), truncate=3.0)
+    cells = smooth > 5.0 * max(_robust_std(smooth), 1e-6)
+    if cells.any():  # outline at half the typical contrast, so sizes are true sizes
+        cells &= smooth > 0.5 * float(np.percentile(smooth[cells], 90))
+    cells, bg.cell_size_px = _blobs(cells)
+    bg.activity = cells.mean(axis=0).astype(np.float32)
+    bg.sample_indices = indices
+    log.debug("background: %d samples, noise %.4g, cell size %.3g px", len(s), bg.noise,
+              bg.cell_size_px)
+    return bg
+
+
+def _robust_std(x: np.ndarray) -> float:
+    v = x.ravel()[:: max(1, x.size // 2_000_000)]
+    med = np.median(v)
+    return float(_MAD * np.median(np.abs(v - med)))
+
+
+def _nearest_window(indices, centres):
+    return np.abs(np.asarray(indices)[:, None] - centres[None]).argmin(axis=1)
+
+
+def _reference(rows, b0, rel_sigma, params):
+    """Per-pixel level of the empty channel, for judging which samples moved.
+
+    Cells absorb, so the empty channel is a pixel's brightest *tight* group of
+    samples: the highest run of a quarter of the sorted samples spanning less than
+    ``2 mask_sigma`` noise sigmas. Noise makes the empty level such a run; a cell's
+    interior may too, but darker; bright halos are thin rings, seldom a quarter of
+    the samples. Pixels without such a run use the ``reference_quantile``.
+    """
+    n = rows.shape[1]
+    if n < 4:
+        return b0
+    m = max(2, int(np.ceil(0.25 * n)))
+    spans = rows[:, m - 1:] - rows[:, : n - m + 1]  # (P, n - m + 1), run j = rows[j:j+m]
+    tight = spans <= 2 * params.mask_sigma * rel_sigma[:, None] * b0[:, None]
+    last = tight.shape[1] - 1 - np.argmax(tight[:, ::-1], axis=1)  # brightest tight run
+    has = tight.any(axis=1)
+    r = np.arange(len(rows))
+    mode = rows[r, np.clip(last + m // 2, 0, n - 1)]
+    fallback = rows[:, int(round(params.reference_quantile * (n - 1)))]
+    return np.where(has, mode, fallback)
+
+
+def _row_median(rows: np.ndarray) -> np.ndarray:
+    """Median of each row of a row-sorted (P, n) array."""
+    n = rows.shape[1]
+    return 0.5 * (rows[:, (n - 1) // 2] + rows[:, n // 2])
+
+
+def _band_median(rows, lower, upper, *, min_count, fallback):
+    """Median of each sorted row's values within ``[lower, upper]`` (per row).
+
+    Rows with fewer than ``min_count`` such values get ``fallback`` (NaN if None).
+    """
+    lo = (rows < lower[:, None]).sum(axis=1)
+    count = (rows <= upper[:, None]).sum(axis=1) - lo
+    r = np.arange(len(rows))
+    m = rows.shape[1] - 1
+    med = 0.5 * (rows[r, np.clip(lo + (count - 1) // 2, 0, m)]
+                 + rows[r, np.clip(lo + count // 2, 0, m)])
+    bad = count < min_count
+    med[bad] = np.nan if fallback is None else fallback[bad]
+    return med.astype(np.float32)
+
+
+def _blobs(cells: np.ndarray):
+    """Drop noise specks from the moving masks; median blob diameter (px, NaN if none)."""
+    structure = np.zeros((3, 3, 3), bool)
+    structure[1] = ndi.generate_binary_structure(2, 1)
+    labels, n = ndi.label(cells, structure=structure)
+    if n == 0:
+        return cells, float("nan")
+    area = np.bincount(labels.ravel())
+    keep = area >= 30  # noise specks are a few (correlated) pixels
+    keep[0] = False
+    cells = keep[labels]
+    if not keep.any():
+        return cells, float("nan")
+    return cells, float(2 * np.sqrt(np.median(area[keep]) / np.pi))

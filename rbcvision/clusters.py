@@ -1,11 +1,35 @@
 """Clusters by the 1.5-cell-length criterion, pairs and surface gaps.
 
-Stage not built yet: only its parameters are defined (see the measurement issue).
+Pure geometry on outlines: the measurement and the renderer's truth both call
+:func:`find_clusters`, so the two can only differ by what the outlines differ.
+
+Criterion (Claveria et al. 2016 after Tomaiuolo et al. 2012): two consecutive
+cells of one channel, sorted along the axis, belong to one cluster when the
+axial distance between their centroids is at most ``length_factor`` times the
+mean axial length of the two. Clusters are the chains this builds.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+
+import numpy as np
+import pandas as pd
+from numba import njit
+
+from .geometry import line_crossings, polygon_centroid
+
+_PAIR_COLUMNS = {
+    "frame": "int64", "channel": "int64", "cluster": "int64",
+    "front_particle": "int64", "back_particle": "int64",
+    "center_distance_px": "float64", "gap_px": "float64", "min_gap_px": "float64",
+    "adhering": "bool", "line_offset_px": "float64",
+    "front_index": "int64", "back_index": "int64",
+}
+_CLUSTER_COLUMNS = {
+    "frame": "int64", "channel": "int64", "cluster": "int64", "cluster_track": "int64",
+    "n": "int64", "length_px": "float64", "kind": "string", "mean_offset_px": "float64",
+}
 
 
 @dataclass(frozen=True)
@@ -18,3 +42,425 @@ class ClusterParams:
     adhering_gap_um: float = 0.5
     """A pair adheres when its axial surface gap is below this (about the optical
     resolution; the paper's simulated adhered pairs sit at 0.48 um)."""
+    adhering_gap_fraction: float = 0.0625
+    """Without a spatial calibration the threshold is this fraction of the pair's
+    mean cell length (0.5 um of an 8 um cell), since no pixel size may be assumed."""
+
+    def __post_init__(self):
+        from .errors import RbcVisionError
+
+        for name in ("length_factor", "adhering_gap_um", "adhering_gap_fraction"):
+            value = getattr(self, name)
+            if not np.isfinite(value) or value <= 0:
+                raise RbcVisionError(f"clusters.{name} must be a positive number, got {value!r}")
+
+
+def empty_pairs() -> pd.DataFrame:
+    """The pairs table of :func:`find_clusters` with zero rows."""
+    return pd.DataFrame({c: pd.Series(dtype=d) for c, d in _PAIR_COLUMNS.items()})
+
+
+def empty_clusters() -> pd.DataFrame:
+    """The clusters table of :func:`find_clusters` with zero rows."""
+    return pd.DataFrame({c: pd.Series(dtype=d) for c, d in _CLUSTER_COLUMNS.items()})
+
+
+def find_clusters(detections: pd.DataFrame, channels, *, params: ClusterParams = ClusterParams(),
+                  calibration=None):
+    """Group consecutive cells of each channel into clusters; measure pairs.
+
+    Parameters
+    ----------
+    detections : DataFrame
+        One row per cell per frame with ``frame``, ``channel`` (-1 outside every
+        channel) and ``outline`` ((K, 2) float array of x, y in px, closed, no
+        repeated vertex). Optional: ``s``, ``offset`` (area centroid in the
+        channel frame, px) and ``length`` (axial extent, px), computed from the
+        outline when absent; ``particle`` (track id, -1 if unlinked).
+    channels : sequence of Channel
+        The channels, oriented so that ``s`` increases downstream; looked up by ``id``.
+    params : ClusterParams
+        Criterion factor and adhesion threshold.
+    calibration : Calibration or None
+        Only used for the adhesion threshold: ``adhering_gap_um`` in px when the
+        pixel size is known, else ``adhering_gap_fraction`` x the pair's mean length.
+
+    Returns
+    -------
+    cells : DataFrame
+        A copy of ``detections`` (same index) plus ``cluster`` (int64, id within
+        the frame and channel, numbered upstream to downstream; -1 outside every
+        channel) and ``cluster_n`` (int64, cells in that cluster; 1 = single, -1
+        outside every channel).
+    pairs : DataFrame
+        One row per consecutive pair inside a cluster: ``frame``, ``channel``,
+        ``cluster``, ``front_particle``, ``back_particle``, ``center_distance_px``
+        (axial centroid distance), ``gap_px`` (back cell's front crossing to front
+        cell's rear crossing on the axis-parallel line through the pair's mean
+        offset; negative if the outlines overlap), ``min_gap_px`` (smallest
+        outline-to-outline distance, 0 if they overlap), ``adhering`` (bool),
+        ``line_offset_px`` (offset of the line the gap was measured on),
+        ``front_index``, ``back_index`` (index labels of the two rows in ``cells``).
+    clusters : DataFrame
+        One row per cluster (singles included): ``frame``, ``channel``,
+        ``cluster``, ``cluster_track`` (the same cluster followed across frames
+        through its member tracks, -1 if no member is linked), ``n``,
+        ``length_px`` (first to last centroid along the axis, 0 for a single),
+        ``kind`` (single, hydrodynamic, adhering or mixed), ``mean_offset_px``.
+
+    Notes
+    -----
+    When the line through the mean offset misses one of the two outlines (cells
+    far apart across the channel), the gap is measured on the nearest line that
+    crosses both, or between the axial extents if no such line exists.
+    """
+    by_id = {c.id: c for c in channels}
+    cells = detections.copy()
+    n_rows = len(cells)
+    cells["cluster"] = np.full(n_rows, -1, dtype=np.int64)
+    cells["cluster_n"] = np.full(n_rows, -1, dtype=np.int64)
+    if n_rows == 0:
+        return cells, empty_pairs(), empty_clusters()
+
+    channel = cells["channel"].to_numpy(np.int64)
+    known = np.isin(channel, list(by_id))
+    inside = np.flatnonzero(known)
+    if len(inside) == 0:
+        return cells, empty_pairs(), empty_clusters()
+    frame = cells["frame"].to_numpy(np.int64)
+    particle = (cells["particle"].to_numpy(np.int64) if "particle" in cells
+                else np.full(n_rows, -1, np.int64))
+    s, offset, length = _axial_geometry(cells, inside, channel, by_id)
+
+    # Sort the cells of each (frame, channel) upstream to downstream.
+    order = inside[np.lexsort((s[inside], channel[inside], frame[inside]))]
+    same_group = ((frame[order][1:] == frame[order][:-1])
+                  & (channel[order][1:] == channel[order][:-1]))
+    back, front = order[:-1], order[1:]
+    distance = s[front] - s[back]
+    joined = same_group & (distance <= params.length_factor * 0.5 * (length[back] + length[front]))
+
+    # Cluster ids: a new cluster starts wherever a link is missing; number within group.
+    new_cluster = np.r_[True, ~joined]
+    run = np.cumsum(new_cluster) - 1
+    group_start = np.r_[True, ~same_group]
+    first_run_of_group = np.maximum.accumulate(np.where(group_start, run, 0))
+    local = run - first_run_of_group
+    run_n = np.bincount(run)
+    cluster = np.full(n_rows, -1, np.int64)
+    cluster_n = np.full(n_rows, -1, np.int64)
+    cluster[order] = local
+    cluster_n[order] = run_n[run]
+    cells["cluster"] = cluster
+    cells["cluster_n"] = cluster_n
+
+    pairs = _measure_pairs(cells, back[joined], front[joined], s, offset, length, channel,
+                           frame, particle, cluster, by_id, params, calibration)
+    clusters = _cluster_table(order, run, frame, channel, cluster, s, offset, particle, pairs)
+    return cells, pairs, clusters
+
+
+def _axial_geometry(cells, rows, channel, by_id):
+    """s, offset, length (px) per row, taken from columns or computed from outlines."""
+    n = len(cells)
+    have = all(c in cells for c in ("s", "offset", "length"))
+    if have:
+        return (cells["s"].to_numpy(float), cells["offset"].to_numpy(float),
+                cells["length"].to_numpy(float))
+    s, offset, length = (np.full(n, np.nan) for _ in range(3))
+    outlines = cells["outline"].to_numpy()
+    for i in rows:
+        ch = by_id[channel[i]]
+        xy = np.asarray(outlines[i], float)
+        cx, cy = polygon_centroid(xy)
+        s[i], offset[i] = ch.to_axis(cx, cy)
+        su, _ = ch.to_axis(xy[:, 0], xy[:, 1])
+        length[i] = su.max() - su.min()
+    return s, offset, length
+
+
+def _measure_pairs(cells, back, front, s, offset, length, channel, frame, particle, cluster,
+                   by_id, params, calibration):
+    """Gap, min gap and adhesion of each clustered consecutive pair."""
+    if len(back) == 0:
+        return empty_pairs()
+    outlines = cells["outline"].to_numpy()
+    rows = np.unique(np.r_[back, front])
+    pos = np.searchsorted(rows, np.r_[back, front])
+    polys = [np.asarray(outlines[i], np.float64) for i in rows]
+    start = np.r_[0, np.cumsum([len(p) for p in polys])].astype(np.int64)
+    xy = np.concatenate(polys)
+    ch = [by_id[c] for c in channel[back]]
+    frame_of = np.array([[*c.origin, *c.direction] for c in ch], np.float64)
+    at = 0.5 * (offset[back] + offset[front])
+    gap, line, min_gap = _pair_kernel(xy, start, pos[: len(back)], pos[len(back):],
+                                      frame_of, at)
+    if calibration is not None and calibration.spatial:
+        threshold = np.full(len(back), calibration.px(params.adhering_gap_um))
+    else:
+        threshold = params.adhering_gap_fraction * 0.5 * (length[back] + length[front])
+    index = cells.index.to_numpy()
+    pairs = pd.DataFrame({
+        "frame": frame[back], "channel": channel[back], "cluster": cluster[back],
+        "front_particle": particle[front], "back_particle": particle[back],
+        "center_distance_px": s[front] - s[back], "gap_px": gap, "min_gap_px": min_gap,
+        "adhering": gap < threshold, "line_offset_px": line,
+        "front_index": index[front], "back_index": index[back],
+    })
+    return pairs.astype(_PAIR_COLUMNS)
+
+
+@njit(cache=True)
+def _pair_kernel(xy, start, back, front, frame_of, at):
+    """Axial gap, its line and the min distance of each pair (one compiled loop).
+
+    The same geometry as :func:`axial_gap` and :func:`rbcvision.geometry.min_distance`
+    (the tests check both agree); compiled because a video has thousands of pairs.
+    """
+    n = back.shape[0]
+    gap = np.empty(n)
+    line = np.empty(n)
+    dist = np.empty(n)
+    for k in range(n):
+        a = xy[start[back[k]]:start[back[k] + 1]]
+        b = xy[start[front[k]]:start[front[k] + 1]]
+        ox, oy, dx, dy = frame_of[k, 0], frame_of[k, 1], frame_of[k, 2], frame_of[k, 3]
+        sa = (a[:, 0] - ox) * dx + (a[:, 1] - oy) * dy
+        oa = (a[:, 0] - ox) * dy - (a[:, 1] - oy) * dx
+        sb = (b[:, 0] - ox) * dx + (b[:, 1] - oy) * dy
+        ob = (b[:, 0] - ox) * dy - (b[:, 1] - oy) * dx
+        gap[k], line[k] = _gap_on_line(sa, oa, sb, ob, at[k])
+        dist[k] = _min_distance(a, b)
+    return gap, line, dist
+
+
+@njit(cache=True)
+def _gap_on_line(sa, oa, sb, ob, at):
+    lo = max(oa.min(), ob.min())
+    hi = min(oa.max(), ob.max())
+    if lo >= hi:
+        return sb.min() - sa.max(), np.nan
+    margin = 1e-6 * (hi - lo)
+    at = min(max(at, lo + margin), hi - margin)
+    return _first_crossing(sb, ob, at) - _last_crossing(sa, oa, at), at
+
+
+@njit(cache=True)
+def _crossings(su, off, at):
+    m = su.shape[0]
+    out = np.empty(m)
+    c = 0
+    for i in range(m):
+        j = (i + 1) % m
+        o0, o1 = off[i] - at, off[j] - at
+        if (o0 <= 0) != (o1 <= 0):
+            t = o0 / (o0 - o1)
+            out[c] = su[i] + t * (su[j] - su[i])
+            c += 1
+    return out[:c]
+
+
+@njit(cache=True)
+def _first_crossing(su, off, at):
+    c = _crossings(su, off, at)
+    return c.min() if c.shape[0] else np.nan
+
+
+@njit(cache=True)
+def _last_crossing(su, off, at):
+    c = _crossings(su, off, at)
+    return c.max() if c.shape[0] else np.nan
+
+
+@njit(cache=True)
+def _min_distance(a, b):
+    if _intersect(a, b):
+        return 0.0
+    return min(_vertex_edge(a, b), _vertex_edge(b, a))
+
+
+@njit(cache=True)
+def _vertex_edge(points, poly):
+    best = np.inf
+    m = poly.shape[0]
+    for j in range(m):
+        x0, y0 = poly[j, 0], poly[j, 1]
+        ex, ey = poly[(j + 1) % m, 0] - x0, poly[(j + 1) % m, 1] - y0
+        len2 = max(ex * ex + ey * ey, 1e-300)
+        for i in range(points.shape[0]):
+            px, py = points[i, 0] - x0, points[i, 1] - y0
+            t = min(max((px * ex + py * ey) / len2, 0.0), 1.0)
+            qx, qy = px - t * ex, py - t * ey
+            d = qx * qx + qy * qy
+            if d < best:
+                best = d
+    return np.sqrt(best)
+
+
+@njit(cache=True)
+def _inside(x, y, poly):
+    # Even-odd rule, as matplotlib's Path.contains_points for a simple polygon.
+    m = poly.shape[0]
+    c = False
+    for i in range(m):
+        j = (i + 1) % m
+        yi, yj = poly[i, 1], poly[j, 1]
+        if (yi > y) != (yj > y):
+            xc = poly[i, 0] + (y - yi) * (poly[j, 0] - poly[i, 0]) / (yj - yi)
+            if x < xc:
+                c = not c
+    return c
+
+
+@njit(cache=True)
+def _side(ax, ay, ex, ey, px, py):
+    # Orientation of p about the edge a + t e; 0 within rounding of collinear.
+    c = ex * (py - ay) - ey * (px - ax)
+    tol = 1e-9 * (ex * ex + ey * ey + (px - ax) ** 2 + (py - ay) ** 2)
+    return 0.0 if abs(c) <= tol else (1.0 if c > 0 else -1.0)
+
+
+@njit(cache=True)
+def _intersect(a, b):
+    """True if the outlines cross or one holds the other.
+
+    Only proper crossings count (strict sign changes, with a rounding
+    tolerance): outlines that merely touch have a vertex-edge distance of ~0
+    anyway, and collinear edges of disjoint outlines must not count as crossing.
+    """
+    if _inside(b[0, 0], b[0, 1], a) or _inside(a[0, 0], a[0, 1], b):
+        return True
+    na, nb = a.shape[0], b.shape[0]
+    for i in range(na):
+        ax0, ay0 = a[i, 0], a[i, 1]
+        ex, ey = a[(i + 1) % na, 0] - ax0, a[(i + 1) % na, 1] - ay0
+        for j in range(nb):
+            bx0, by0 = b[j, 0], b[j, 1]
+            fx, fy = b[(j + 1) % nb, 0] - bx0, b[(j + 1) % nb, 1] - by0
+            o1 = _side(ax0, ay0, ex, ey, bx0, by0)
+            o2 = _side(ax0, ay0, ex, ey, bx0 + fx, by0 + fy)
+            if o1 * o2 >= 0:
+                continue
+            o3 = _side(bx0, by0, fx, fy, ax0, ay0)
+            o4 = _side(bx0, by0, fx, fy, ax0 + ex, ay0 + ey)
+            if o3 * o4 < 0:
+                return True
+    return False
+
+
+def axial_gap(channel, back_xy: np.ndarray, front_xy: np.ndarray, at: float):
+    """Surface gap between two outlines along the axis-parallel line ``offset = at``.
+
+    Parameters
+    ----------
+    channel : Channel
+        Frame of reference (``s`` downstream).
+    back_xy, front_xy : (K, 2) ndarray
+        Outlines (x, y in px) of the upstream and the downstream cell.
+    at : float
+        Offset (px) of the line; moved to the nearest offset that crosses both
+        outlines if it misses one.
+
+    Returns
+    -------
+    gap : float
+        Front cell's rear crossing minus back cell's front crossing (px);
+        negative when the outlines overlap on that line.
+    at : float
+        Offset of the line actually used (NaN if no line crosses both outlines,
+        in which case the gap is between the axial extents).
+    """
+    sb, ob = channel.to_axis(back_xy[:, 0], back_xy[:, 1])
+    sf, of = channel.to_axis(front_xy[:, 0], front_xy[:, 1])
+    lo, hi = max(ob.min(), of.min()), min(ob.max(), of.max())
+    if lo >= hi:
+        return float(sf.min() - sb.max()), float("nan")
+    # Stay strictly inside both offset ranges so the line crosses both outlines.
+    margin = 1e-6 * (hi - lo)
+    at = float(np.clip(at, lo + margin, hi - margin))
+    cb = line_crossings(sb, ob, at)
+    cf = line_crossings(sf, of, at)
+    return float(cf[0] - cb[-1]), at
+
+
+def _cluster_table(order, run, frame, channel, cluster, s, offset, particle, pairs):
+    """One row per cluster, with its kind and its track across frames."""
+    rows = pd.DataFrame({"run": run, "frame": frame[order], "channel": channel[order],
+                         "cluster": cluster[order], "s": s[order], "offset": offset[order]})
+    g = rows.groupby("run", sort=True)
+    table = pd.DataFrame({
+        "frame": g["frame"].first(), "channel": g["channel"].first(),
+        "cluster": g["cluster"].first(), "n": g.size(),
+        "length_px": g["s"].max() - g["s"].min(), "mean_offset_px": g["offset"].mean(),
+    }).reset_index(drop=True)
+    kind = np.where(table["n"].to_numpy() == 1, "single", "hydrodynamic").astype(object)
+    if len(pairs):
+        adh = pairs.groupby(["frame", "channel", "cluster"])["adhering"].agg(["all", "any"])
+        key = pd.MultiIndex.from_frame(table[["frame", "channel", "cluster"]])
+        a = adh.reindex(key)
+        multi = table["n"].to_numpy() > 1
+        kind[multi & a["all"].fillna(False).to_numpy(bool)] = "adhering"
+        kind[multi & a["any"].fillna(False).to_numpy(bool)
+             & ~a["all"].fillna(False).to_numpy(bool)] = "mixed"
+    table["kind"] = kind
+    table["cluster_track"] = _cluster_tracks(run, frame[order], particle[order], len(table))
+    return table[list(_CLUSTER_COLUMNS)].astype(_CLUSTER_COLUMNS)
+
+
+def cluster_tracks(cells: pd.DataFrame, clusters: pd.DataFrame) -> np.ndarray:
+    """``cluster_track`` of each row of ``clusters`` from the members' ``particle``.
+
+    For clusters found before linking: ``cells`` has ``frame``, ``channel``,
+    ``cluster`` (as returned by :func:`find_clusters`) and ``particle``.
+
+    Returns
+    -------
+    (len(clusters),) int64 ndarray
+        Track id, -1 for clusters without a linked member.
+    """
+    if len(clusters) == 0:
+        return np.zeros(0, np.int64)
+    key = ["frame", "channel", "cluster"]
+    row = pd.Series(np.arange(len(clusters)), index=pd.MultiIndex.from_frame(clusters[key]))
+    members = cells[cells["cluster"].to_numpy() >= 0]
+    run = row.reindex(pd.MultiIndex.from_frame(members[key])).to_numpy()
+    found = np.isfinite(run)
+    return _cluster_tracks(run[found].astype(np.int64), members["frame"].to_numpy()[found],
+                           members["particle"].to_numpy(np.int64)[found], len(clusters))
+
+
+def _cluster_tracks(run, frame, particle, n_clusters):
+    """Follow clusters across frames through the tracks of their members.
+
+    Each member's next detection links its cluster to the next one; a cluster
+    continues the track of the earlier cluster when each is the other's best
+    match (most shared members), so splits and merges start new tracks.
+    """
+    track = np.full(n_clusters, -1, np.int64)
+    linked = particle >= 0
+    if not linked.any():
+        return track
+    members = pd.DataFrame({"p": particle[linked], "f": frame[linked], "c": run[linked]})
+    members = members.sort_values(["p", "f"], kind="stable")
+    p, c = members["p"].to_numpy(), members["c"].to_numpy()
+    step = p[1:] == p[:-1]
+    edges = pd.DataFrame({"a": c[:-1][step], "b": c[1:][step]})
+    edges = edges[edges["a"] != edges["b"]]
+    counts = edges.value_counts().rename("k").reset_index()
+    # Mutual best match; ties broken by the lower cluster index for determinism.
+    counts = counts.sort_values(["k", "a", "b"], ascending=[False, True, True])
+    best_b = counts.drop_duplicates("a")
+    best_a = counts.drop_duplicates("b")
+    mutual = best_b.merge(best_a, on=["a", "b"])
+    successor = np.full(n_clusters, -1, np.int64)
+    successor[mutual["a"].to_numpy()] = mutual["b"].to_numpy()
+    has_pred = np.zeros(n_clusters, bool)
+    has_pred[mutual["b"].to_numpy()] = True
+    has_member = np.zeros(n_clusters, bool)
+    has_member[c] = True
+    for next_id, start in enumerate(np.flatnonzero(has_member & ~has_pred)):
+        k = start
+        while k >= 0:
+            track[k] = next_id
+            k = successor[k]
+    return track

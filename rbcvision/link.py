@@ -1,11 +1,28 @@
 """Link detections into tracks with trackpy, using the estimated flow.
 
-Stage not built yet: only its parameters are defined (see the measurement issue).
+A cell moves several cell spacings per frame (1.39 mm/s at 30 fps is 46 um per
+frame; cells in a cluster sit 5-8 um apart), so nearest-neighbour linking in
+image coordinates would pair a cell with its neighbour. Each channel is linked
+in de-flowed coordinates ``(s - v * frame, offset)``, where ``v`` is the
+channel's displacement per frame from :mod:`rbcvision.flow`: what is left is
+each cell's small departure from the mean flow, which a per-track velocity
+predictor (passed to :func:`trackpy.link`) learns as the track grows. The
+search range is a fraction of the measured cell length, so it scales with the
+pixel size without assuming one.
 """
 
 from __future__ import annotations
 
+import contextlib
+import logging
+import math
+import warnings
 from dataclasses import dataclass
+
+import numpy as np
+import pandas as pd
+
+from .errors import RbcVisionError
 
 
 @dataclass(frozen=True)
@@ -14,3 +31,320 @@ class LinkParams:
 
     memory: int = 1
     """Frames a cell may vanish for and keep its id."""
+    search_fraction: float = 0.5
+    """Search range along the axis, as a fraction of the median cell length,
+    around the predicted position (cells in a cluster are about one length apart)."""
+    offset_search_fraction: float = 0.4
+    """Search range across the axis, as a fraction of the median cell width."""
+    flow_max_fraction: float = 0.45
+    """Largest displacement per frame searched by the flow estimate, as a fraction
+    of the channel length in view."""
+    flow_pairs: int = 400
+    """Consecutive frame pairs with cells that the flow estimate combines per channel."""
+    stitch_fraction: float = 0.25
+    """After linking, a track that starts where another ended (within ``memory`` + 1
+    frames) continues it when the gap, bridged with the tracks' fitted velocities,
+    is below this fraction of the median cell length. It mends the first step of a
+    cell whose speed departs from the flow by more than the search range."""
+    min_frames_in_view: float = 3.0
+    """A channel whose cells cross the view in fewer frames than this is flagged:
+    tracks are too short for reliable linking and velocities."""
+
+    def __post_init__(self):
+        if not isinstance(self.memory, int) or self.memory < 0:
+            raise RbcVisionError(f"link.memory must be an integer >= 0, got {self.memory!r}")
+        for name in ("search_fraction", "offset_search_fraction", "stitch_fraction",
+                     "min_frames_in_view"):
+            value = getattr(self, name)
+            if not math.isfinite(value) or value <= 0:
+                raise RbcVisionError(f"link.{name} must be a positive number, got {value!r}")
+        if not 0 < self.flow_max_fraction < 1:
+            raise RbcVisionError(
+                f"link.flow_max_fraction must be in (0, 1), got {self.flow_max_fraction!r}")
+        if self.flow_pairs < 2:
+            raise RbcVisionError(f"link.flow_pairs must be >= 2, got {self.flow_pairs!r}")
+
+
+@contextlib.contextmanager
+def _quiet_trackpy():
+    """Silence trackpy's per-frame INFO lines (it logs to stdout) and restore after."""
+    logger = logging.getLogger("trackpy")
+    level = logger.level
+    logger.setLevel(max(level, logging.WARNING))
+    try:
+        with warnings.catch_warnings():
+            warnings.filterwarnings("ignore", module="trackpy")
+            yield
+    finally:
+        logger.setLevel(level)
+
+
+class _TrackVelocityPredictor:
+    """trackpy predictor: each track continues at its own last velocity.
+
+    A new track takes the velocity of the nearest track within
+    ``neighbour_px`` that has one (a cluster's cells move together), else zero. It is the idea of
+    :class:`trackpy.predict.NearestVelocityPredict`, kept per track and without
+    its per-frame DataFrame work, which costs ~5 ms a frame.
+    """
+
+    def __init__(self, ndim: int, neighbour_px: float):
+        self.ndim = ndim
+        self.neighbour_px = neighbour_px
+        self.last: dict[int, tuple[np.ndarray, int]] = {}
+        self.velocity: dict[int, np.ndarray] = {}
+
+    def __call__(self, t1, points):
+        points = list(points)
+        pos = np.array([p.pos for p in points], dtype=float).reshape(len(points), self.ndim)
+        vel = np.full((len(points), self.ndim), np.nan)
+        for i, p in enumerate(points):
+            tid = p.track.id
+            prev = self.last.get(tid)
+            if prev is None or prev[1] < p.t:
+                if prev is not None:
+                    self.velocity[tid] = (pos[i] - prev[0]) / (p.t - prev[1])
+                self.last[tid] = (pos[i], p.t)
+            v = self.velocity.get(tid)
+            if v is not None:
+                vel[i] = v
+        known = np.isfinite(vel[:, 0])
+        new = np.flatnonzero(~known)
+        if len(new) and known.any():
+            # A new track moves like a close neighbour with a velocity (the cell
+            # next to it in a cluster moves with it); with none close, like the
+            # mean flow (zero in de-flowed coordinates).
+            kp, kv = pos[known], vel[known]
+            for i in new:
+                d2 = ((kp - pos[i]) ** 2).sum(1)
+                j = int(np.argmin(d2))
+                vel[i] = kv[j] if d2[j] <= self.neighbour_px**2 else 0.0
+        vel[~np.isfinite(vel[:, 0])] = 0.0
+        times = np.array([p.t for p in points], dtype=float)
+        return pos + vel * (t1 - times)[:, None]
+
+
+def link_tracks(detections: pd.DataFrame, channels, flow, *, params: LinkParams = LinkParams()):
+    """Give every detection a track id and every track its axial velocity.
+
+    Parameters
+    ----------
+    detections : DataFrame
+        The detections table (``frame``, ``x``, ``y``, ``channel``, ``s``,
+        ``offset``, ``length``, ``width``, ``area``, ...), with ``s`` increasing
+        downstream (channels oriented by :func:`rbcvision.flow.orient_channels`).
+    channels : sequence of Channel
+        The oriented channels.
+    flow : dict
+        Channel id -> :class:`~rbcvision.flow.ChannelFlow` (px per frame,
+        downstream); a missing or unmeasured channel is linked without de-flowing.
+    params : LinkParams
+        Memory and search ranges.
+
+    Returns
+    -------
+    DataFrame
+        A copy of ``detections`` (same index) with ``particle`` (int64, unique
+        across channels, -1 if the row could not be linked) and ``velocity``
+        (float64, px per frame along the axis from a line fit of ``s`` against
+        ``frame`` over the track; NaN for single-frame tracks and cells outside
+        every channel).
+
+    Notes
+    -----
+    Cells outside every channel (a wide chamber) are linked in ``(x, y)`` with
+    the same predictor and a search range of one cell size.
+    """
+    import trackpy
+
+    out = detections.copy()
+    out["particle"] = np.full(len(out), -1, np.int64)
+    out["velocity"] = np.full(len(out), np.nan)
+    if len(out) == 0:
+        return out
+    next_id = 0
+    ids = {c.id for c in channels}
+    with _quiet_trackpy():
+        for ch_id, rows in out.groupby("channel", sort=True).groups.items():
+            sub = out.loc[rows]
+            if ch_id in ids:
+                f = flow.get(ch_id) if flow else None
+                v = f.displacement_px if (f is not None and f.measured) else 0.0
+                sigma = f.uncertainty_px if (f is not None and f.measured) else math.nan
+                particle = _link_channel(trackpy, sub, v, sigma, params)
+            else:
+                particle = _link_free(trackpy, sub, params)
+            ok = particle >= 0
+            uniq, local = np.unique(particle[ok], return_inverse=True)
+            particle[ok] = local + next_id
+            next_id += len(uniq)
+            out.loc[rows, "particle"] = particle
+    inside = out["channel"].isin(ids).to_numpy()
+    out["velocity"] = np.where(inside, track_velocity(out), np.nan)
+    return out
+
+
+def search_ranges(sub: pd.DataFrame, sigma: float, params: LinkParams) -> tuple[float, float]:
+    """Axial and cross search ranges (px) from the cells' median size and the flow spread."""
+    length = float(np.nanmedian(sub["length"])) if len(sub) else math.nan
+    width = float(np.nanmedian(sub["width"])) if "width" in sub and len(sub) else length
+    if not math.isfinite(length) or length <= 0:
+        length = math.sqrt(max(float(np.nanmedian(sub.get("area", pd.Series([25.0])))), 1.0))
+    if not math.isfinite(width) or width <= 0:
+        width = length
+    r_s = params.search_fraction * length
+    if math.isfinite(sigma):
+        # An uncertain flow needs room, but never more than ~ half a cell spacing.
+        r_s = max(r_s, min(3.0 * sigma, 0.7 * length))
+    return max(r_s, 1.0), max(params.offset_search_fraction * width, 1.0)
+
+
+def _link_channel(trackpy, sub, v, sigma, params):
+    r_s, r_o = search_ranges(sub, sigma, params)
+    f = pd.DataFrame({"frame": sub["frame"].to_numpy(np.int64),
+                      "sd": sub["s"].to_numpy(float) - v * sub["frame"].to_numpy(float),
+                      "offset": sub["offset"].to_numpy(float)})
+    length = r_s / params.search_fraction
+    particle = _run_trackpy(trackpy, f, ["sd", "offset"], (r_s, r_o), params, 2.0 * length)
+    f["s"] = sub["s"].to_numpy(float)
+    f["particle"] = particle
+    return _stitch(f, v, params.stitch_fraction * length, r_o, params.memory)
+
+
+def _link_free(trackpy, sub, params):
+    size = math.sqrt(max(float(np.nanmedian(sub["area"])), 1.0)) if "area" in sub else 5.0
+    f = pd.DataFrame({"frame": sub["frame"].to_numpy(np.int64),
+                      "x": sub["x"].to_numpy(float), "y": sub["y"].to_numpy(float)})
+    return _run_trackpy(trackpy, f, ["x", "y"], size, params, 2.0 * size)
+
+
+def _run_trackpy(trackpy, f, pos_columns, search_range, params, neighbour_px):
+    f = f.reset_index(drop=True)
+    good = np.isfinite(f[pos_columns].to_numpy()).all(axis=1)
+    particle = np.full(len(f), -1, np.int64)
+    if not good.any():
+        return particle
+    fg = f[good].reset_index(drop=True)
+    smallest = float(np.min(search_range))
+    linked = trackpy.link(fg, search_range, pos_columns=pos_columns, memory=params.memory,
+                          predictor=_TrackVelocityPredictor(len(pos_columns), neighbour_px),
+                          adaptive_stop=0.1 * smallest, adaptive_step=0.9)
+    # trackpy.link sorts by frame (stably) and keeps the index: map back by it.
+    particle[np.flatnonzero(good)[linked.index.to_numpy()]] = linked["particle"].to_numpy()
+    return particle
+
+
+def _stitch(f: pd.DataFrame, v0: float, r_s: float, r_o: float, memory: int) -> np.ndarray:
+    """Join track pieces: B continues A if it starts just after A ends, where A would be.
+
+    The bridge uses the fitted velocity of B (else A, else the flow ``v0``);
+    each end joins at most one start (mutual best by axial residual).
+    """
+    particle = f["particle"].to_numpy(np.int64).copy()
+    ok = particle >= 0
+    if ok.sum() < 2:
+        return particle
+    g = f[ok].assign(velocity=track_velocity(f[ok])).sort_values("frame", kind="stable")
+    by = g.groupby("particle", sort=False)
+    first, last = by.head(1).set_index("particle"), by.tail(1).set_index("particle")
+    ends = pd.DataFrame({"a": last.index, "fa": last["frame"].to_numpy(),
+                         "sa": last["s"].to_numpy(), "oa": last["offset"].to_numpy(),
+                         "va": last["velocity"].to_numpy()})
+    starts = pd.DataFrame({"b": first.index, "fb": first["frame"].to_numpy(),
+                           "sb": first["s"].to_numpy(), "ob": first["offset"].to_numpy(),
+                           "vb": first["velocity"].to_numpy()})
+    cands = []
+    for gap in range(1, memory + 2):
+        cands.append(ends.assign(fb=ends["fa"] + gap).merge(starts, on="fb"))
+    c = pd.concat(cands, ignore_index=True)
+    if len(c) == 0:
+        return particle
+    v = c["vb"].where(np.isfinite(c["vb"]), c["va"]).fillna(v0).to_numpy()
+    c["res"] = np.abs(c["sa"] + v * (c["fb"] - c["fa"]) - c["sb"])
+    c = c[(c["res"] <= r_s) & (np.abs(c["oa"] - c["ob"]) <= r_o) & (c["a"] != c["b"])]
+    c = c.sort_values("res", kind="stable")
+    c = c.drop_duplicates("a").drop_duplicates("b")
+    c = c.merge(c.drop_duplicates("b")[["a", "b"]], on=["a", "b"])
+    if len(c) == 0:
+        return particle
+    parent = dict(zip(c["b"].to_numpy().tolist(), c["a"].to_numpy().tolist(), strict=True))
+
+    def root(p):
+        while p in parent:
+            p = parent[p]
+        return p
+
+    roots = {p: root(p) for p in parent}
+    lookup = np.vectorize(lambda p: roots.get(p, p), otypes=[np.int64])
+    particle[ok] = lookup(particle[ok])
+    return particle
+
+
+def track_velocity(linked: pd.DataFrame) -> np.ndarray:
+    """Per-row velocity (px/frame) of its track: least-squares slope of ``s`` on ``frame``.
+
+    Rows flagged ``edge`` (outline cut by the image border: centroid biased) are
+    left out of a track's fit when it has at least two other rows. NaN for rows
+    with ``particle`` -1 and for tracks seen in one frame only.
+    """
+    p = linked["particle"].to_numpy(np.int64)
+    t = linked["frame"].to_numpy(float)
+    s = linked["s"].to_numpy(float)
+    ok = (p >= 0) & np.isfinite(s)
+    out = np.full(len(linked), np.nan)
+    if not ok.any():
+        return out
+    if "edge" in linked:
+        inner = ok & ~linked["edge"].to_numpy(bool)
+        n_inner = np.bincount(p[inner], minlength=p.max() + 1)
+        fit = inner | (ok & (n_inner[np.maximum(p, 0)] < 2))
+    else:
+        fit = ok
+    slope = _slopes(p[fit], t[fit], s[fit])
+    out[ok] = slope.reindex(p[ok]).to_numpy()
+    return out
+
+
+def _slopes(p, t, s) -> pd.Series:
+    """Least-squares slope of s on t per id (NaN with fewer than two distinct t)."""
+    uniq, inv = np.unique(p, return_inverse=True)
+    n = np.bincount(inv).astype(float)
+    t0 = np.bincount(inv, t) / n        # centre first: sums of squares stay small
+    s0 = np.bincount(inv, s) / n
+    dt = t - t0[inv]
+    ds = s - s0[inv]
+    stt = np.bincount(inv, dt * dt)
+    sts = np.bincount(inv, dt * ds)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        slope = np.where(stt > 0, sts / stt, np.nan)
+    return pd.Series(slope, index=uniq)
+
+
+def summarize_tracks(linked: pd.DataFrame) -> pd.DataFrame:
+    """One row per track, in pixels and frames.
+
+    Returns
+    -------
+    DataFrame
+        ``particle``, ``channel``, ``first_frame``, ``last_frame``, ``n_frames``,
+        ``velocity`` (px/frame), ``mean_offset`` (px), ``shape`` (most frequent label).
+    """
+    cols = {"particle": "int64", "channel": "int64", "first_frame": "int64",
+            "last_frame": "int64", "n_frames": "int64", "velocity": "float64",
+            "mean_offset": "float64", "shape": "string"}
+    tracked = linked[linked["particle"] >= 0]
+    if len(tracked) == 0:
+        return pd.DataFrame({c: pd.Series(dtype=d) for c, d in cols.items()})
+    g = tracked.groupby("particle", sort=True)
+    shape = (tracked.groupby(["particle", "shape"]).size().rename("k").reset_index()
+             .sort_values(["particle", "k", "shape"], ascending=[True, False, True])
+             .drop_duplicates("particle").set_index("particle")["shape"]
+             if "shape" in tracked else None)
+    table = pd.DataFrame({
+        "channel": g["channel"].first(),   # linked per channel: one per track
+        "first_frame": g["frame"].min(), "last_frame": g["frame"].max(),
+        "n_frames": g["frame"].nunique(), "velocity": g["velocity"].first(),
+        "mean_offset": g["offset"].mean(),
+    })
+    table["shape"] = shape.reindex(table.index) if shape is not None else ""
+    return table.reset_index()[list(cols)].astype(cols)

@@ -1,11 +1,31 @@
 """Per-cell geometry and shape labels from outlines.
 
-Stage not built yet: only its parameters are defined (see the measurement issue).
+Every number is measured on the sub-pixel outline, never on pixel counts, with
+the conventions of :mod:`rbcvision.geometry` (the renderer's truth uses the
+same): centroid = area centroid; ``length``/``width`` = extent along/across the
+channel axis; ``front``/``rear`` = where the axis-parallel line through the
+centroid crosses the outline.
+
+Shape labels (the paper sorted them by eye) come from three descriptors of the
+outline in the channel frame:
+
+- elongation ``length / width``;
+- rear concavity: how far the middle of the rear is pushed forward between its
+  corners (a parachute's cup), as a fraction of the length;
+- asymmetry: how much longer one side of the rear trails than the other, and
+  how far the front tip sits from the centre line (slippers lean), as
+  fractions of the length.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+from .geometry import Channel
 
 
 @dataclass(frozen=True)
@@ -14,3 +34,177 @@ class MeasureParams:
 
     classify_shapes: bool = True
     """Assign parachute/slipper/bullet/round/other labels."""
+    cup_min: float = 0.06
+    """Rear concavity (fraction of the length) above which the rear is a cup."""
+    asym_min: float = 0.07
+    """Rear/front asymmetry (fraction of the length) above which a cell is a slipper."""
+    round_max_elongation: float = 1.2
+    """Cells with ``length / width`` below this and no cup are round."""
+    bullet_min_elongation: float = 1.45
+    """Cells with a flat or convex rear and at least this elongation are bullets."""
+
+
+_DESC_LEVELS = np.array([0.2, 0.35, 0.5, 0.65, 0.8])
+
+
+@njit(cache=True)
+def _outline_stats(x, y, ox, oy, dx, dy, fracs):
+    """Area centroid, channel coordinates, extents and axis-parallel crossings.
+
+    Returns (cx, cy, area, s, off, length, width, front, rear, tip_off, rears, fronts):
+    ``rears``/``fronts`` are the rear-most / front-most crossings of the lines at
+    offsets ``min + fracs * width`` (relative to the centroid's s), NaN if missed.
+    """
+    k = len(x)
+    a2 = 0.0
+    sx = 0.0
+    sy = 0.0
+    for i in range(k):
+        j = (i + 1) % k
+        cr = x[i] * y[j] - x[j] * y[i]
+        a2 += cr
+        sx += (x[i] + x[j]) * cr
+        sy += (y[i] + y[j]) * cr
+    if a2 != 0.0:
+        cx, cy = sx / (3.0 * a2), sy / (3.0 * a2)
+    else:
+        cx, cy = x.mean(), y.mean()
+    nx, ny = dy, -dx
+    su = (x - ox) * dx + (y - oy) * dy
+    ou = (x - ox) * nx + (y - oy) * ny
+    s = (cx - ox) * dx + (cy - oy) * dy
+    off = (cx - ox) * nx + (cy - oy) * ny
+    smin, smax = su.min(), su.max()
+    omin, omax = ou.min(), ou.max()
+    width = omax - omin
+    tip_off = ou[np.argmax(su)] - off
+    n_lv = len(fracs) + 1
+    lv = np.empty(n_lv)
+    lv[0] = off
+    for m in range(1, n_lv):
+        lv[m] = omin + fracs[m - 1] * width
+    lo = np.full(n_lv, np.inf)
+    hi = np.full(n_lv, -np.inf)
+    for i in range(k):
+        j = (i + 1) % k
+        for m in range(n_lv):
+            o0, o1 = ou[i] - lv[m], ou[j] - lv[m]
+            if (o0 <= 0.0) != (o1 <= 0.0):
+                t = o0 / (o0 - o1)
+                sc = su[i] + t * (su[j] - su[i])
+                lo[m] = min(lo[m], sc)
+                hi[m] = max(hi[m], sc)
+    for m in range(n_lv):
+        if lo[m] == np.inf:
+            lo[m] = np.nan
+            hi[m] = np.nan
+    return (cx, cy, abs(a2) * 0.5, s, off, smax - smin, width, hi[0], lo[0], tip_off,
+            lo[1:] - s, hi[1:] - s)
+
+
+def _frame(xy, channel):
+    """(origin, direction) of the measuring frame: the channel, or the principal axis."""
+    if channel is not None:
+        return channel.origin, channel.direction
+    c = xy.mean(axis=0)
+    d = xy - c
+    _, evecs = np.linalg.eigh(d.T @ d)
+    return (float(c[0]), float(c[1])), (float(evecs[0, 1]), float(evecs[1, 1]))
+
+
+def measure_cell(xy: np.ndarray, channel: Channel | None, *,
+                 params: MeasureParams | None = None) -> dict:
+    """Geometry and shape label of one outline, in pixels.
+
+    Parameters
+    ----------
+    xy : (K, 2) float64
+        Closed outline ``(x, y)``, no repeated last vertex.
+    channel : Channel or None
+        Frame of reference; None: the outline's principal axis gives length and
+        width, ``s``, ``offset``, ``front``, ``rear`` are NaN and the shape is
+        ``other`` (front and rear are unknown without the flow's axis).
+    params : MeasureParams, optional
+
+    Returns
+    -------
+    dict
+        ``x, y, s, offset, length, width, area, front, rear`` (px, px^2) and
+        ``shape`` (str).
+    """
+    params = params or MeasureParams()
+    xy = np.ascontiguousarray(xy, dtype=np.float64)
+    (ox, oy), (dx, dy) = _frame(xy, channel)
+    (cx, cy, area, s, off, length, width, front, rear, tip, rears, fronts) = _outline_stats(
+        xy[:, 0], xy[:, 1], ox, oy, dx, dy, _DESC_LEVELS)
+    out = {"x": cx, "y": cy, "s": s, "offset": off, "length": length, "width": width,
+           "area": area, "front": front, "rear": rear}
+    if channel is None:
+        out.update(s=math.nan, offset=math.nan, front=math.nan, rear=math.nan)
+    if params.classify_shapes and channel is not None:  # labels need the flow's axis
+        desc = _descriptors(length, width, tip, rears, fronts)
+        out["shape"] = classify_shape(desc, params=params)
+    else:
+        out["shape"] = "other"
+    return out
+
+
+def measure_outline(xy: np.ndarray, channel: Channel | None) -> dict:
+    """:func:`measure_cell` without the shape label."""
+    out = measure_cell(xy, channel, params=MeasureParams(classify_shapes=False))
+    del out["shape"]
+    return out
+
+
+def shape_descriptors(xy: np.ndarray, channel: Channel | None) -> dict:
+    """Elongation, rear concavity and asymmetry of an outline (see the module notes).
+
+    Returns
+    -------
+    dict
+        ``elongation``, ``cup``, ``asymmetry`` (dimensionless; NaN if degenerate).
+    """
+    xy = np.ascontiguousarray(xy, dtype=np.float64)
+    (ox, oy), (dx, dy) = _frame(xy, channel)
+    (_, _, _, _, _, length, width, _, _, tip, rears, fronts) = _outline_stats(
+        xy[:, 0], xy[:, 1], ox, oy, dx, dy, _DESC_LEVELS)
+    return _descriptors(length, width, tip, rears, fronts)
+
+
+def _descriptors(length, width, tip, rear, front):
+    if not (length > 0 and width > 0):
+        return {"elongation": math.nan, "cup": math.nan, "asymmetry": math.nan}
+    corners = 0.5 * (rear[0] + rear[-1])
+    cup = (rear[2] - corners) / length
+    # slippers: one side of the rear trails longer, and the outline leans
+    rear_asym = abs(rear[0] - rear[-1]) / length
+    lean = abs((front[1] - rear[1]) - (front[3] - rear[3])) / length
+    asym = max(rear_asym, lean, 0.5 * abs(tip) / width)
+    return {"elongation": float(length / width), "cup": float(cup),
+            "asymmetry": float(asym)}
+
+
+def classify_shape(desc: dict, *, params: MeasureParams | None = None) -> str:
+    """Shape label from :func:`shape_descriptors`.
+
+    Returns
+    -------
+    str
+        ``parachute`` (symmetric, cupped rear), ``slipper`` (asymmetric),
+        ``bullet`` (elongated, flat/convex rear), ``round`` (not elongated, no
+        cup) or ``other``.
+    """
+    p = params or MeasureParams()
+    e, cup, asym = desc["elongation"], desc["cup"], desc["asymmetry"]
+    if not all(math.isfinite(v) for v in (e, cup, asym)):
+        return "other"
+    if asym > p.asym_min:
+        return "slipper"
+    if cup > p.cup_min:
+        return "parachute"
+    if e < p.round_max_elongation:
+        return "round"
+    if e >= p.bullet_min_elongation:
+        return "bullet"
+    return "other"
+

@@ -1,11 +1,49 @@
 """Segment every cell with its outline and split adhering cells.
 
-Stage not built yet: only its parameters are defined (see the measurement issue).
+Pipeline per chunk of foreground frames (contrast units, cells positive):
+
+1. crop to the channels, smooth lightly (Gaussian, ``smooth_px``) and skip the
+   frames whose maximum stays below the detection threshold;
+2. label the connected regions above the threshold (``detect_sigma`` noise
+   sigmas), every frame of the chunk at once;
+3. per region, estimate the cell's interior contrast ``C`` (median over the
+   pixels at least ``core_px`` inside the region) and trace the sub-pixel
+   contour at ``edge_level * C`` (marching squares, skimage.measure.find_contours).
+   A blurred edge of an absorbing object crosses half its contrast at the true
+   edge whatever the blur, and the rim/halo of bright-field optics is close to
+   antisymmetric about the edge, so ``edge_level = 0.5`` is unbiased;
+4. split touching cells. Adhering cells (gap ~25 nm) leave no intensity dip, so
+   the split uses their shape: the union outline narrows where two cells meet
+   (the front cell's rear corners), a minimum of the width profile along the
+   axis. The cut between the two follows the rear profile of the cluster's
+   last cell (whose rear is free): a cell's nose fills the cup ahead of it;
+5. measure each outline (:mod:`rbcvision.measure`).
+
+No library splits single-file RBC clusters by their width profile, hence the
+code here; contours, labelling and smoothing are skimage / scipy / OpenCV.
 """
 
 from __future__ import annotations
 
+import logging
+import math
 from dataclasses import dataclass
+
+import numpy as np
+import pandas as pd
+from numba import njit
+
+from .edges import find_closed_contours
+from .errors import RbcVisionError
+from .geometry import Channel
+from .measure import MeasureParams, measure_cell
+
+log = logging.getLogger(__name__)
+
+DETECTION_COLUMNS = ("frame", "x", "y", "channel", "s", "offset", "length", "width", "area",
+                     "front", "rear", "shape", "blob", "outline")
+_DTYPES = {"frame": "int64", "channel": "int64", "blob": "int64", "shape": "object",
+           "outline": "object"}
 
 
 @dataclass(frozen=True)
@@ -13,4 +51,422 @@ class SegmentParams:
     """Parameters of this stage; every field is a TOML key of its table."""
 
     subpixel: bool = True
-    """Refine outlines to sub-pixel edges."""
+    """Refine outlines to sub-pixel edges (False: contours of the pixel mask)."""
+    smooth_px: float = 1.0
+    """Gaussian smoothing (sigma, px) of the foreground before thresholding."""
+    detect_sigma: float = 5.0
+    """Detection threshold in noise sigmas of the smoothed foreground."""
+    min_contrast: float = 0.02
+    """Detection threshold floor, contrast units."""
+    edge_level: float = 0.5
+    """Outline at this fraction of the cell's interior contrast (0.5 = true edge)."""
+    core_px: float = 4.0
+    """Pixels this far inside a region give its interior contrast."""
+    min_area_px: float = 40.0
+    """Smaller outlines are noise or dust."""
+    min_area_fraction: float = 0.25
+    """Outlines of one region smaller than this fraction of its largest are dropped."""
+    split: bool = True
+    """Split touching cells at the narrowing of their union outline."""
+    notch_depth: float = 0.1
+    """Width dip (fraction of the widest width) that marks a contact between cells."""
+    min_piece_widths: float = 0.45
+    """A split piece must be at least this many cell widths long."""
+    channel_margin_px: float = 3.0
+    """Cells whose centroid lies this far outside a channel's walls still belong to it."""
+
+    def __post_init__(self):
+        if not 0 < self.edge_level < 1:
+            raise RbcVisionError(f"segment.edge_level must lie in (0, 1), got {self.edge_level}")
+        if self.smooth_px < 0 or self.detect_sigma <= 0:
+            raise RbcVisionError("segment.smooth_px must be >= 0 and detect_sigma > 0")
+
+
+def empty_detections() -> pd.DataFrame:
+    """The detections table with no rows (full schema)."""
+    return pd.DataFrame({c: pd.Series(dtype=_DTYPES.get(c, "float64"))
+                         for c in DETECTION_COLUMNS})
+
+
+def detect_cells(foreground: np.ndarray, start_index: int, channels, *,
+                 segment: SegmentParams | None = None, measure: MeasureParams | None = None,
+                 frame_step: int = 1, noise: float | None = None,
+                 stats: dict | None = None) -> pd.DataFrame:
+    """Cells of a chunk of foreground frames, with outlines.
+
+    Parameters
+    ----------
+    foreground : (n, H, W) float32
+        From :meth:`rbcvision.background.Background.foreground`: contrast, cells > 0.
+    start_index : int
+        Input frame index of ``foreground[0]``.
+    channels : list of Channel
+        Channels of the view (may be empty: whole frame, no splitting axis).
+    segment, measure : SegmentParams, MeasureParams, optional
+    frame_step : int
+        Input frames between consecutive rows (``ReadParams.step``).
+    noise : float, optional
+        Noise of the unsmoothed foreground (``Background.noise``); estimated from
+        the chunk if omitted.
+    stats : dict, optional
+        Filled with counters: ``frames``, ``empty_frames``, ``blobs``, ``splits``.
+
+    Returns
+    -------
+    DataFrame
+        One row per cell: ``frame, x, y, channel, s, offset, length, width, area,
+        front, rear, shape, blob, outline`` (pixels; see docs/image_stages.md).
+    """
+    segment = segment or SegmentParams()
+    measure = measure or MeasureParams()
+    fg = np.asarray(foreground, np.float32)
+    if fg.ndim == 2:
+        fg = fg[None]
+    if fg.ndim != 3:
+        raise RbcVisionError(f"foreground must be (n, H, W), got shape {fg.shape}")
+    channels = list(channels or [])
+    n, h, w = fg.shape
+    counts = {"frames": n, "empty_frames": 0, "blobs": 0, "splits": 0}
+    (y0, y1, x0, x1), inside = _region(channels, (h, w), segment.channel_margin_px)
+    work = _smooth(fg[:, y0:y1, x0:x1], segment.smooth_px)
+    if inside is not None:
+        work *= inside[y0:y1, x0:x1]
+    sigma = _smoothed_noise(work, noise, segment.smooth_px)
+    if not work.flags.c_contiguous:
+        work = np.ascontiguousarray(work)
+    thr = max(segment.detect_sigma * sigma, segment.min_contrast)
+    peak = work.reshape(n, -1).max(axis=1) if work.size else np.zeros(n)
+    active = np.flatnonzero(peak > thr)
+    counts["empty_frames"] = int(n - active.size)
+    rows = []
+    if active.size:
+        import cv2
+
+        seg = _Segmenter(segment, measure, channels, (h, w), (y0, x0))
+        for k in active:
+            img = work[k]
+            # 8-connected regions of one frame with their boxes and areas (OpenCV is
+            # ~10x faster than ndimage.label + find_objects here)
+            n_lab, labels, boxes, _ = cv2.connectedComponentsWithStats(
+                (img > thr).view(np.uint8), connectivity=8, ltype=cv2.CV_32S)
+            frame = start_index + int(k) * frame_step
+            b = 0
+            for lab in range(1, n_lab):
+                bx, by, bw, bh, area = boxes[lab]
+                if area < segment.min_area_px:
+                    continue
+                cells = seg.cells_of(img, labels, lab, (slice(by, by + bh), slice(bx, bx + bw)))
+                if not cells:
+                    continue
+                counts["blobs"] += 1
+                counts["splits"] += len(cells) - 1
+                for c in cells:
+                    c["frame"] = frame
+                    c["blob"] = b
+                    rows.append(c)
+                b += 1
+    if stats is not None:
+        for key, v in counts.items():
+            stats[key] = stats.get(key, 0) + v
+    if not rows:
+        return empty_detections()
+    df = pd.DataFrame(rows)
+    df = df[list(DETECTION_COLUMNS)].astype({"frame": "int64", "channel": "int64",
+                                             "blob": "int64"})
+    return df.sort_values(["frame", "channel", "s"], kind="stable").reset_index(drop=True)
+
+
+def _region(channels, shape, margin):
+    """Bounding box (y0, y1, x0, x1) of the channels and a mask of their inside."""
+    h, w = shape
+    if not channels:
+        return (0, h, 0, w), None
+    yy, xx = np.mgrid[0:h, 0:w]
+    inside = np.zeros(shape, bool)
+    for ch in channels:
+        inside |= ch.contains(xx, yy, margin_px=margin + 2.0)
+    if not inside.any():
+        return (0, 0, 0, 0), inside.astype(np.float32)
+    rows, cols = np.flatnonzero(inside.any(1)), np.flatnonzero(inside.any(0))
+    return ((int(rows[0]), int(rows[-1]) + 1, int(cols[0]), int(cols[-1]) + 1),
+            inside.astype(np.float32))
+
+
+def _smooth(fg, sigma):
+    out = np.array(fg, np.float32, copy=True)
+    if sigma <= 0 or out.size == 0:
+        return out
+    import cv2
+
+    for k in range(len(out)):
+        cv2.GaussianBlur(out[k], (0, 0), sigmaX=sigma, sigmaY=sigma, dst=out[k],
+                         borderType=cv2.BORDER_REPLICATE)
+    return out
+
+
+def _smoothed_noise(work, noise, sigma):
+    """Noise sigma of the smoothed foreground."""
+    if noise is not None and noise > 0:
+        # white noise through a Gaussian of sigma s: std / (2 sqrt(pi) s)
+        return float(noise) / (2 * math.sqrt(math.pi) * sigma) if sigma >= 0.5 else float(noise)
+    v = work[:, ::3, ::3].ravel() if work.size else np.zeros(1, np.float32)
+    med = np.median(v)
+    return float(1.4826 * np.median(np.abs(v - med)))
+
+
+class _Segmenter:
+    """Outlines of the cells of one labelled region."""
+
+    def __init__(self, params: SegmentParams, measure: MeasureParams, channels, shape, corner):
+        self.p = params
+        self.m = measure
+        self.channels = channels
+        self.shape = shape
+        self.y0, self.x0 = corner
+        self.contrast_seen = []  # interior contrasts of regions with a core
+
+    def cells_of(self, img, lab_img, lab, sl):
+        import cv2
+
+        pad = 2
+        ys, xs = sl
+        hh, ww = ys.stop - ys.start, xs.stop - xs.start
+        mask = np.zeros((hh + 2 * pad, ww + 2 * pad), np.uint8)
+        mask[pad:-pad, pad:-pad] = lab_img[ys, xs] == lab
+        vals = np.zeros(mask.shape, np.float32)
+        vals[pad:-pad, pad:-pad] = img[ys, xs]
+        vals *= mask
+        dist = cv2.distanceTransform(mask, cv2.DIST_L2, 3)
+        core = vals[dist >= self.p.core_px]
+        if core.size >= 5:
+            c = float(np.partition(core, core.size // 2)[core.size // 2])
+            self.contrast_seen.append(c)
+        elif self.contrast_seen:
+            c = float(np.median(self.contrast_seen[-50:]))
+        else:  # small and first: its brightest pixels are the closest to the interior
+            inner = vals[mask > 0]
+            c = float(np.partition(inner, int(0.9 * (inner.size - 1)))[int(0.9 * (inner.size - 1))])
+        level = self.p.edge_level * c
+        ox, oy = xs.start - pad + self.x0, ys.start - pad + self.y0
+        outlines = _contours(vals, level, self.p.min_area_px, subpixel=self.p.subpixel)
+        if len(outlines) > 1:  # specks beside a cell (a ring cell's dark spot) are not cells
+            areas = [_area(o) for o in outlines]
+            big = max(areas)
+            outlines = [o for o, a in zip(outlines, areas, strict=True)
+                        if a >= self.p.min_area_fraction * big]
+        cells = []
+        h, w = self.shape
+        for xy in outlines:
+            xy = xy + (ox, oy)
+            # a cell cut by the border ends at the image edge, not in the zero padding
+            np.clip(xy[:, 0], -0.5, w - 0.5, out=xy[:, 0])
+            np.clip(xy[:, 1], -0.5, h - 0.5, out=xy[:, 1])
+            ch = _assign_channel(xy, self.channels, self.p.channel_margin_px,
+                                 (ox + 0.5 * (ww + 2 * pad - 1), oy + 0.5 * (hh + 2 * pad - 1)))
+            pieces = [xy]
+            if self.p.split and ch is not None:
+                pieces = self._split(vals, xy, level, ch, (ox, oy))
+            for piece in pieces:
+                m = measure_cell(piece, ch, params=self.m)
+                m["channel"] = -1 if ch is None else ch.id
+                m["outline"] = piece
+                cells.append(m)
+        return cells
+
+    def _split(self, vals, xy, level, ch: Channel, origin):
+        """Split an outline at the narrowings of its width profile along ``ch``."""
+        su, ou = ch.to_axis(xy[:, 0], xy[:, 1])
+        cuts = _notches(su, ou, self.p.notch_depth, self.p.min_piece_widths)
+        if not cuts:
+            return [xy]
+        # The rear end of the cluster is the end that bulges least (a cup or a flat
+        # rear, not a nose): the channel's direction may not be the flow's yet.
+        low = _end_profile(su, ou, cuts[0])
+        high = _end_profile(-su, ou, -cuts[-1])
+        hh, ww = vals.shape
+        yy, xx = np.mgrid[0:hh, 0:ww]
+        ps, po = ch.to_axis(xx + origin[0], yy + origin[1])
+        vals = vals * _inside(xy - origin, vals.shape)  # this outline only, not its neighbours
+        # junction curve: the free rear of the last cell, placed at each notch
+        if low[2] <= high[2]:
+            bound = [c + np.interp(po, low[0], low[1]) for c in cuts]
+        else:
+            bound = [c - np.interp(po, high[0], high[1]) for c in cuts]
+        edges = [np.full(vals.shape, -np.inf), *bound, np.full(vals.shape, np.inf)]
+        pieces = []
+        for a, b in zip(edges[:-1], edges[1:], strict=True):
+            part = np.where((ps > a) & (ps <= b), vals, 0.0).astype(np.float32)
+            outs = _contours(part, level, self.p.min_area_px, subpixel=self.p.subpixel)
+            if outs:
+                pieces.append(max(outs, key=lambda o: len(o)) + origin)
+        return pieces if len(pieces) > 1 else [xy]
+
+
+def _area(xy):
+    x, y = xy[:, 0], xy[:, 1]
+    return 0.5 * abs(float(np.dot(x, np.roll(y, -1)) - np.dot(np.roll(x, -1), y)))
+
+
+def _inside(xy, shape):
+    """Mask (float32) of the pixels within an outline (crop coordinates), grown by 1 px."""
+    import cv2
+
+    mask = np.zeros(shape, np.uint8)
+    pts = np.round(xy * 16).astype(np.int32)  # 4 fractional bits
+    cv2.fillPoly(mask, [pts], 1, lineType=cv2.LINE_8, shift=4)
+    return cv2.dilate(mask, np.ones((3, 3), np.uint8)).astype(np.float32)
+
+
+def _contours(vals, level, min_area, *, subpixel=True):
+    """Outer contours ``(K, 2)`` of ``x, y`` (crop coordinates) around values > level.
+
+    Holes (a ring-shaped cell's bright centre) are not cells: they wind the other
+    way (positive shoelace area here, outer contours negative) and are dropped.
+    """
+    img = vals if subpixel else (vals > level).astype(np.float32)
+    out = []
+    for xy in find_closed_contours(img, level if subpixel else 0.5):
+        if len(xy) < 4:
+            continue
+        x, y = xy[:, 0], xy[:, 1]
+        area = 0.5 * (np.dot(x[:-1], y[1:]) - np.dot(x[1:], y[:-1]) + x[-1] * y[0] - x[0] * y[-1])
+        if -area >= min_area:
+            out.append(xy)
+    return out
+
+
+def _assign_channel(xy, channels, margin, centre=None):
+    """The channel holding the outline's centre (nearest axis), or None."""
+    if not channels:
+        return None
+    if len(channels) == 1 or centre is None:
+        cx, cy = centre if centre is not None else (xy[:, 0].mean(), xy[:, 1].mean())
+    else:  # several channels: the box centre of a region may sit between two
+        cx, cy = xy[:, 0].mean(), xy[:, 1].mean()
+    best, best_d = None, math.inf
+    for ch in channels:
+        dx, dy = cx - ch.origin[0], cy - ch.origin[1]
+        s = dx * ch.direction[0] + dy * ch.direction[1]
+        off = abs(dx * ch.direction[1] - dy * ch.direction[0])
+        inside = -margin <= s <= ch.length_px + margin and off <= ch.half_width_px + margin
+        if inside and off < best_d:
+            best, best_d = ch, off
+    return best
+
+
+@njit(cache=True)
+def _width_profile(su, ou):
+    """Extent across the axis of the outline on lines across it, 1 px apart.
+
+    Returns the line positions ``s0 + 0.5 + k`` and the distance between the
+    outermost crossings of each line with the outline.
+    """
+    s0 = su.min()
+    n = int(su.max() - s0) + 1
+    hi = np.full(n, -np.inf)
+    lo = np.full(n, np.inf)
+    k = len(su)
+    for i in range(k):
+        j = (i + 1) % k
+        a, b = su[i], su[j]
+        if a == b:
+            continue
+        first = int(np.ceil(min(a, b) - s0 - 0.5))
+        last = int(np.floor(max(a, b) - s0 - 0.5))
+        for m in range(max(first, 0), min(last, n - 1) + 1):
+            t = (s0 + 0.5 + m - a) / (b - a)
+            o = ou[i] + t * (ou[j] - ou[i])
+            hi[m] = max(hi[m], o)
+            lo[m] = min(lo[m], o)
+    wid = np.zeros(n)
+    for m in range(n):
+        if hi[m] >= lo[m]:
+            wid[m] = hi[m] - lo[m]
+    centres = s0 + 0.5 + np.arange(n)
+    return centres, wid
+
+
+@njit(cache=True)
+def _best_notch(wid, lo, hi, min_piece_bins):
+    """Deepest width minimum in bins [lo, hi) with both sides >= min_piece_bins long."""
+    best, depth = -1, 0.0
+    left = -np.inf
+    right = np.empty(hi - lo)
+    r = -np.inf
+    for i in range(hi - 1, lo - 1, -1):
+        r = max(r, wid[i])
+        right[i - lo] = r
+    for i in range(lo, hi):
+        left = max(left, wid[i])
+        if i - lo < min_piece_bins or hi - 1 - i < min_piece_bins:
+            continue
+        d = min(left, right[i - lo]) - wid[i]
+        if d > depth:
+            best, depth = i, d
+    return best, depth
+
+
+def _notches(su, ou, depth, min_piece_widths):
+    """Axial positions (ascending) where touching cells meet: deep width minima."""
+    s, wid = _width_profile(su, ou)
+    if len(s) < 5:
+        return []
+    wid = np.convolve(np.r_[wid[0], wid, wid[-1]], np.ones(3) / 3, mode="valid")
+    wmax = float(wid.max())
+    min_piece = int(math.ceil(min_piece_widths * wmax))
+    cuts, todo = [], [(0, len(s))]
+    while todo:
+        lo, hi = todo.pop()
+        i, d = _best_notch(wid, lo, hi, min_piece)
+        if i < 0 or d < depth * wmax:
+            continue
+        cuts.append(float(s[i]))
+        todo += [(lo, i + 1), (i, hi)]
+    return sorted(cuts)
+
+
+@njit(cache=True)
+def _rear_crossings(su, ou, levels, limit):
+    """Rear-most crossing (s < limit) of each line ``offset = level``; NaN if none."""
+    out = np.full(len(levels), np.inf)
+    k = len(su)
+    for i in range(k):
+        j = (i + 1) % k
+        for m in range(len(levels)):
+            o0, o1 = ou[i] - levels[m], ou[j] - levels[m]
+            if (o0 <= 0.0) != (o1 <= 0.0):
+                sc = su[i] + o0 / (o0 - o1) * (su[j] - su[i])
+                if sc < limit and sc < out[m]:
+                    out[m] = sc
+    for m in range(len(levels)):
+        if out[m] == np.inf:
+            out[m] = np.nan
+    return out
+
+
+def _end_profile(su, ou, first_cut):
+    """The low-``s`` end of an outline, behind ``first_cut``.
+
+    Returns
+    -------
+    offsets, depth : ndarray
+        Recess of the end behind its corners (>= 0; a cup's shape) at these
+        offsets, padded with 0 far outside.
+    bulge : float
+        How far the middle of the end sticks out beyond its corners (> 0 for a
+        nose, ~0 for a flat rear, < 0 for a cup).
+    """
+    end = su < first_cut
+    flat = np.array([-1e9, 1e9]), np.zeros(2), 0.0
+    if end.sum() < 6:
+        return flat
+    lo, hi = ou[end].min(), ou[end].max()
+    levels = np.linspace(lo, hi, 15)[1:-1]
+    r = _rear_crossings(su, ou, levels, first_cut)
+    good = np.isfinite(r)
+    if good.sum() < 3 or not (good[0] and good[-1]):
+        return flat
+    corners = min(r[0], r[-1])
+    bulge = float(corners - np.nanmin(r[5:8]))
+    depth = np.clip(r - corners, 0.0, None)
+    return np.r_[lo - 1e3, levels[good], hi + 1e3], np.r_[0.0, depth[good], 0.0], bulge

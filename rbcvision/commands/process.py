@@ -1,7 +1,5 @@
 """``rbcvision process VIDEO --out DIR``: the main job on one recording."""
 
-from . import not_built
-
 
 def add_arguments(p):
     p.add_argument("video", help="AVI/MP4 file, multi-page TIFF, or a folder of PNG/TIFF frames")
@@ -18,4 +16,58 @@ def add_arguments(p):
 
 
 def run(args):
-    not_built("process", "the measurement-pipeline issue")
+    import logging
+    import math
+    from pathlib import Path
+
+    from ..config import PipelineConfig
+    from ..errors import RbcVisionError
+    from ..pipeline import process_video, resolve_calibration
+
+    log = logging.getLogger("rbcvision.process")
+    video = Path(args.video)
+    if not video.exists():
+        raise RbcVisionError(f"no such recording: {video}; give an AVI/MP4, TIFF or a folder "
+                             "of frames")
+    if args.viscosity_mpas is not None and not (
+            math.isfinite(args.viscosity_mpas) and args.viscosity_mpas > 0):
+        raise RbcVisionError(f"--viscosity-mpas must be a positive number, got "
+                             f"{args.viscosity_mpas}")
+    config = PipelineConfig.from_toml(args.config) if args.config else PipelineConfig()
+    with _quiet_loggers("tifffile"):
+        # tifffile logs its own WARNING lines before the reader's one clear error
+        calibration = resolve_calibration(video, um_per_px=args.um_per_px, fps=args.fps)
+        result = process_video(video, calibration=calibration, config=config,
+                               viscosity_mPas=args.viscosity_mpas,
+                               progress=not getattr(args, "quiet", False))
+        out = result.write(args.out, fmt=args.format, overlay=args.overlay)
+    s = result.summary
+    for note in s["notes"]:
+        log.info("note: %s", note)
+    v = s["mean_velocity_um_s"]
+    speed = (f"mean velocity {v:.0f} um/s" if v is not None and math.isfinite(v)
+             else f"mean velocity {s['mean_velocity_px_frame']:.2f} px/frame")
+    print(f"{s['frames_read']} frames ({s['frames_skipped']} without cells): "
+          f"{s['n_cells']} cells, {s['n_tracks']} tracks, {s['n_clusters']} cluster "
+          f"observations, {speed}; results in {out}")
+    return 0
+
+
+def _quiet_loggers(*names):
+    """Raise the given loggers to ERROR for the block; restore their levels after."""
+    import contextlib
+    import logging
+
+    @contextlib.contextmanager
+    def quiet():
+        loggers = [logging.getLogger(n) for n in names]
+        levels = [lg.level for lg in loggers]
+        for lg in loggers:
+            lg.setLevel(logging.ERROR)
+        try:
+            yield
+        finally:
+            for lg, level in zip(loggers, levels, strict=True):
+                lg.setLevel(level)
+
+    return quiet()

@@ -1,7 +1,5 @@
 """``rbcvision validate TRUTH_DIR RESULT_DIR``: score results against truth."""
 
-from . import not_built
-
 
 def add_arguments(p):
     p.add_argument("truth", help="folder with truth tables (cells, pairs, clusters)")
@@ -10,4 +8,9 @@ def add_arguments(p):
 
 
 def run(args):
-    not_built("validate", "the virtual-experiment issue")
+    from ..outputs import dumps_json
+    from ..validate import format_table, score
+
+    scores = score(args.truth, args.result)
+    print(format_table(scores) if args.table else dumps_json(scores))
+    return 0

@@ -1,0 +1,92 @@
+"""Peak memory of a batch worker on a 10,000-frame recording (issue 7).
+
+Each measurement starts a fresh single-worker LocalCluster, so the worker's
+peak resident memory (``ru_maxrss``, reported per recording in batch.json) is
+that of one recording. The baseline is the same worker with the pipeline
+imported and nothing processed, and a recording ten times shorter: if frames
+stream in chunks, the 10,000-frame peak is close to the 1,000-frame one.
+
+    /work/venv/bin/python benchmarks/batch_memory.py [--frames 10000] [--body pipeline]
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import cloudpickle
+
+sys.path.insert(0, str(Path(__file__).parent))
+import batch_synth
+
+from rbcvision.batch import open_client, process_recording, run_batch
+from rbcvision.config import PipelineConfig
+
+cloudpickle.register_pickle_by_value(batch_synth)
+
+
+def _idle_rss_mb(body_name: str) -> float:
+    from rbcvision.batch import runner
+
+    if body_name == "pipeline":
+        import rbcvision.pipeline  # noqa: F401  (what a task imports before its first frame)
+    runner._reset_peak_rss()
+    return runner._peak_rss_mb()
+
+
+def measure(recording: Path, out: Path, body, body_name: str, config) -> dict:
+    manifest = batch_synth.write_manifest(recording.parent, [recording])
+    with open_client(workers=1) as client:
+        idle = next(iter(client.run(_idle_rss_mb, body_name).values()))
+        t0 = time.perf_counter()
+        report = run_batch(manifest, out, client=client, process_one=body, config=config)
+        wall = time.perf_counter() - t0
+    if not report.failures.empty:
+        raise SystemExit(f"{recording.name} failed: {report.failures['reason'].iloc[0]}")
+    rec = report.record["recordings"][0]
+    return {"frames": rec["frames"], "idle_mb": idle, "peak_mb": rec["peak_rss_mb"],
+            "seconds": wall, "frames_per_s": rec["frames_per_s"]}
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--frames", type=int, default=10_000)
+    ap.add_argument("--body", choices=("pipeline", "stats"), default="pipeline",
+                    help="task body: the real pipeline, or a light frame-statistics pass")
+    ap.add_argument("--chunk-frames", type=int, default=None,
+                    help="read.chunk_frames of the pipeline config (default: its default)")
+    ap.add_argument("--workdir", default=None, help="where to write the recordings")
+    args = ap.parse_args(argv)
+    body = process_recording if args.body == "pipeline" else batch_synth.frame_stats
+    config = PipelineConfig()
+    if args.chunk_frames:
+        config = PipelineConfig.from_dict({"read": {"chunk_frames": args.chunk_frames}})
+    with tempfile.TemporaryDirectory(dir=args.workdir) as tmp:
+        tmp = Path(tmp)
+        results = {}
+        for n in (args.frames // 10, args.frames):
+            t0 = time.perf_counter()
+            rec = batch_synth.write_recording(tmp / f"long{n}" / f"rec{n}.tif", n, seed=n)
+            print(f"wrote {n} frames {batch_synth.SHAPE} in {time.perf_counter() - t0:.0f} s "
+                  f"({rec.stat().st_size / 2**20:.0f} MiB)", flush=True)
+            results[n] = measure(rec, tmp / f"out{n}", body, args.body, config)
+            r = results[n]
+            print(f"{n:6d} frames: worker idle {r['idle_mb']:.0f} MiB, peak {r['peak_mb']:.0f} "
+                  f"MiB, {r['frames_per_s']:.1f} frames/s", flush=True)
+            rec.unlink()
+    short, long_ = results[args.frames // 10], results[args.frames]
+    print(f"\nbody={args.body} chunk_frames={config.read.chunk_frames}")
+    print(f"peak worker memory, {args.frames} frames: {long_['peak_mb']:.0f} MiB "
+          f"({long_['peak_mb'] - long_['idle_mb']:.0f} MiB above the idle worker)")
+    print(f"ratio peak({args.frames}) / peak({args.frames // 10}) = "
+          f"{long_['peak_mb'] / short['peak_mb']:.2f}")
+    raw = args.frames * batch_synth.SHAPE[0] * batch_synth.SHAPE[1] / 2**20
+    print(f"the recording itself is {raw:.0f} MiB of uint8 frames")
+
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,224 @@
+"""End-to-end speed of ``process_video`` against trackpy used as a user would.
+
+    /work/venv/bin/python benchmarks/process_speed.py [--frames 2000] [--repeat 3]
+        [--sizes] [--cells] [--memory] [--profile]
+
+Main measurement (the measurement issue's target: >= 500 frames/s and >= 10x
+trackpy): a rendered 960x88 8-bit AVI of RBCs at 30 fps / 1.39 mm/s, processed
+by ``process_video`` and, in the same process, by trackpy: ``trackpy.batch``
+(``processes=1``, ``diameter`` = the cell size rounded up to odd, ``minmass`` set
+so that it finds the cells) on frames read with OpenCV, then
+``NearestVelocityPredict().link_df`` (search range 1.2x the displacement per
+frame, adaptive). Prints medians over ``--repeat`` runs and
+the ratio, and the pipeline's own time per stage.
+
+``--sizes``: frames/s against frame size (up to 2048x2048, several channels);
+``--cells``: against cells per frame; ``--memory``: peak RSS (child processes)
+against video length, which must stay flat.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+UM_PER_PX = 0.25
+FPS = 30.0
+
+
+def render(path: Path, *, n_frames: int, width: int = 960, height: int = 88,
+           n_channels: int = 1, velocity_um_s: float = 1390.0, spacing_um=(25.0, 60.0),
+           seed: int = 0) -> Path:
+    """Render a recording of trains of cells (singles and pairs) into ``path``."""
+    from rbcvision.render import ChannelSpec, SceneSpec, render_recording, write_recording
+    from rbcvision.render.scene import random_train
+
+    rng = np.random.default_rng(seed)
+    if n_channels == 1:
+        chans = (ChannelSpec(),) if width >= height else (ChannelSpec("vertical"),)
+    else:
+        pitch = height / n_channels
+        chans = tuple(ChannelSpec(axis_px=(k + 0.5) * pitch) for k in range(n_channels))
+    groups = []
+    for k in range(len(chans)):
+        groups += random_train(rng, view_length_um=width * UM_PER_PX,
+                               duration_s=n_frames / FPS, velocity_um_s=velocity_um_s,
+                               channel=k, spacing_um=spacing_um,
+                               mix={"single": 0.6, "hydrodynamic": 0.3, "adhering": 0.1})
+    spec = SceneSpec(width_px=width, height_px=height, um_per_px=UM_PER_PX, fps=FPS,
+                     n_frames=n_frames, channels=chans, groups=tuple(groups))
+    frames = np.lib.format.open_memmap(path.with_suffix(".npy"), "w+", np.uint8,
+                                       (n_frames, height, width))
+    _, truth, _ = render_recording(spec, seed=seed + 1, frames_out=frames)
+    out = write_recording(frames, path, um_per_px=UM_PER_PX, fps=FPS)
+    del frames
+    path.with_suffix(".npy").unlink()
+    cells = truth["cells"]
+    return out, float(len(cells) / n_frames), float(np.median(cells["length_um"]))
+
+
+def time_pipeline(path: Path):
+    from rbcvision.pipeline import process_video
+
+    t = time.perf_counter()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        res = process_video(path)
+    return time.perf_counter() - t, res
+
+
+def time_trackpy(path: Path, *, diameter: int, minmass: float, search_range: float):
+    """trackpy as a user would run it; returns (seconds, features per frame)."""
+    import cv2
+    import trackpy
+
+    t = time.perf_counter()
+    cap = cv2.VideoCapture(str(path))
+    frames = []
+    while True:
+        ok, f = cap.read()
+        if not ok:
+            break
+        frames.append(255 - cv2.cvtColor(f, cv2.COLOR_BGR2GRAY))  # cells dark: invert
+    cap.release()
+    frames = np.stack(frames)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        f = trackpy.batch(frames, diameter, minmass=minmass, processes=1)
+        trackpy.predict.NearestVelocityPredict().link_df(f, search_range, memory=1,
+                                                         adaptive_stop=5.0, adaptive_step=0.9)
+    return time.perf_counter() - t, len(f) / len(frames)
+
+
+def pick_minmass(path: Path, diameter: int, cells_per_frame: float) -> float:
+    """The largest minmass at which trackpy still finds about the true cell count."""
+    import cv2
+    import trackpy
+
+    cap = cv2.VideoCapture(str(path))
+    sample = []
+    for _ in range(40):
+        ok, f = cap.read()
+        if not ok:
+            break
+        sample.append(255 - cv2.cvtColor(f, cv2.COLOR_BGR2GRAY))
+    cap.release()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        f = trackpy.batch(np.stack(sample), diameter, processes=1)
+    per_frame = len(f) / len(sample)
+    if per_frame <= cells_per_frame:
+        return 0.0
+    # keep the brightest ~cells_per_frame features per frame
+    return float(np.quantile(f["mass"], 1 - cells_per_frame / per_frame))
+
+
+def main_benchmark(args, tmp: Path):
+    path, cpf, length_um = render(tmp / "bench.avi", n_frames=args.frames)
+    size_mb = path.stat().st_size / 2**20
+    print(f"video: {args.frames} frames 960x88 uint8 AVI ({size_mb:.1f} MB), "
+          f"{cpf:.1f} cells/frame, median cell length {length_um:.1f} um")
+    diameter = int(math.ceil(length_um / UM_PER_PX)) | 1
+    minmass = pick_minmass(path, diameter, cpf)
+    search = 1390.0 / FPS / UM_PER_PX * 1.2
+    time_pipeline(path)   # warm-up: imports, numba caches
+    ours, theirs = [], []
+    res = None
+    for _ in range(args.repeat):
+        dt, res = time_pipeline(path)
+        ours.append(dt)
+        dt, tp_cpf = time_trackpy(path, diameter=diameter, minmass=minmass, search_range=search)
+        theirs.append(dt)
+    o, t = statistics.median(ours), statistics.median(theirs)
+    print(f"rbcvision process_video: {args.frames / o:8.1f} frames/s (median of "
+          f"{args.repeat}: {o:.2f} s; {res.summary['n_cells'] / args.frames:.1f} cells/frame)")
+    print(f"trackpy batch+predict  : {args.frames / t:8.1f} frames/s (median: {t:.2f} s; "
+          f"diameter {diameter}, minmass {minmass:.0f}, {tp_cpf:.1f} features/frame)")
+    print(f"ratio rbcvision / trackpy: {t / o:.1f}x")
+    timings = res.summary["timings_s"]
+    total = timings["total"]
+    print("where the time goes (last run):")
+    for k, v in sorted(timings.items(), key=lambda kv: -kv[1]):
+        if k != "total":
+            print(f"  {k:12s} {v:7.3f} s  {100 * v / total:5.1f} %  "
+                  f"{1e3 * v / args.frames:6.3f} ms/frame")
+    if args.profile:
+        import cProfile
+        import pstats
+
+        cProfile.runctx("time_pipeline(path)", globals(), {"path": path}, str(tmp / "p.prof"))
+        pstats.Stats(str(tmp / "p.prof")).sort_stats("tottime").print_stats(15)
+
+
+def sizes_benchmark(args, tmp: Path):
+    print("frames/s against frame size (200 frames; channels 22 um apart):")
+    for w, h, n_ch in [(960, 88, 1), (1024, 256, 3), (1024, 1024, 8), (2048, 2048, 12)]:
+        n = 200 if w * h < 2**21 else 60
+        path, cpf, _ = render(tmp / f"size_{w}x{h}.tif", n_frames=n, width=w, height=h,
+                              n_channels=n_ch)
+        time_pipeline(path)
+        dt = statistics.median(time_pipeline(path)[0] for _ in range(2))
+        print(f"  {w:5d}x{h:<5d} {n_ch:2d} channels {cpf:5.1f} cells/frame: {n / dt:8.1f} "
+              f"frames/s  {n * w * h / dt / 1e6:7.1f} Mpx/s")
+
+
+def cells_benchmark(args, tmp: Path):
+    print("frames/s against cells per frame (960x88, 300 frames):")
+    for spacing in [(150.0, 250.0), (60.0, 120.0), (25.0, 60.0), (12.0, 25.0)]:
+        path, cpf, _ = render(tmp / f"cells_{int(spacing[0])}.tif", n_frames=300,
+                              spacing_um=spacing)
+        time_pipeline(path)
+        dt = statistics.median(time_pipeline(path)[0] for _ in range(2))
+        print(f"  {cpf:5.1f} cells/frame: {300 / dt:8.1f} frames/s")
+
+
+def memory_benchmark(args, tmp: Path):
+    print("peak RSS against video length (960x88, each in a fresh process):")
+    code = ("import sys, resource, warnings; warnings.simplefilter('ignore');"
+            "from rbcvision.pipeline import process_video; process_video(sys.argv[1]);"
+            "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)")
+    for n in (500, 1000, 2000, 4000):
+        path, _, _ = render(tmp / f"len_{n}.avi", n_frames=n)
+        out = subprocess.run([sys.executable, "-c", code, str(path)], capture_output=True,
+                             text=True, check=True)
+        print(f"  {n:5d} frames: peak RSS {int(out.stdout.split()[-1]) / 1024:7.1f} MB")
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--frames", type=int, default=2000)
+    p.add_argument("--repeat", type=int, default=3)
+    p.add_argument("--sizes", action="store_true")
+    p.add_argument("--cells", action="store_true")
+    p.add_argument("--memory", action="store_true")
+    p.add_argument("--profile", action="store_true")
+    p.add_argument("--skip-main", action="store_true")
+    args = p.parse_args(argv)
+    import logging
+
+    logging.getLogger("trackpy").setLevel(logging.WARNING)   # a script: its own logging
+    with tempfile.TemporaryDirectory() as d:
+        tmp = Path(d)
+        if not args.skip_main:
+            main_benchmark(args, tmp)
+        if args.sizes:
+            sizes_benchmark(args, tmp)
+        if args.cells:
+            cells_benchmark(args, tmp)
+        if args.memory:
+            memory_benchmark(args, tmp)
+    json.dumps({})
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,401 @@
+"""Outlines to bright-field microscope frames.
+
+A frame is built in three steps, all whole-array operations:
+
+1. **Coverage** (:func:`rasterise`): the fraction of each pixel inside the
+   outlines, from a supersampled ``cv2.fillPoly`` with sub-pixel vertices
+   (``shift``) averaged back to pixels. Motion blur averages the coverage of
+   sub-steps spread over the exposure.
+2. **Modulation** (:func:`modulation`): how much each pixel is darkened,
+   ``contrast * cov`` (absorbing interior; each cell's coverage weighted by its
+   own darkness factor) plus ``halo * (G_a * cov - G_2a * cov)``, a difference
+   of Gaussians that darkens a rim just inside the edge and brightens a halo
+   just outside, all seen through a Gaussian PSF; optionally an oblique
+   ``relief`` (directional derivative) darkening one side of every edge.
+3. **Camera** (:class:`Microscope`): ``I = B(x, y, t) (1 - M)`` with an
+   illumination gradient and slow drift in ``B``, static walls and dust in
+   ``M``, shot noise (Gaussian with variance ``I / photons``, the large-count
+   limit of Poisson) plus read noise (one normal draw serves both, taken from a
+   pre-drawn bank for speed), quantised to 8, 12 (in uint16) or 16 bit,
+   or kept as float32.
+
+Units: pixels and seconds; intensities are fractions of the camera's full scale.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from ..errors import RbcVisionError
+
+_SHIFT = 8  # fractional bits of fillPoly vertices: 1/256 sub-pixel
+BIT_DEPTHS = (8, 12, 16, 32)
+_BANK_FRAMES = 16  # frames of pre-drawn noise (see Microscope._unit_noise)
+
+
+@dataclass(frozen=True)
+class Optics:
+    """Bright-field optics and camera of a synthetic recording (pixels, seconds)."""
+
+    background: float = 0.55
+    """Mean background level, fraction of the camera's full scale."""
+    contrast: float = 0.12
+    """Darkening of a cell's interior, fraction of the local background."""
+    halo: float = 0.7
+    """Strength of the edge ring: dark rim inside, bright halo outside."""
+    halo_px: float = 1.2
+    """Width (sigma) of the rim; the halo's outer Gaussian is twice as wide."""
+    blur_px: float = 0.9
+    """Gaussian PSF sigma (defocus widens it)."""
+    contrast_sd: float = 0.1
+    """Relative spread of the cells' darkness (hemoglobin, thickness): each cell
+    keeps one factor ``1 + contrast_sd N(0, 1)`` (clipped to 0.5-1.5)."""
+    relief: float = 0.0
+    """Oblique-illumination relief: one side of each edge darker, the other
+    brighter (the directional derivative of the blurred coverage, per pixel)."""
+    relief_angle_deg: float = 225.0
+    """Direction the relief darkens towards, degrees from +x (225 = upper left)."""
+    gradient: float = 0.08
+    """Relative illumination change across the image diagonal (linear ramp)."""
+    gradient_angle_deg: float = 30.0
+    """Direction of the illumination ramp, degrees from +x."""
+    drift: float = 0.02
+    """Relative amplitude of the slow illumination drift (sinusoid in time)."""
+    drift_period_s: float = 20.0
+    """Period of the drift."""
+    wall_contrast: float = 0.35
+    """Darkening of the channel walls."""
+    dust: int = 8
+    """Stationary dust specks in the view."""
+    dust_contrast: float = 0.12
+    """Darkening at a speck's centre."""
+    dust_px: float = 1.5
+    """Radius of a speck."""
+    noise: float = 0.008
+    """Read noise sigma, fraction of full scale."""
+    photons: float = 5000.0
+    """Photo-electrons at full scale, for shot noise; 0 = no shot noise."""
+    bit_depth: int = 8
+    """8 (uint8), 12 (uint16, 0-4095), 16 (uint16) or 32 (float32, full scale = 1)."""
+    exposure_s: float = 0.0
+    """Exposure time; a cell moving during it is motion-blurred. 0 = instantaneous."""
+    supersample: int = 4
+    """Sub-pixels per pixel side in the coverage rasteriser."""
+    substep_px: float = 0.5
+    """Largest motion between motion-blur sub-steps."""
+    max_substeps: int = 24
+    """Cap on the motion-blur sub-steps."""
+
+    def __post_init__(self):
+        if self.bit_depth not in BIT_DEPTHS:
+            raise RbcVisionError(f"optics.bit_depth must be one of {BIT_DEPTHS}, "
+                                 f"got {self.bit_depth}")
+        if not 0 < self.background < 1:
+            raise RbcVisionError(f"optics.background must lie in (0, 1), got {self.background}")
+        for name in ("contrast", "contrast_sd", "relief", "halo", "halo_px", "blur_px",
+                     "gradient", "drift",
+                     "wall_contrast", "dust_contrast", "dust_px", "noise", "photons",
+                     "exposure_s"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0):
+                raise RbcVisionError(f"optics.{name} must be a finite number >= 0, got {v!r}")
+        if self.drift_period_s <= 0:
+            raise RbcVisionError(f"optics.drift_period_s must be > 0, got {self.drift_period_s}")
+        if self.dust < 0:
+            raise RbcVisionError(f"optics.dust must be >= 0, got {self.dust}")
+        if not 1 <= self.supersample <= 16:
+            raise RbcVisionError(f"optics.supersample must lie in 1..16, got {self.supersample}")
+        if self.substep_px <= 0 or self.max_substeps < 1:
+            raise RbcVisionError("optics.substep_px must be > 0 and max_substeps >= 1")
+
+    @property
+    def full_scale(self) -> float:
+        """Largest pixel value of the output dtype (1.0 for float32)."""
+        return {8: 255.0, 12: 4095.0, 16: 65535.0, 32: 1.0}[self.bit_depth]
+
+    @property
+    def dtype(self) -> np.dtype:
+        return np.dtype(np.float32 if self.bit_depth == 32 else
+                        np.uint8 if self.bit_depth == 8 else np.uint16)
+
+
+# ---------------------------------------------------------------------------
+# coverage
+# ---------------------------------------------------------------------------
+def _inset_all(outlines, d: float):
+    """Move every vertex of each closed polygon ``d`` inwards along its normal.
+
+    Returns the moved vertices of all polygons concatenated, ``(sum K, 2)``, and
+    the start index of each polygon in it.
+    """
+    sizes = np.array([len(o) for o in outlines])
+    starts = np.concatenate([[0], np.cumsum(sizes)[:-1]])
+    xy = np.concatenate([np.asarray(o, float) for o in outlines])
+    first = np.repeat(starts, sizes)
+    k = np.repeat(sizes, sizes)
+    local = np.arange(len(xy)) - first
+    nxt = xy[first + (local + 1) % k]
+    t = nxt - xy[first + (local - 1) % k]
+    n = np.stack([-t[:, 1], t[:, 0]], 1)  # left of the walking direction
+    n /= np.maximum(np.hypot(n[:, 0], n[:, 1]), 1e-12)[:, None]
+    area2 = np.add.reduceat(xy[:, 0] * nxt[:, 1] - nxt[:, 0] * xy[:, 1], starts)
+    side = np.where(area2 > 0, d, -d)  # the left is inside for counter-clockwise
+    return xy + np.repeat(side, sizes)[:, None] * n, starts
+
+
+def rasterise(outlines, shape, *, supersample: int = 4, motion_px=None,
+              substep_px: float = 0.5, max_substeps: int = 24, weights=None) -> np.ndarray:
+    """Area coverage of closed outlines on the pixel grid.
+
+    Parameters
+    ----------
+    outlines : sequence of (K, 2) ndarray
+        Polygons of ``(x, y)`` in pixels (pixel centres at integers). They may
+        leave the image; overlapping outlines add up (clipped at 1).
+    shape : (int, int)
+        ``(H, W)`` of the image.
+    supersample : int
+        Sub-pixels per pixel side.
+    motion_px : (N, 2) array_like, optional
+        Displacement of each outline during the exposure; the coverage is the
+        mean over sub-steps centred on the given position.
+    substep_px, max_substeps : float, int
+        Sub-step spacing and cap for ``motion_px``.
+    weights : (N,) array_like, optional
+        Multiply each outline's coverage (e.g. per-cell optical density).
+
+    Returns
+    -------
+    (H, W) float32
+        Coverage in ``[0, 1]`` (times the weights, clipped at the largest weight).
+
+    Notes
+    -----
+    ``cv2.fillPoly`` fills every sub-pixel its edges touch, which grows a shape
+    by about half a sub-pixel (measured: 0.5-0.6 on discs); the vertices are
+    moved that far inwards first so areas and lengths are unbiased. Parts
+    thinner than a sub-pixel are therefore not drawn faithfully.
+    """
+    h, w = int(shape[0]), int(shape[1])
+    out = np.zeros((h, w), np.float32)
+    if len(outlines) == 0:
+        return out
+    for y0, x0, cov in coverage_patches(outlines, shape, supersample=supersample,
+                                        motion_px=motion_px, substep_px=substep_px,
+                                        max_substeps=max_substeps, weights=weights):
+        out[y0:y0 + cov.shape[0], x0:x0 + cov.shape[1]] += cov
+    wmax = 1.0 if weights is None or not len(weights) else float(np.max(weights))
+    np.minimum(out, max(1.0, wmax), out=out)
+    return out
+
+
+def coverage_patches(outlines, shape, *, supersample: int = 4, motion_px=None,
+                     substep_px: float = 0.5, max_substeps: int = 24, weights=None,
+                     margin_px: int = 0):
+    """Coverage of each outline on its own patch of the image (see :func:`rasterise`).
+
+    Yields
+    ------
+    y0, x0 : int
+        Top-left pixel of the patch.
+    cov : (h, w) float32
+        The outline's (weighted, motion-averaged) coverage; the patch holds the
+        outline plus ``margin_px`` pixels around it, clipped to the image.
+    """
+    h, w = int(shape[0]), int(shape[1])
+    if len(outlines) == 0:
+        return
+    ss = int(supersample)
+    motion = (np.zeros((len(outlines), 2)) if motion_px is None
+              else np.asarray(motion_px, float).reshape(len(outlines), 2))
+    n_sub = np.clip(np.ceil(np.hypot(motion[:, 0], motion[:, 1]) / substep_px),
+                    1, max_substeps).astype(int)
+    wts = np.ones(len(outlines)) if weights is None else np.asarray(weights, float)
+    xy_all, starts = _inset_all(outlines, 0.5 / ss)
+    lo = np.minimum.reduceat(xy_all, starts) - np.abs(motion) / 2 - 1 - margin_px
+    hi = np.maximum.reduceat(xy_all, starts) + np.abs(motion) / 2 + 1 + margin_px
+    lo = np.maximum(np.floor(lo).astype(int), 0)
+    hi = np.minimum(np.ceil(hi).astype(int), (w - 1, h - 1))
+    ends = np.append(starts[1:], len(xy_all))
+    for i in range(len(outlines)):
+        (x0, y0), (x1, y1) = lo[i], hi[i]
+        if x1 < x0 or y1 < y0:
+            continue
+        ph, pw = y1 - y0 + 1, x1 - x0 + 1
+        # sub-pixel centres at integers: X = (x - x0 + 0.5) ss - 0.5
+        base = (xy_all[starts[i]:ends[i]] - (x0 - 0.5, y0 - 0.5)) * ss - 0.5
+        u = (np.arange(n_sub[i]) + 0.5) / n_sub[i] - 0.5
+        shifts = u[:, None] * motion[i][None, :]
+        buf = np.zeros((ph * ss, pw * ss), np.uint8)
+        acc = None if n_sub[i] == 1 else np.zeros(buf.shape, np.float32)
+        for sh in shifts:
+            pts = np.round((base + sh * ss) * (1 << _SHIFT)).astype(np.int32)
+            if acc is not None:
+                buf[:] = 0
+            cv2.fillPoly(buf, [pts], 1, lineType=cv2.LINE_8, shift=_SHIFT)
+            if acc is not None:
+                acc += buf
+        acc = buf.astype(np.float32) if acc is None else acc
+        # INTER_AREA on an exact integer factor is the block mean
+        cov = cv2.resize(acc, (pw, ph), interpolation=cv2.INTER_AREA)
+        yield int(y0), int(x0), cov * np.float32(wts[i] / n_sub[i])
+
+
+# ---------------------------------------------------------------------------
+# optics
+# ---------------------------------------------------------------------------
+def _blur(img: np.ndarray, sigma: float) -> np.ndarray:
+    if sigma <= 0:
+        return img
+    return cv2.GaussianBlur(img, (0, 0), sigmaX=sigma, sigmaY=sigma,
+                            borderType=cv2.BORDER_REPLICATE)
+
+
+def modulation(cov: np.ndarray, *, contrast: float, halo: float, halo_px: float,
+               blur_px: float, relief: float = 0.0,
+               relief_angle_deg: float = 225.0) -> np.ndarray:
+    """Darkening ``M`` (H, W) float32 of objects of coverage ``cov`` seen through the optics.
+
+    ``M = G_psf * (contrast cov + halo (G_a * cov - G_2a * cov))
+    + relief d/du (G_psf * cov)``; the Gaussians compose, so it costs three blurs of
+    ``cov`` (and a Sobel filter with relief); ``u`` is the unit vector of
+    ``relief_angle_deg``, so the side of an edge facing ``u`` is darkened.
+    """
+    blurred = _blur(cov, blur_px)
+    m = blurred * np.float32(contrast)
+    if relief > 0:
+        a = math.radians(relief_angle_deg)
+        gx = cv2.Sobel(blurred, cv2.CV_32F, 1, 0, ksize=3, scale=0.125)
+        gy = cv2.Sobel(blurred, cv2.CV_32F, 0, 1, ksize=3, scale=0.125)
+        # coverage falls outwards: -grad points out, so -grad . u > 0 on the u side
+        m -= np.float32(relief) * (gx * np.float32(math.cos(a)) + gy * np.float32(math.sin(a)))
+    if halo > 0 and halo_px > 0:
+        sa = math.hypot(halo_px, blur_px)
+        sb = math.hypot(2 * halo_px, blur_px)
+        m += np.float32(halo) * (_blur(cov, sa) - _blur(cov, sb))
+    return m
+
+
+class Microscope:
+    """The static parts of a view (illumination, walls, dust) and a camera.
+
+    Parameters
+    ----------
+    shape : (int, int)
+        ``(H, W)`` of the frames.
+    optics : Optics
+    walls : sequence of (K, 2) ndarray
+        Wall polygons in pixels (drawn dark, with the same halo as cells).
+    rng : numpy.random.Generator
+        Places the dust and draws the noise of every frame.
+    """
+
+    def __init__(self, shape, *, optics: Optics, walls=(), rng: np.random.Generator):
+        self.shape = (int(shape[0]), int(shape[1]))
+        self.optics = optics
+        self.rng = rng
+        h, w = self.shape
+        o = optics
+        yy, xx = np.mgrid[0:h, 0:w].astype(np.float32)
+        a = math.radians(o.gradient_angle_deg)
+        ramp = (xx - w / 2) * math.cos(a) + (yy - h / 2) * math.sin(a)
+        self.illumination = (o.background * (1 + o.gradient * ramp / math.hypot(h, w))
+                             ).astype(np.float32)
+        static = np.zeros(self.shape, np.float32)
+        if len(walls):
+            cov = rasterise(list(walls), self.shape, supersample=o.supersample)
+            static += modulation(cov, contrast=o.wall_contrast, halo=o.halo,
+                                 halo_px=o.halo_px, blur_px=o.blur_px)
+        if o.dust:
+            static += self._dust(rng)
+        self.static = static
+        self._noise_bank = None
+
+    def _dust(self, rng) -> np.ndarray:
+        o = self.optics
+        h, w = self.shape
+        centres = rng.uniform((0, 0), (w - 1, h - 1), size=(o.dust, 2))
+        radii = o.dust_px * rng.uniform(0.6, 1.4, size=o.dust)
+        t = np.linspace(0, 2 * np.pi, 24, endpoint=False)
+        circle = np.stack([np.cos(t), np.sin(t)], 1)
+        specks = [c + r * circle for c, r in zip(centres, radii, strict=True)]
+        cov = rasterise(specks, self.shape, supersample=o.supersample)
+        return _blur(cov, max(o.blur_px, 0.5)) * np.float32(o.dust_contrast)
+
+    def clean(self, outlines, *, t_s: float = 0.0, motion_px=None, density=None
+              ) -> np.ndarray:
+        """Noise-free intensity (H, W) float32, fraction of full scale.
+
+        ``density``: per-outline darkness factors (see ``Optics.contrast_sd``).
+        """
+        o = self.optics
+        m = self.static.copy()
+        # the modulation is linear in the coverage: each cell's patch is blurred alone,
+        # with a margin past the widest Gaussian's reach (4 sigma, as cv2 truncates it)
+        reach = int(math.ceil(4 * math.hypot(2 * o.halo_px if o.halo else 0.0, o.blur_px))) + 2
+        for y0, x0, cov in coverage_patches(outlines, self.shape, supersample=o.supersample,
+                                            motion_px=motion_px, substep_px=o.substep_px,
+                                            max_substeps=o.max_substeps, weights=density,
+                                            margin_px=reach):
+            m[y0:y0 + cov.shape[0], x0:x0 + cov.shape[1]] += modulation(
+                cov, contrast=o.contrast, halo=o.halo, halo_px=o.halo_px, blur_px=o.blur_px,
+                relief=o.relief, relief_angle_deg=o.relief_angle_deg)
+        level = 1.0 + o.drift * math.sin(2 * math.pi * t_s / o.drift_period_s)
+        return self.illumination * np.float32(level) * (1.0 - m)
+
+    def frame(self, outlines, *, t_s: float = 0.0, motion_px=None, density=None
+              ) -> np.ndarray:
+        """One camera frame (H, W) in the dtype of ``optics.bit_depth``."""
+        return self.expose(self.clean(outlines, t_s=t_s, motion_px=motion_px,
+                                      density=density))
+
+    def densities(self, n: int) -> np.ndarray:
+        """``n`` per-cell darkness factors ``1 + contrast_sd N(0, 1)``, clipped to 0.5-1.5."""
+        sd = self.optics.contrast_sd
+        if sd == 0 or n == 0:
+            return np.ones(n)
+        return np.clip(1 + sd * self.rng.standard_normal(n), 0.5, 1.5)
+
+    def _unit_noise(self, shape) -> np.ndarray:
+        """Standard normal noise of ``shape``: a random window of a bank, random sign.
+
+        Drawing 10^5 normals costs more than the rest of a frame, so a bank of
+        ``_BANK_FRAMES`` frames is drawn once and each frame reads it from a random
+        start: pixels stay independent within a frame and nearly so between frames.
+        """
+        n = int(np.prod(shape))
+        if self._noise_bank is None or self._noise_bank.size < 2 * n:
+            self._noise_bank = self.rng.standard_normal(_BANK_FRAMES * n, dtype=np.float32)
+        start = int(self.rng.integers(0, self._noise_bank.size - n + 1))
+        z = self._noise_bank[start:start + n].reshape(shape)
+        return -z if self.rng.random() < 0.5 else z
+
+    def expose(self, intensity: np.ndarray) -> np.ndarray:
+        """Add shot and read noise to an intensity image and quantise it."""
+        o = self.optics
+        var = np.float32(o.noise**2)
+        if o.photons > 0:
+            var = var + np.maximum(intensity, 0) * np.float32(1.0 / o.photons)
+        img = intensity + np.sqrt(var) * self._unit_noise(intensity.shape)
+        if o.bit_depth == 32:
+            return img.astype(np.float32, copy=False)
+        img *= np.float32(o.full_scale)
+        np.clip(img, 0, o.full_scale, out=img)
+        return np.rint(img).astype(o.dtype)
+
+
+def render_frame(outlines, shape, *, optics: Optics | None = None, walls=(), seed: int = 0,
+                 motion_px=None) -> np.ndarray:
+    """One frame of outlines (pixels) with ``optics``; see :class:`Microscope`.
+
+    Returns
+    -------
+    (H, W) ndarray of the dtype of ``optics.bit_depth``.
+    """
+    optics = optics or Optics()
+    mic = Microscope(shape, optics=optics, walls=walls, rng=np.random.default_rng(seed))
+    return mic.frame(outlines, motion_px=motion_px)

@@ -1,0 +1,145 @@
+"""Membrane forces in units of kappa / R0^3 (force per length of membrane).
+
+Bending: ``f_b = -X_ssss`` plus a tension-like term ``-(3/2)(c^2 X_s)_s`` that
+is absorbed into the tension, so that with the Lagrange multiplier ``sigma``
+``f = -X_ssss + (sigma X_s)_s``; on a closed curve this equals the paper's
+``(c_ss + c^3/2) n - c zeta n + zeta_s t`` with ``zeta = sigma + 3 c^2 / 2``.
+Written with the linear operators of the frozen geometry it is what the
+semi-implicit scheme (Veerapaneni et al. 2009) treats implicitly.
+
+Adhesion: the Lennard-Jones force density of the issue's dimensionless form,
+``f(X) = -int phi'(|X - Y|) (X - Y)/|X - Y| ds(Y)`` over the other membranes,
+``phi = 4 eps [(sig/r)^12 - (sig/r)^6]``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from .outline import Geometry, diff, diff_matrix
+
+
+def operators(g: Geometry):
+    """Dense operators of the frozen geometry ``g`` (N nodes).
+
+    Returns
+    -------
+    B : (N, N) ndarray
+        ``d^4/ds^4`` (apply to x and y separately).
+    T : (2N, N) ndarray
+        ``sigma -> (sigma X_s)_s`` stacked ``[x; y]``.
+    Div : (N, 2N) ndarray
+        ``u -> X_s . u_s``, the surface divergence.
+    """
+    d = diff_matrix(g.n)
+    ds = d / g.speed[:, None]
+    d2 = ds @ ds
+    B = d2 @ d2
+    T = np.vstack([ds * g.tx[None, :], ds * g.ty[None, :]])
+    Div = np.hstack([g.tx[:, None] * ds, g.ty[:, None] * ds])
+    return B, T, Div
+
+
+def membrane_force(g: Geometry, sigma: np.ndarray) -> np.ndarray:
+    """``(2, N)`` bending plus tension force density ``-X_ssss + (sigma X_s)_s``."""
+    out = np.empty((2, g.n))
+    for comp, (p, t) in enumerate(((g.x, g.tx), (g.y, g.ty))):
+        v = p
+        for _ in range(4):
+            v = diff(v) / g.speed
+        out[comp] = -v + diff(sigma * t) / g.speed
+    return out
+
+
+def bending_force_paper(g: Geometry) -> np.ndarray:
+    """``(2, N)`` ``(c_ss + c^3/2) n``, the paper's bending force (for checks)."""
+    c = g.curvature
+    css = g.d_ds(g.d_ds(c))
+    mag = css + 0.5 * c**3
+    return np.stack([mag * g.nx, mag * g.ny])
+
+
+@njit(cache=True)
+def lj_force(tx, ty, sx, sy, w, vx, vy, eps, sig, rcut):
+    """Lennard-Jones force density ``(2, T)`` at targets from a source membrane.
+
+    Parameters
+    ----------
+    tx, ty : (T,) float64
+        Target nodes.
+    sx, sy, w : (S,) float64
+        Source nodes and their arclength weights (upsampled for accuracy).
+    vx, vy : (S,) float64
+        Source velocities (for the partner term of the linearisation).
+    eps, sig, rcut : float
+        Well depth, length scale and cut-off (units of kappa / R0^2 and R0).
+
+    Returns
+    -------
+    fx, fy : (T,) float64
+        Force density.
+    stiffness : (T,) float64
+        ``sum |phi''| w``, the spring constant per length that limits explicit steps.
+    jacobian : (T, 3) float64
+        The stiff part of ``d f / d X_target`` (xx, xy, yy) with the sources
+        fixed, for the semi-implicit treatment of the adhesion.
+    jv : (T, 2) float64
+        ``sum_l J_il v_l``: the same Jacobian applied to the source velocities, so
+        that a pair moving together feels no linearised force.
+    """
+    nt = tx.shape[0]
+    fx = np.zeros(nt)
+    fy = np.zeros(nt)
+    stiff = np.zeros(nt)
+    jac = np.zeros((nt, 3))
+    jv = np.zeros((nt, 2))
+    s6 = sig**6
+    rc2 = rcut * rcut
+    for i in range(nt):
+        ax = 0.0
+        ay = 0.0
+        for j in range(sx.shape[0]):
+            rx = tx[i] - sx[j]
+            ry = ty[i] - sy[j]
+            r2 = rx * rx + ry * ry
+            if r2 > rc2:
+                continue
+            ir2 = 1.0 / r2
+            ir6 = ir2 * ir2 * ir2
+            # -phi'(r)/r = 4 eps (12 s^12 r^-14 - 6 s^6 r^-8)
+            mag = 4.0 * eps * (12.0 * s6 * s6 * ir6 * ir6 * ir2 - 6.0 * s6 * ir6 * ir2)
+            ax += mag * rx * w[j]
+            ay += mag * ry * w[j]
+            # phi''(r) = 4 eps (156 s^12 r^-14 - 42 s^6 r^-8): the local spring constant
+            d2 = 4.0 * eps * (156.0 * s6 * s6 * ir6 * ir6 * ir2 - 42.0 * s6 * ir6 * ir2)
+            stiff[i] += abs(d2) * w[j]
+            # stiff (radial, phi'' > 0) part of d f / d X = -sum w phi'' r r^T / r^2; the
+            # tangential and negative parts are soft and would destabilise an implicit step
+            c = max(d2, 0.0) * ir2 * w[j]
+            jac[i, 0] -= c * rx * rx
+            jac[i, 1] -= c * rx * ry
+            jac[i, 2] -= c * ry * ry
+            rv = c * (rx * vx[j] + ry * vy[j])
+            jv[i, 0] -= rv * rx
+            jv[i, 1] -= rv * ry
+        fx[i] = ax
+        fy[i] = ay
+    return fx, fy, stiff, jac, jv
+
+
+def lj_energy_line(h: float, eps: float, sig: float) -> float:
+    """Energy per length of a node at distance ``h`` from an infinite straight membrane."""
+    # int phi(sqrt(h^2 + s^2)) ds, closed form with Gamma functions
+    g6 = math.sqrt(math.pi) * math.gamma(5.5) / math.gamma(6.0)
+    g3 = math.sqrt(math.pi) * math.gamma(2.5) / math.gamma(3.0)
+    return 4 * eps * (sig**12 * g6 * h**-11 - sig**6 * g3 * h**-5)
+
+
+def lj_line_equilibrium(sig: float) -> float:
+    """Distance where a node feels no force from a straight membrane (~1.063 sig)."""
+    g6 = math.gamma(5.5) / math.gamma(6.0)
+    g3 = math.gamma(2.5) / math.gamma(3.0)
+    return sig * (11 * g6 / (5 * g3)) ** (1 / 6)

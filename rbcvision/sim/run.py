@@ -1,0 +1,311 @@
+"""Build a case from a :class:`SimConfig`, run it, and write its outputs.
+
+Outputs of :func:`write_outputs` (one folder, written atomically):
+
+- ``summary.json``: ``steps``, ``wall_s``, ``t_end_s``, ``area_drift``,
+  ``perimeter_drift`` (max relative), ``vesicles`` (per vesicle ``x_um, y_um,
+  velocity_mm_s, length_um``), ``gaps_um``, ``steady``, and ``stopped`` (the
+  message of a run that could not continue, else null);
+- ``outlines.parquet``: ``t_s, vesicle, node, x_um, y_um`` (y from the channel axis,
+  x unwrapped: the periodic box does not fold it back);
+- ``final_shapes.png`` and the resolved ``config.toml``.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import pandas as pd
+
+from ..errors import RbcVisionError
+from ..geometry import line_crossings, min_distance
+from . import outline
+from .config import SimConfig
+from .solver import Model, Simulation, SimulationError, StepParams
+
+log = logging.getLogger(__name__)
+
+OUTLINE_COLUMNS = ("t_s", "vesicle", "node", "x_um", "y_um")
+
+
+@dataclass
+class Case:
+    """A ready-to-run case: the solver model, initial outlines (units of R0), scales."""
+
+    config: SimConfig
+    model: Model
+    outlines: list[np.ndarray]
+    scales: object
+
+    def step_params(self) -> StepParams:
+        r = self.config.run
+        return StepParams(scheme=r.scheme, tol=r.tolerance, dt=1e-4,
+                          dt_max=min(0.05, r.save_every_s / self.scales.tau_s))
+
+
+@dataclass
+class SimResult:
+    """What a run produced (physical units)."""
+
+    config: SimConfig
+    outlines: pd.DataFrame
+    summary: dict
+    series: pd.DataFrame = field(default_factory=pd.DataFrame)
+    """Per saved time: t_s, vesicle, x_um, y_um, velocity_mm_s, length_um, width_um."""
+
+
+def build_case(config: SimConfig) -> Case:
+    """Dimensionless model and initial outlines; checks the geometry of the case.
+
+    Raises
+    ------
+    RbcVisionError
+        If a vesicle does not fit between the walls or two vesicles overlap.
+    """
+    sc = config.scales()
+    r0 = sc.r0_um
+    ch, ad = config.channel, config.adhesion
+    n = config.run.points_per_vesicle
+    H = ch.width_um / 2 / r0
+    model = Model(
+        viscosity_ratio=config.fluid.eta_in_mPas / config.fluid.eta_out_mPas,
+        flow="poiseuille", vmax=ch.vmax_mm_s / sc.velocity_mm_s,
+        half_width=H, period=ch.period_um / r0,
+        eps=ad.epsilon_uJ_m2 * 1e-6 * (r0 * 1e-6) ** 2 / config.membrane.kappa_J,
+        sig=ad.zero_force_nm * 1e-3 / 2 ** (1 / 6) / r0)
+    outlines = []
+    for i, v in enumerate(config.vesicle):
+        if v.outline_x_um is not None:
+            xy = np.stack([np.asarray(v.outline_x_um), np.asarray(v.outline_y_um)], 1) / r0
+            if outline_signed_area(xy) < 0:
+                xy = xy[::-1]
+            xy = outline.equal_arclength(xy, n)
+        else:
+            xy = outline.ellipse(n, reduced=v.reduced_area, radius=v.radius_um / r0,
+                                 angle_deg=v.angle_deg, center=(v.x_um / r0, v.y_um / r0))
+        if np.max(np.abs(xy[:, 1])) >= H:
+            width = np.ptp(xy[:, 1]) * r0
+            raise RbcVisionError(
+                f"vesicle[{i}] spans y = {xy[:, 1].min() * r0:.2f}..{xy[:, 1].max() * r0:.2f} "
+                f"um ({width:.2f} um wide) but the walls are at +-{ch.width_um / 2:g} um; "
+                "move it towards the axis, turn it (angle_deg) or use a wider channel")
+        outlines.append(xy)
+    L = model.period
+    for i in range(len(outlines)):
+        for j in range(i + 1, len(outlines)):
+            a, b = outlines[i], outlines[j]
+            shift = L * round((a[:, 0].mean() - b[:, 0].mean()) / L)
+            if min_distance(a, b + np.array([shift, 0.0])) <= 0:
+                raise RbcVisionError(
+                    f"vesicles {i} and {j} overlap at the start; move them apart (x_um) "
+                    f"— the box is periodic with period {ch.period_um:g} um")
+    return Case(config, model, outlines, sc)
+
+
+def outline_signed_area(xy: np.ndarray) -> float:
+    x, y = xy[:, 0], xy[:, 1]
+    return 0.5 * float(np.dot(x, np.roll(y, -1)) - np.dot(np.roll(x, -1), y))
+
+
+def centroid_velocity(g: outline.Geometry, u: np.ndarray) -> np.ndarray:
+    """``(2,)`` velocity of the area centroid, ``(1/A) oint X (u . n) ds``."""
+    un = (u[:, 0] * g.nx + u[:, 1] * g.ny) * g.weights
+    return np.array([np.sum(g.x * un), np.sum(g.y * un)]) / g.area
+
+
+def pair_gaps(xy_list: list[np.ndarray], period: float | None) -> list[float]:
+    """Surface gaps between consecutive vesicles along the flow (units of the input).
+
+    Vesicles are ordered along x inside the periodic box, starting after the
+    largest centre spacing so that a cluster stays contiguous; each gap is taken
+    along the axial line through the pair's mean offset (the paper's I), or the
+    smallest distance if that line misses one of them.
+    """
+    n = len(xy_list)
+    if n < 2:
+        return []
+    cx = np.array([x[:, 0].mean() for x in xy_list])
+    if period:
+        cx = np.mod(cx, period)
+    order = np.argsort(cx)
+    if period:
+        spacing = np.diff(np.concatenate([cx[order], [cx[order][0] + period]]))
+        start = (int(np.argmax(spacing)) + 1) % n
+        order = np.roll(order, -start)
+    gaps = []
+    for a, b in zip(order[:-1], order[1:], strict=True):
+        back = xy_list[a].copy()
+        front = xy_list[b].copy()
+        if period:
+            back[:, 0] = np.mod(back[:, 0].mean(), period) + back[:, 0] - back[:, 0].mean()
+            front[:, 0] = np.mod(front[:, 0].mean(), period) + front[:, 0] - front[:, 0].mean()
+            if front[:, 0].mean() < back[:, 0].mean():
+                front[:, 0] += period
+        at = 0.5 * (back[:, 1].mean() + front[:, 1].mean())
+        cb = line_crossings(back[:, 0], back[:, 1], at)
+        cf = line_crossings(front[:, 0], front[:, 1], at)
+        if cb.size and cf.size:
+            gaps.append(float(cf.min() - cb.max()))
+        else:
+            gaps.append(min_distance(back, front))
+    return gaps
+
+
+def is_steady(series: pd.DataFrame, gaps: pd.DataFrame, *, rel: float = 0.01,
+              gap_floor_um: float = 0.5, min_samples: int = 5) -> bool:
+    """True when velocities, shapes (length, width) and gaps vary < ``rel`` over the last fifth.
+
+    The variation is the range over the window relative to the window's mean
+    magnitude (gaps: at least ``gap_floor_um``, so a contact gap of a few hundred nm
+    is not held to nanometres).
+    """
+    if series.empty:
+        return False
+    t = np.sort(series["t_s"].unique())
+    if t.size < 5 * min_samples // 1 or t[-1] <= 0:
+        return False
+    t0 = t[-1] - 0.2 * (t[-1] - t[0])
+    win = series[series["t_s"] >= t0]
+    for col in ("velocity_mm_s", "length_um", "width_um"):
+        g = win.groupby("vesicle")[col]
+        span = g.max() - g.min()
+        scale = g.mean().abs().clip(lower=1e-12)
+        if (span / scale > rel).any():
+            return False
+    if not gaps.empty:
+        gw = gaps[gaps["t_s"] >= t0]
+        g = gw.groupby("pair")["gap_um"]
+        span = g.max() - g.min()
+        scale = g.mean().abs().clip(lower=gap_floor_um)
+        if (span / scale > rel).any():
+            return False
+    return True
+
+
+def run_case(config: SimConfig | Case, *, progress=None) -> SimResult:
+    """Run one case to ``t_end_s`` (or until steady) and collect outlines and summary.
+
+    Parameters
+    ----------
+    config : SimConfig or Case
+    progress : callable, optional
+        Called as ``progress(t_s, t_end_s)`` after each save.
+
+    Returns
+    -------
+    SimResult
+        A run that cannot continue stops early; ``summary['stopped']`` says why
+        and everything saved up to then is kept.
+    """
+    case = config if isinstance(config, Case) else build_case(config)
+    cfg, sc = case.config, case.scales
+    r0, tau = sc.r0_um, sc.tau_s
+    sim = Simulation(case.model, case.outlines, case.step_params())
+    save = cfg.run.save_every_s / tau
+    t_end = cfg.run.t_end_s / tau
+    rows, series, gap_rows = [], [], []
+    wall0 = time.perf_counter()
+    stopped = None
+    steady = False
+    k = 0
+
+    def record():
+        t_s = sim.state.t * tau
+        for i, (x, u) in enumerate(zip(sim.state.X, sim.state.u, strict=True)):
+            g = outline.geometry(x)
+            rows.append((np.full(g.n, t_s), np.full(g.n, i), np.arange(g.n), x[:, 0] * r0,
+                         x[:, 1] * r0))
+            c = outline.centroid(x)
+            v = centroid_velocity(g, u)
+            series.append({"t_s": t_s, "vesicle": i, "x_um": c[0] * r0, "y_um": c[1] * r0,
+                           "velocity_mm_s": v[0] * sc.velocity_mm_s,
+                           "length_um": float(np.ptp(x[:, 0]) * r0),
+                           "width_um": float(np.ptp(x[:, 1]) * r0)})
+        for p, gap in enumerate(pair_gaps(sim.state.X, case.model.period)):
+            gap_rows.append({"t_s": t_s, "pair": p, "gap_um": gap * r0})
+
+    record()
+    while k * save < t_end - 1e-12:
+        k += 1
+        try:
+            sim.advance(min(k * save, t_end))
+        except SimulationError as exc:
+            stopped = str(exc)
+            log.warning("run stopped: %s", exc)
+            break
+        record()
+        if progress is not None:
+            progress(sim.state.t * tau, cfg.run.t_end_s)
+        if cfg.run.until_steady and k % 5 == 0 and sim.state.t >= _min_steady_time(case):
+            steady = is_steady(pd.DataFrame(series), pd.DataFrame(gap_rows))
+            if steady:
+                break
+    wall = time.perf_counter() - wall0
+    ser = pd.DataFrame(series)
+    gaps = pd.DataFrame(gap_rows, columns=["t_s", "pair", "gap_um"])
+    if not steady:
+        steady = (sim.state.t >= _min_steady_time(case)) and is_steady(ser, gaps)
+    outlines_df = _outline_frame(rows)
+    da, dl = sim.drift()
+    last = ser[ser["t_s"] == ser["t_s"].max()]
+    summary = {
+        "steps": sim.steps, "rejected_steps": sim.rejected, "wall_s": wall,
+        "t_end_s": sim.state.t * tau, "area_drift": da, "perimeter_drift": dl,
+        "vesicles": [{k2: float(r[k2]) for k2 in ("x_um", "y_um", "velocity_mm_s", "length_um")}
+                     for _, r in last.iterrows()],
+        "gaps_um": [float(g) for g in gaps[gaps["t_s"] == gaps["t_s"].max()]["gap_um"]]
+        if not gaps.empty else [],
+        "steady": bool(steady), "stopped": stopped,
+        "scheme": cfg.run.scheme, "tau_s": tau, "capillary_number": case.model.vmax,
+        "viscosity_ratio": case.model.viscosity_ratio, "epsilon_bar": case.model.eps,
+    }
+    return SimResult(cfg, outlines_df, summary, ser)
+
+
+def _min_steady_time(case: Case) -> float:
+    """Dimensionless time before which no run is called steady.
+
+    The last fifth of the run must last at least half a tau and the time the
+    centreline flow needs to cross the box twice.
+    """
+    m = case.model
+    cross = 2 * m.period / m.vmax if m.vmax > 0 else 0.0
+    return 5 * max(0.5, cross)
+
+
+def _outline_frame(rows) -> pd.DataFrame:
+    if not rows:
+        return pd.DataFrame({c: pd.Series(dtype="float64" if c.endswith(("_s", "_um")) else
+                                          "int64") for c in OUTLINE_COLUMNS})
+    cols = [np.concatenate(c) for c in zip(*rows, strict=True)]
+    return pd.DataFrame({"t_s": cols[0].astype(float), "vesicle": cols[1].astype("int64"),
+                         "node": cols[2].astype("int64"), "x_um": cols[3], "y_um": cols[4]})
+
+
+def write_outputs(result: SimResult, out, *, plot: bool = True):
+    """Write summary.json, outlines.parquet, config.toml and final_shapes.png into ``out``."""
+    from ..outputs import AtomicDir, dumps_json, write_table
+
+    with AtomicDir(out) as stage:
+        write_table(result.outlines, stage / "outlines.parquet")
+        (stage / "config.toml").write_text(result.config.to_toml())
+        if not result.series.empty:
+            write_table(result.series, stage / "series.csv")
+        if plot:
+            from .plot import plot_final_shapes
+
+            plot_final_shapes(result, stage / "final_shapes.png")
+        (stage / "summary.json").write_text(dumps_json(result.summary) + "\n")
+    return out
+
+
+def simulate(config: SimConfig, out=None, **kwargs) -> SimResult:
+    """Run ``config`` and, if ``out`` is given, write the outputs there."""
+    result = run_case(config, **kwargs)
+    if out is not None:
+        write_outputs(result, out)
+    return result
+

@@ -1,0 +1,518 @@
+"""Time stepping of vesicles in Stokes flow (dimensionless: R0, kappa, eta_out).
+
+One step solves, for every vesicle ``i`` with its geometry frozen at ``X^n``,
+
+    (1+lam)/2 u - (1-lam) D_ii u - S_ii f(X^n + theta dt u, sigma) = u_ext,
+    X_s . u_s = (s_ref - |X'|) / (dt |X'|),
+
+with ``f = -X_ssss + (sigma X_s)_s``, then ``X^{n+1} = X^n + dt u``.
+``theta = 1`` is the semi-implicit scheme of Veerapaneni et al. (2009) — bending
+and tension implicit, no bending step limit — and ``theta = 0`` the explicit
+Euler scheme of the paper (still with the tension as a Lagrange multiplier).
+The right side of the constraint pulls every element back to its reference
+length, so the perimeter does not drift. ``u_ext`` holds the imposed flow, the
+walls, the other vesicles, the Lennard-Jones force and the flux correction, all
+from step ``n`` (explicit coupling, as in Veerapaneni et al. 2009).
+
+Accuracy near contact: a source membrane closer than a few node spacings to a
+target is Fourier-upsampled before the trapezoid rule (the error of the
+trapezoid rule falls like ``exp(-2 pi d / h)``), which is the cheap form of the
+near-singular quadrature of Quaife & Biros (2014). The step adapts to the area
+error per unit time and to the smallest gap, so the Lennard-Jones stiffness
+cannot blow a step up: a step that fails is halved and retried.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import blas, forces, kernels
+from .outline import Geometry, geometry, resample
+from .walls import Walls, double_layer_flux
+
+log = logging.getLogger(__name__)
+
+
+class SimulationError(RuntimeError):
+    """A run that cannot continue (the step fell below its floor, NaN, crossing)."""
+
+
+@dataclass(frozen=True)
+class Model:
+    """Dimensionless physics of a case (lengths R0, time eta_out R0^3/kappa)."""
+
+    viscosity_ratio: float = 1.0
+    """lambda = eta_in / eta_out."""
+    flow: str = "poiseuille"
+    """'poiseuille' (needs walls), 'shear' (u = shear_rate * y) or 'none'."""
+    vmax: float = 0.0
+    """Centreline velocity of the undisturbed Poiseuille flow (= Ca)."""
+    shear_rate: float = 0.0
+    """For flow = 'shear'."""
+    half_width: float | None = 2.0
+    """H, half the wall distance; None for free space."""
+    period: float | None = 20.0
+    """L, length of the periodic box; None for free space (requires no walls)."""
+    wall_spacing: float = 0.15
+    """Target node spacing on the walls."""
+    eps: float = 0.0
+    """Lennard-Jones well depth eps R0^2 / kappa."""
+    sig: float = 0.428 / 3.0
+    """Lennard-Jones sigma / R0."""
+    lj_cutoff: float = 2.5
+    """Cut-off of the Lennard-Jones force in units of sig."""
+
+    @property
+    def walls(self) -> bool:
+        return self.half_width is not None
+
+
+@dataclass(frozen=True)
+class StepParams:
+    """Time-stepping controls (dimensionless times)."""
+
+    scheme: str = "semi-implicit"
+    """'semi-implicit' (default) or 'explicit' (the paper's reference)."""
+    dt: float = 1e-3
+    """First (or fixed) step."""
+    adaptive: bool = True
+    """Adapt dt to the area error per unit time; otherwise keep dt fixed."""
+    tol: float = 1e-3
+    """Allowed relative area change per unit time when adaptive."""
+    dt_min: float = 1e-9
+    """Below this a run stops with SimulationError."""
+    dt_max: float = 0.05
+    """Largest step."""
+    gap_fraction: float = 0.2
+    """A step may close at most this fraction of the smallest gap."""
+    upsample_near: float = 4.0
+    """Upsample a source closer than this many of its node spacings."""
+    filter: bool = True
+    """Damp the top Fourier modes of the velocity (anti-aliasing; see _spectral_filter)."""
+    lj_step_factor: float = 0.5
+    """Explicit scheme: dt <= lj_step_factor / (adhesion relaxation rate of the stiffest node)."""
+    length_relax: float = 1e-2
+    """Time over which a local length error is pulled back (at least dt)."""
+
+
+@dataclass
+class State:
+    """Positions, tensions and last velocities of every vesicle."""
+
+    t: float
+    X: list[np.ndarray]
+    sigma: list[np.ndarray]
+    u: list[np.ndarray]
+    s_ref: list[float] = field(default_factory=list)
+    area0: list[float] = field(default_factory=list)
+    length0: list[float] = field(default_factory=list)
+
+
+class Simulation:
+    """Vesicles in a periodic channel (or free space), advanced by :meth:`advance`.
+
+    Parameters
+    ----------
+    model : Model
+    outlines : list of (N, 2) ndarray
+        Initial counter-clockwise outlines, equal arclength, units of R0.
+    params : StepParams
+    """
+
+    def __init__(self, model: Model, outlines, params: StepParams | None = None):
+        self.model = model
+        self.params = params or StepParams()
+        if self.params.scheme not in ("semi-implicit", "explicit"):
+            raise ValueError(f"scheme must be 'semi-implicit' or 'explicit', got "
+                             f"{self.params.scheme!r}")
+        self.theta = 1.0 if self.params.scheme == "semi-implicit" else 0.0
+        self.lam = float(model.viscosity_ratio)
+        self.k = 2 * math.pi / model.period if model.period else 0.0
+        self.walls = None
+        if model.walls:
+            m = int(2 * math.ceil(model.period / model.wall_spacing / 2))
+            self.walls = Walls(model.half_width, model.period, m)
+        X = [np.ascontiguousarray(o, dtype=float) for o in outlines]
+        g = [geometry(x) for x in X]
+        self.state = State(
+            t=0.0, X=X, sigma=[np.zeros(x.shape[0]) for x in X],
+            u=[np.zeros_like(x) for x in X],
+            s_ref=[gi.length / (2 * math.pi) for gi in g],
+            area0=[gi.area for gi in g], length0=[gi.length for gi in g])
+        self.dt = self.params.dt
+        self.lj_rate = 0.0
+        self.steps = 0
+        self.rejected = 0
+        # Consistent tension and velocity at t = 0: iterate the coupling at rest.
+        for _ in range(3):
+            _, sig, u = self._solve(self.state, self.dt, move=False)
+            self.state.sigma, self.state.u = sig, u
+
+    # ------------------------------------------------------------------ physics
+    def background(self, x, y):
+        m = self.model
+        if m.flow == "poiseuille":
+            return m.vmax * (1 - (y / m.half_width) ** 2), np.zeros_like(y)
+        if m.flow == "shear":
+            return m.shear_rate * y, np.zeros_like(y)
+        return np.zeros_like(x), np.zeros_like(y)
+
+    def _pair_shift(self, Xi, Xj) -> float:
+        if not self.k:
+            return 0.0
+        L = self.model.period
+        return L * round((Xi[:, 0].mean() - Xj[:, 0].mean()) / L)
+
+    def _near_source(self, gj: Geometry, Xj_shifted, targets, factor_floor=1):
+        """Source nodes, weights, normals (upsampled if any target is close)."""
+        h = gj.length / gj.n
+        d = _min_distance(targets, Xj_shifted)
+        p = factor_floor
+        if d < self.params.upsample_near * h:
+            p = max(p, int(min(16, math.ceil(self.params.upsample_near * h / max(d, 1e-3)))))
+        return p
+
+    def lj_forces(self, X, G, U=None):
+        """``(2, N)`` Lennard-Jones force density on each vesicle."""
+        m = self.model
+        out = [np.zeros((2, x.shape[0])) for x in X]
+        self.lj_rate = 0.0
+        self.lj_jac = [None] * len(X)
+        self.lj_jv = [np.zeros((x.shape[0], 2)) for x in X]
+        if m.eps == 0 or len(X) < 2:
+            return out
+        rcut = m.lj_cutoff * m.sig
+        for i in range(len(X)):
+            for j in range(len(X)):
+                if i == j:
+                    continue
+                shift = self._pair_shift(X[i], X[j])
+                Xj = X[j] + np.array([shift, 0.0])
+                if _bbox_gap(X[i], Xj) > rcut:
+                    continue  # neighbour list: far pairs skipped
+                h = G[j].length / G[j].n
+                p = max(1, int(math.ceil(4 * h / m.sig)))
+                src = resample(Xj.T, p * X[j].shape[0])
+                w = np.full(src.shape[1], G[j].length / src.shape[1])
+                v = resample(U[j].T, src.shape[1]) if U is not None else np.zeros_like(src)
+                fx, fy, stiff, jac, jv = forces.lj_force(X[i][:, 0], X[i][:, 1], src[0],
+                                                         src[1], w, v[0], v[1], m.eps, m.sig,
+                                                         rcut)
+                self.lj_jv[i] += jv
+                out[i] += np.stack([fx, fy])
+                self.lj_jac[i] = jac if self.lj_jac[i] is None else self.lj_jac[i] + jac
+                # relaxation rate of a node-scale gap mode: spring constant times the
+                # mobility of the shortest mode (h / 4 pi per membrane, both move),
+                # reduced by 2 / (1 + lam) for the inner viscosity
+                hi = G[i].length / G[i].n
+                rate = float(stiff.max()) * hi / (2 * math.pi) * 2 / (1 + self.lam)
+                self.lj_rate = max(self.lj_rate, rate)
+        return out
+
+    def _source(self, X, gj, f, q, p):
+        """Upsampled source data for vesicle ``j`` (nodes, weights, normals, f, q)."""
+        if p == 1:
+            return gj.x, gj.y, gj.weights, gj.nx, gj.ny, f[0], f[1], q[:, 0], q[:, 1]
+        n = gj.n * p
+        xy = resample(X.T, n)
+        gu = geometry(xy.T)
+        fu = resample(f, n)
+        qu = resample(q.T, n)
+        return gu.x, gu.y, gu.weights, gu.nx, gu.ny, fu[0], fu[1], qu[0], qu[1]
+
+    def _external(self, state: State, G, F):
+        """Velocity on every vesicle from everything but its own layer operators."""
+        m, lam, k = self.model, self.lam, self.k
+        X, Q = state.X, state.u
+        nv = len(X)
+        ext = []
+        for i in range(nv):
+            ux, uy = self.background(X[i][:, 0], X[i][:, 1])
+            ext.append(np.stack([ux, uy]))
+        if self.walls is not None:
+            W = self.walls
+            wu = np.zeros(W.x.shape[0])
+            wv = np.zeros(W.x.shape[0])
+            flux = 0.0
+            for j in range(nv):
+                gj = G[j]
+                Xj = X[j] - np.array([m.period * math.floor(X[j][:, 0].mean() / m.period), 0])
+                # nearness to a flat wall is the distance in y
+                dwall = m.half_width - float(np.max(np.abs(Xj[:, 1])))
+                p = 1
+                if dwall < self.params.upsample_near * gj.length / gj.n:
+                    p = int(min(16, math.ceil(self.params.upsample_near * gj.length / gj.n
+                                              / max(dwall, 1e-3))))
+                sx, sy, w, nx, ny, fx, fy, qx, qy = self._source(Xj, gj, F[j], Q[j], p)
+                a = kernels.sl_apply(W.x, W.y, sx, sy, fx, fy, w, k)
+                wu += a[0]
+                wv += a[1]
+                flux += W.flux(float(np.sum(fx * w)), float(np.sum(fx * w * sy**2)))
+                if lam != 1.0:
+                    b = kernels.dl_apply(W.x, W.y, sx, sy, nx, ny, qx, qy, w, k)
+                    wu += (1 - lam) * b[0]
+                    wv += (1 - lam) * b[1]
+                    flux += (1 - lam) * double_layer_flux(sy, nx, ny, qx, qy, w, m.period)
+                    # inside a vesicle the representation gives lam * u, not u: remove
+                    # the excess (lam - 1) int u_x dA = (lam - 1) oint x (u . n) ds
+                    inner = float(np.sum(gj.x * (Q[j][:, 0] * gj.nx + Q[j][:, 1] * gj.ny)
+                                         * gj.weights))
+                    flux -= (lam - 1) * inner / m.period
+            ex, ey = W.density(wu, wv)
+            self.last_wall_density = (ex, ey)
+            flux += W.wall_flux(ex)
+            # keep the flux of the undisturbed flow (an isolated channel, as the paper's
+            # two-wall Green's function): add the Poiseuille flow that cancels it
+            delta = -flux / (4 * m.half_width / 3)
+            self.last_flux_correction = delta
+            for i in range(nv):
+                need_up = np.max(np.abs(X[i][:, 1])) > m.half_width - self.params.upsample_near * W.h
+                if need_up:
+                    p = 4
+                    xs = np.concatenate([np.arange(W.M * p) * W.h / p] * 2)
+                    ys = np.concatenate([np.full(W.M * p, W.H), np.full(W.M * p, -W.H)])
+                    exu = np.concatenate([resample(ex[:W.M], W.M * p), resample(ex[W.M:], W.M * p)])
+                    eyu = np.concatenate([resample(ey[:W.M], W.M * p), resample(ey[W.M:], W.M * p)])
+                    a = kernels.sl_apply(X[i][:, 0], X[i][:, 1], xs, ys, exu, eyu,
+                                         np.full(xs.shape[0], W.h / p), k)
+                else:
+                    a = W.velocity(X[i][:, 0], X[i][:, 1], ex, ey)
+                ext[i] += np.stack(a)
+                ext[i][0] += delta * (1 - (X[i][:, 1] / m.half_width) ** 2)
+        for i in range(nv):
+            for j in range(nv):
+                if i == j:
+                    continue
+                shift = self._pair_shift(X[i], X[j])
+                Xj = X[j] + np.array([shift, 0.0])
+                p = self._near_source(G[j], Xj, X[i])
+                sx, sy, w, nx, ny, fx, fy, qx, qy = self._source(Xj, G[j], F[j], Q[j], p)
+                a = kernels.sl_apply(X[i][:, 0], X[i][:, 1], sx, sy, fx, fy, w, k)
+                ext[i] += np.stack(a)
+                if lam != 1.0:
+                    b = kernels.dl_apply(X[i][:, 0], X[i][:, 1], sx, sy, nx, ny, qx, qy, w, k)
+                    ext[i] += (1 - lam) * np.stack(b)
+        return ext
+
+    def velocity_at(self, points: np.ndarray) -> np.ndarray:
+        """Fluid velocity ``(P, 2)`` at ``points`` ``(P, 2)`` away from the membranes.
+
+        Uses the current positions, forces and membrane velocities (plain
+        trapezoid rule: keep the points a few node spacings from any membrane).
+        """
+        pts = np.asarray(points, dtype=float)
+        tx, ty = np.ascontiguousarray(pts[:, 0]), np.ascontiguousarray(pts[:, 1])
+        st = self.state
+        G = [geometry(x) for x in st.X]
+        flj = self.lj_forces(st.X, G)
+        F = [forces.membrane_force(g, s) + f for g, s, f in zip(G, st.sigma, flj, strict=True)]
+        ux, uy = self.background(tx, ty)
+        ux, uy = ux.copy(), uy.copy()
+        if self.walls is not None:
+            self._external(st, G, F)  # sets the wall density and the flux correction
+            a = self.walls.velocity(tx, ty, *self.last_wall_density)
+            ux += a[0] + self.last_flux_correction * (1 - (ty / self.model.half_width) ** 2)
+            uy += a[1]
+        for g, f, q in zip(G, F, st.u, strict=True):
+            a = kernels.sl_apply(tx, ty, g.x, g.y, f[0], f[1], g.weights, self.k)
+            ux += a[0]
+            uy += a[1]
+            if self.lam != 1.0:
+                b = kernels.dl_apply(tx, ty, g.x, g.y, g.nx, g.ny, q[:, 0].copy(),
+                                     q[:, 1].copy(), g.weights, self.k)
+                ux += (1 - self.lam) * b[0]
+                uy += (1 - self.lam) * b[1]
+        return np.stack([ux, uy], axis=1)
+
+    def _solve(self, state: State, dt: float, *, move: bool = True):
+        """One step from ``state``: new positions, tensions and velocities."""
+        lam, theta = self.lam, self.theta
+        G = [geometry(x) for x in state.X]
+        flj = self.lj_forces(state.X, G, state.u)
+        F = [forces.membrane_force(g, s) + f for g, s, f in zip(G, state.sigma, flj, strict=True)]
+        ext = self._external(state, G, F)
+        newX, newS, newU = [], [], []
+        for i, g in enumerate(G):
+            n = g.n
+            S, D = kernels.self_matrices(g.x, g.y, g.xt, g.yt, g.xtt, g.ytt, self.k, lam != 1.0)
+            B, T, Div = forces.operators(g)
+            SB = np.hstack([S[:, :n] @ B, S[:, n:] @ B])
+            A11 = (0.5 * (1 + lam)) * np.eye(2 * n)
+            if lam != 1.0:
+                A11 -= (1 - lam) * D
+            if theta:
+                A11 += (theta * dt) * SB
+                jac = self.lj_jac[i] if self.model.eps else None
+                if jac is not None:
+                    # adhesion stiffness implicit in the vesicle's own motion (the partner
+                    # explicit): the gap mode then decays for any dt, (1-a)/(1+a) per step
+                    J = np.zeros((2 * n, 2 * n))
+                    idx = np.arange(n)
+                    J[idx, idx] = jac[:, 0]
+                    J[idx, n + idx] = jac[:, 1]
+                    J[n + idx, idx] = jac[:, 1]
+                    J[n + idx, n + idx] = jac[:, 2]
+                    A11 -= (theta * dt) * (S @ J)
+                    # partner motion (explicit): f(X + dt u, Y + dt v) ~ f + dt (J u - J v)
+                    ext[i] = ext[i] - (theta * dt) * (S @ self.lj_jv[i].T.ravel()).reshape(2, n)
+            A = np.block([[A11, -S @ T], [Div, np.zeros((n, n))]])
+            Xv = np.concatenate([g.x, g.y])
+            rhs1 = ext[i].ravel() + S @ flj[i].ravel() - SB @ Xv
+            # pull each element back to its reference length over a few steps, at a
+            # rate that does not grow without bound as dt -> 0 (keeps the error O(dt))
+            relax = max(dt, self.params.length_relax)
+            rhs2 = (state.s_ref[i] - g.speed) / (relax * g.speed)
+            sol = np.linalg.solve(A, np.concatenate([rhs1, rhs2]))
+            u = np.stack([sol[:n], sol[n:2 * n]], axis=1)
+            if self.params.filter:
+                u = _spectral_filter(u)
+            newU.append(u)
+            newS.append(sol[2 * n:])
+            newX.append(state.X[i] + dt * u if move else state.X[i])
+        return newX, newS, newU
+
+    # ------------------------------------------------------------------ stepping
+    def _gap_limit(self, X, U) -> float:
+        """Largest dt that closes at most ``gap_fraction`` of the smallest gap."""
+        if len(X) < 2 and self.walls is None:
+            return math.inf
+        best = math.inf
+        for i in range(len(X)):
+            if self.walls is not None:
+                gap = self.model.half_width - np.abs(X[i][:, 1])
+                vy = np.abs(U[i][:, 1])
+                rate = np.max(vy / np.maximum(gap, 1e-12))
+                if rate > 0:
+                    best = min(best, self.params.gap_fraction / rate)
+            for j in range(i + 1, len(X)):
+                shift = self._pair_shift(X[i], X[j])
+                Xj = X[j] + np.array([shift, 0.0])
+                if _bbox_gap(X[i], Xj) > 1.0:
+                    continue
+                d = np.sqrt(((X[i][:, None, :] - Xj[None, :, :]) ** 2).sum(-1))
+                a, b = np.unravel_index(np.argmin(d), d.shape)
+                rel = np.abs(U[i][a] - U[j][b]).sum()
+                if rel > 0:
+                    best = min(best, self.params.gap_fraction * d[a, b] / rel)
+        return best
+
+    def _check(self, X) -> str | None:
+        for x in X:
+            if not np.all(np.isfinite(x)):
+                return "non-finite positions"
+            if self.walls is not None and np.max(np.abs(x[:, 1])) >= self.model.half_width:
+                return "a membrane crossed a wall"
+        floor = 0.3 * self.model.sig if self.model.eps > 0 else 0.01
+        for i in range(len(X)):
+            for j in range(i + 1, len(X)):
+                shift = self._pair_shift(X[i], X[j])
+                Xj = X[j] + np.array([shift, 0.0])
+                if _bbox_gap(X[i], Xj) > floor:
+                    continue
+                if _min_distance(X[i], Xj) < floor:
+                    return "two membranes touched"
+        return None
+
+    def advance(self, t_stop: float) -> None:
+        """Advance to ``t_stop`` (exactly), adapting the step if asked."""
+        with blas.single_thread():
+            self._advance(t_stop)
+
+    def _advance(self, t_stop: float) -> None:
+        P = self.params
+        while t_stop - self.state.t > 1e-12 * max(1.0, abs(t_stop)):
+            remaining = t_stop - self.state.t
+            dt = min(self.dt, P.dt_max)
+            # land on t_stop without a sliver of a step at the end
+            dt = remaining if remaining <= 1.2 * dt else min(dt, 0.5 * remaining)
+            if P.adaptive:
+                dt = min(dt, self._gap_limit(self.state.X, self.state.u))
+                if self.lj_rate > 0 and not self.theta:
+                    dt = min(dt, P.lj_step_factor / self.lj_rate)
+            while True:
+                if dt < P.dt_min:
+                    raise SimulationError(
+                        f"time step fell below {P.dt_min:g} at t = {self.state.t:.6g} "
+                        f"({self._last_reason})")
+                X, S, U = self._solve(self.state, dt)
+                reason = self._check(X)
+                err = 0.0
+                if reason is None:
+                    err = max(_time_error(x0, x, dt) / a0
+                              for x, x0, a0 in zip(X, self.state.X, self.state.area0,
+                                                   strict=True))
+                    # 1e-11: round-off of the area itself, so tiny steps always pass
+                    if P.adaptive and err > P.tol * dt + 1e-11:
+                        reason = f"area error {err:.2e} in one step"
+                if reason is None:
+                    break
+                self._last_reason = reason
+                if not P.adaptive and reason.startswith("area"):
+                    break
+                if not P.adaptive:
+                    raise SimulationError(f"step failed at t = {self.state.t:.6g}: {reason}")
+                self.rejected += 1
+                dt *= 0.5
+            self.state = State(self.state.t + dt, X, S, U, self.state.s_ref,
+                               self.state.area0, self.state.length0)
+            self.steps += 1
+            if P.adaptive:
+                # first-order scheme: error per step ~ dt^2, per unit time ~ dt
+                grow = 0.9 * P.tol * dt / max(err, 1e-300)
+                self.dt = max(min(self.dt * 2.0, dt * min(2.0, max(0.3, grow))), dt * 0.3)
+
+    _last_reason = ""
+
+    # ---------------------------------------------------------------- diagnostics
+    def drift(self) -> tuple[float, float]:
+        """Largest relative area and perimeter change since t = 0 over vesicles."""
+        da = max(abs(geometry(x).area - a0) / a0
+                 for x, a0 in zip(self.state.X, self.state.area0, strict=True))
+        dl = max(abs(geometry(x).length - l0) / l0
+                 for x, l0 in zip(self.state.X, self.state.length0, strict=True))
+        return da, dl
+
+
+def _time_error(x0: np.ndarray, x1: np.ndarray, dt: float) -> float:
+    """Area change of a step beyond its first-order part ``dt oint u . n ds``.
+
+    The area is quadratic in the nodes, ``A(X + dt u) = A + dt oint u.n ds +
+    dt^2 A(u)``; the first term is the spatial error of the velocity (it does not
+    shrink with dt), the second the time-stepping error the step size controls.
+    """
+    g0 = geometry(x0)
+    u = (x1 - x0) / dt
+    first = dt * float(np.sum((u[:, 0] * g0.nx + u[:, 1] * g0.ny) * g0.weights))
+    return abs(geometry(x1).area - g0.area - first)
+
+
+def _spectral_filter(u: np.ndarray) -> np.ndarray:
+    """Exponential filter ``exp(-36 (|m| / (N/2))^16)`` on the modes of ``(N, 2)`` values.
+
+    Products in the forces (curvature, Lennard-Jones) alias into the top modes,
+    which then grow near contact; the filter removes them and leaves the modes
+    below ~N/4 untouched (factor > 0.9995).
+    """
+    n = u.shape[0]
+    m = np.abs(np.fft.fftfreq(n, 1.0 / n)) / (n / 2)
+    return np.real(np.fft.ifft(np.fft.fft(u, axis=0) * np.exp(-36.0 * m**16)[:, None], axis=0))
+
+
+def _bbox_gap(a: np.ndarray, b: np.ndarray) -> float:
+    dx = max(a[:, 0].min() - b[:, 0].max(), b[:, 0].min() - a[:, 0].max(), 0.0)
+    dy = max(a[:, 1].min() - b[:, 1].max(), b[:, 1].min() - a[:, 1].max(), 0.0)
+    return math.hypot(dx, dy)
+
+
+def _min_distance(a: np.ndarray, b: np.ndarray) -> float:
+    """Smallest node-to-node distance between ``(N, 2)`` and ``(M, 2)``."""
+    if a.shape[0] * b.shape[0] > 4e6:
+        from scipy.spatial import cKDTree
+
+        return float(cKDTree(b).query(a)[0].min())
+    d2 = ((a[:, None, :] - b[None, :, :]) ** 2).sum(-1)
+    return float(np.sqrt(d2.min()))

@@ -1,0 +1,1 @@
+"""Virtual experiments: simulated cells rendered as microscope recordings with truth."""

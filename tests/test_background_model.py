@@ -1,0 +1,101 @@
+"""Background: static structure removed, drift followed, cells positive in contrast units."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import tifffile
+
+from rbcvision.background import BackgroundParams, background_from_samples, estimate_background
+from rbcvision.reading import ReadParams, open_recording
+
+H, W = 60, 200
+
+
+def _static(rng):
+    yy, xx = np.mgrid[:H, :W].astype(np.float32)
+    light = 1000 * (1 + 0.3 * xx / W - 0.1 * yy / H)  # illumination gradient
+    light[18:21] *= 0.4  # walls
+    light[40:43] *= 0.4
+    for _ in range(6):  # dust
+        y, x = rng.integers(0, H), rng.integers(0, W)
+        light[max(0, y - 1):y + 2, max(0, x - 1):x + 2] *= 0.8
+    return light
+
+
+def _cells_mask(t, n_frames, spacing, radius=6.0, speed=7.0):
+    yy, xx = np.mgrid[:H, :W].astype(np.float32)
+    mask = np.zeros((H, W), np.float32)
+    for x0 in np.arange(-spacing, W + spacing, spacing):
+        xc = (x0 + speed * t) % (W + 2 * spacing) - spacing
+        mask = np.maximum(mask, ((xx - xc) ** 2 + (yy - 30) ** 2 < radius**2))
+    return mask
+
+
+def _scene(n_frames, *, seed=0, spacing=40.0, contrast=0.25, drift=0.3, noise=5.0):
+    rng = np.random.default_rng(seed)
+    light = _static(rng)
+    frames, masks = [], []
+    for t in range(n_frames):
+        gain = 1 + drift * t / max(n_frames - 1, 1)
+        m = _cells_mask(t, n_frames, spacing)
+        img = gain * light * (1 - contrast * m) + rng.normal(0, noise, (H, W))
+        frames.append(np.clip(img, 0, 65535).astype(np.uint16))
+        masks.append(m)
+    return np.stack(frames), np.stack(masks).astype(bool)
+
+
+def _check(fg, masks, contrast, noise_rel):
+    # cells read +contrast, empty pixels ~0, whatever the gain drift and the walls
+    empty = ~masks
+    assert abs(np.median(fg[empty])) < 0.01
+    assert np.percentile(np.abs(fg[empty]), 99) < 6 * noise_rel + 0.01
+    assert np.median(fg[masks]) == pytest.approx(contrast, abs=0.02)
+
+
+@pytest.mark.parametrize("n_windows", [1, 4])
+def test_drift_walls_dust_removed(tmp_path, n_windows):
+    frames, masks = _scene(120)
+    path = tmp_path / "s.tif"
+    tifffile.imwrite(path, frames)
+    with open_recording(path) as rec:
+        bg = estimate_background(rec, params=BackgroundParams(n_samples=48, n_windows=n_windows))
+        fg = np.concatenate([bg.foreground(c, s) for s, c in rec.iter_chunks(32)])
+    assert fg.dtype == np.float32 and fg.shape == frames.shape
+    _check(fg, masks, 0.25, 5 / 1000)
+    # noise of the foreground: ~read noise / light level (light is 700..1560 here)
+    assert 0.002 < bg.noise < 0.01
+    # moving cells are seen along their row only, and their size is about right
+    assert bg.activity[30, 100] > 0.1 and bg.activity[5, 100] == 0
+    assert bg.cell_size_px == pytest.approx(12, rel=0.25)
+
+
+def test_crowded_scene(tmp_path):
+    # cells cover the axis ~60 % of the time: a plain median would keep them
+    frames, masks = _scene(80, spacing=18.0, drift=0.0, seed=2)
+    assert masks[:, 30, :].mean() > 0.55
+    bg = background_from_samples(frames, np.arange(80), params=BackgroundParams())
+    fg = bg.foreground(frames, 0)
+    _check(fg, masks, 0.25, 5 / 1000)
+
+
+def test_few_frames(tmp_path):
+    frames, masks = _scene(5, seed=3, drift=0.0)
+    # cells move 7 px/frame and are 12 px wide: each pixel is free in >= 3 of 5 frames
+    bg = background_from_samples(frames, np.arange(5))
+    _check(bg.foreground(frames, 0), masks, 0.25, 5 / 1000)
+
+
+def test_step_and_at(tmp_path):
+    frames, masks = _scene(60, drift=0.5, seed=4)
+    path = tmp_path / "s.tif"
+    tifffile.imwrite(path, frames)
+    with open_recording(path, params=ReadParams(step=3)) as rec:
+        bg = estimate_background(rec, params=BackgroundParams(n_windows=3, per_frame_gain=False))
+        assert bg.step == 3
+        start, chunk = next(rec.iter_chunks(10))
+        fg = bg.foreground(chunk, start)
+    # windows alone follow a slow linear drift to within ~2 %
+    _check(fg, masks[0:30:3], 0.25, 0.02)
+    ratio = bg.at(59) / bg.at(0)
+    assert np.median(ratio) == pytest.approx(1.5, rel=0.1)

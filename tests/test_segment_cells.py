@@ -1,0 +1,225 @@
+"""Segmentation recovers the renderer's true cells: counts, outlines, adhering splits."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.optimize import linear_sum_assignment
+
+from rbcvision.background import background_from_samples
+from rbcvision.channel import find_channels
+from rbcvision.render.optics import Optics
+from rbcvision.render.scene import (
+    ChannelSpec,
+    GroupSpec,
+    SceneSpec,
+    render_recording,
+    render_single_frame,
+)
+from rbcvision.render.shapes import default_shape, place_cluster
+from rbcvision.segment import DETECTION_COLUMNS, SegmentParams, detect_cells
+
+
+def _segment(frames, true_channels=(), **kw):
+    """Background, channels (oriented like the true ones, as the pipeline does from the
+    flow), detections."""
+    idx = np.arange(len(frames))
+    bg = background_from_samples(frames, idx)
+    chs = find_channels(bg)
+    for i, (ch, true) in enumerate(zip(chs, true_channels, strict=False)):
+        if np.dot(ch.direction, true.direction) < 0:
+            chs[i] = ch.reversed()
+    stats = {}
+    det = detect_cells(bg.foreground(frames, 0), 0, chs, noise=bg.noise, stats=stats, **kw)
+    return det, chs, stats
+
+
+def _match(truth, det, shape=None):
+    """Pairs (truth row, detection row) per frame within half a true length."""
+    pairs, missed, extra = [], 0, 0
+    for frame, t in truth.groupby("frame"):
+        d = det[det.frame == frame]
+        inner = ~t.edge.to_numpy()
+        if len(d) == 0:
+            missed += int(inner.sum())
+            continue
+        dist = np.hypot(t.x.to_numpy()[:, None] - d.x.to_numpy()[None],
+                        t.y.to_numpy()[:, None] - d.y.to_numpy()[None])
+        r, c = linear_sum_assignment(dist)
+        ok = dist[r, c] < 0.5 * t.length.to_numpy()[r]
+        hit_t, hit_d = set(r[ok]), set(c[ok])
+        pairs += [(t.iloc[i], d.iloc[j]) for i, j in zip(r[ok], c[ok], strict=True)
+                  if inner[i]]
+        missed += sum(1 for i in range(len(t)) if inner[i] and i not in hit_t)
+        # a detection of a cell cut by the border counts neither way
+        extra += sum(1 for j in range(len(d))
+                     if j not in hit_d and not _on_border(d.iloc[j], shape))
+    return pairs, missed, extra
+
+
+def _on_border(row, shape=None):
+    xy = row.outline
+    return xy[:, 0].min() < 0.5 or xy[:, 1].min() < 0.5 or (
+        shape is not None and (xy[:, 0].max() > shape[1] - 1.5 or xy[:, 1].max() > shape[0] - 1.5))
+
+
+def _errors(pairs, um):
+    t = lambda k: np.array([p[0][k] for p in pairs])  # noqa: E731
+    d = lambda k: np.array([p[1][k] for p in pairs])  # noqa: E731
+    return {"centroid": np.median(np.hypot(d("x") - t("x"), d("y") - t("y"))) * um,
+            "length": np.median(np.abs(d("length") - t("length"))) * um,
+            "offset": np.median(np.abs(d("offset") - t("offset"))) * um,
+            "width": np.median(np.abs(d("width") - t("width"))) * um}
+
+
+def _train(kinds, *, um=0.25, n_frames=16, seed=0, channel=None, shape=(88, 960),
+           optics=None, clusters=((1, 0.0),)):
+    """Groups of ``n`` cells with surface gap ``gap`` (um), spaced along the channel."""
+    channel = channel or ChannelSpec()
+    optics = optics or Optics()
+    groups, s0 = [], shape[1] * um - 10.0
+    rng = np.random.default_rng(seed)
+    for i, (n, gap) in enumerate(clusters * 8):
+        kind = kinds[i % len(kinds)]
+        cells = tuple(default_shape(kind).scaled(float(rng.uniform(0.92, 1.08)))
+                      for _ in range(n))
+        offs = tuple(float(v) for v in rng.normal(0, 0.3, n))
+        g = GroupSpec(s0, 240.0, cells, (gap,) * (n - 1), offs, 0.8 if gap < 0.5 else 0.0)
+        groups.append(g)
+        s0 -= sum(c.length_um for c in cells) + 30.0
+    spec = SceneSpec(width_px=shape[1], height_px=shape[0], um_per_px=um, fps=30.0,
+                     n_frames=n_frames, channels=(channel,), groups=tuple(groups),
+                     optics=optics)
+    frames, truth, chans = render_recording(spec, seed=seed)
+    return frames, truth["detections"], chans
+
+
+@pytest.mark.parametrize(("um", "kinds"), [(0.25, ("parachute", "bullet", "round")),
+                                           (0.35, ("parachute", "slipper"))])
+def test_single_cells_accurate(um, kinds):
+    frames, truth, chans = _train(kinds, um=um, seed=1)
+    det, chs, _ = _segment(frames, chans)
+    pairs, missed, extra = _match(truth, det, frames.shape[-2:])
+    n_inner = int((~truth.edge).sum())
+    assert n_inner > 60 and missed == 0 and extra == 0
+    err = _errors(pairs, um)
+    assert err["centroid"] <= 0.1
+    assert err["length"] <= 0.2
+    assert err["offset"] <= 0.15
+    assert err["width"] <= 0.2
+
+
+@pytest.mark.parametrize("kind", ["bullet", "parachute"])
+def test_adhering_clusters_are_split(kind):
+    # adhering clusters of 2-5 cells (gap 25-300 nm: one blob in the image)
+    clusters = ((2, 0.025), (3, 0.1), (4, 0.3), (5, 0.05), (1, 0.0))
+    frames, truth, chans = _train((kind,), seed=2, clusters=clusters, n_frames=16)
+    det, chs, stats = _segment(frames, chans)
+    pairs, missed, extra = _match(truth, det, frames.shape[-2:])
+    n_inner = int((~truth.edge).sum())
+    assert missed <= 0.01 * n_inner and extra <= 0.01 * n_inner
+    assert stats["splits"] > 0
+    err = _errors(pairs, 0.25)
+    assert err["centroid"] <= 0.1
+    assert err["length"] <= 0.2
+    # cells split from one blob share its id; every true group is one blob
+    for frame, d in det.groupby("frame"):
+        t = truth[truth.frame == frame]
+        inner = t[~t.edge]
+        for _g, members in inner.groupby("group"):
+            if members.group.iloc[0] % 5 == 2:  # 0.3 um gaps may show in the image
+                continue
+            near = [int(d.blob.iloc[np.argmin(np.hypot(d.x - r.x, d.y - r.y))])
+                    for r in members.itertuples()]
+            assert len(set(near)) == 1
+
+
+def test_hydrodynamic_gap_keeps_cells_apart():
+    clusters = ((2, 1.0), (2, 2.5))
+    frames, truth, chans = _train(("parachute",), seed=3, clusters=clusters, n_frames=8)
+    det, _, stats = _segment(frames, chans)
+    pairs, missed, extra = _match(truth, det, frames.shape[-2:])
+    assert missed == 0 and extra == 0
+    assert _errors(pairs, 0.25)["length"] <= 0.2
+
+
+@pytest.mark.parametrize("bit_depth", [8, 12, 16, 32])
+def test_bit_depths_give_the_same_cells(bit_depth):
+    frames, truth, chans = _train(("parachute",), seed=4, n_frames=8,
+                              optics=Optics(bit_depth=bit_depth))
+    assert frames.dtype == Optics(bit_depth=bit_depth).dtype
+    det, _, _ = _segment(frames, chans)
+    pairs, missed, extra = _match(truth, det, frames.shape[-2:])
+    assert missed == 0 and extra == 0
+    assert _errors(pairs, 0.25)["centroid"] <= 0.1
+
+
+def test_vertical_tilted_reversed_channel():
+    ch = ChannelSpec(orientation="vertical", tilt_deg=-2.5, flow=-1)
+    frames, truth, chans = _train(("bullet", "parachute"), seed=5, channel=ch,
+                                  shape=(700, 88), n_frames=12,
+                                  clusters=((1, 0.0), (2, 0.05)))
+    det, chs, _ = _segment(frames, chans)
+    assert len(chs) == 1
+    pairs, missed, extra = _match(truth, det, frames.shape[-2:])
+    n_inner = int((~truth.edge).sum())
+    assert missed <= 0.01 * n_inner and extra <= 0.01 * n_inner
+    err = _errors(pairs, 0.25)
+    assert err["centroid"] <= 0.1 and err["length"] <= 0.2
+
+
+def test_empty_frames_give_empty_table_with_schema():
+    frames, _, chans = _train(("parachute",), seed=6, n_frames=4)
+    bg = background_from_samples(frames, np.arange(4))
+    empty = np.zeros((3, *frames.shape[1:]), np.float32)
+    stats = {}
+    det = detect_cells(empty, 10, chans, noise=bg.noise, stats=stats)
+    assert list(det.columns) == list(DETECTION_COLUMNS) and len(det) == 0
+    assert det["frame"].dtype == np.int64 and det["x"].dtype == np.float64
+    assert stats["empty_frames"] == 3
+
+
+def test_frame_numbers_follow_start_and_step():
+    frames, truth, chans = _train(("parachute",), seed=7, n_frames=6)
+    bg = background_from_samples(frames, np.arange(6))
+    fg = bg.foreground(frames[[0, 2, 4]], 0, indices=[0, 2, 4])
+    det = detect_cells(fg, 100, chans, noise=bg.noise, frame_step=2)
+    assert set(det.frame) == {100, 102, 104}
+
+
+def _still(outlines_um, centres_um, *, channel):
+    """One rendered frame and its exact foreground (the renderer's own empty view)."""
+    optics = Optics()
+    frame, truth, ch = render_single_frame(outlines_um, shape=(88, 240), channel=channel,
+                                           centres_um=centres_um, optics=optics, seed=3)
+    empty, _, _ = render_single_frame([], shape=(88, 240), channel=channel, optics=optics,
+                                      seed=3)
+    # same seed: same dust; the noise differs, which is what a background would remove
+    mic_bg = empty.astype(np.float32)
+    fg = (1 - frame.astype(np.float32) / np.maximum(mic_bg, 1)).astype(np.float32)[None]
+    return fg, truth, ch
+
+
+def test_cell_on_the_border_is_closed_inside_the_image():
+    out = place_cluster([default_shape("parachute")], ())
+    fg, truth, ch = _still(out, [(-28.5, 0.0)], channel=ChannelSpec())
+    det = detect_cells(fg, 0, [ch], noise=0.03)
+    assert len(det) == 1 and truth.edge.iloc[0]
+    xy = det.outline.iloc[0]
+    assert xy[:, 0].min() >= -0.5 - 1e-9
+    assert xy[:, 0].min() < 0.5  # it reaches the border
+
+
+def test_no_channel_still_detects():
+    out = place_cluster([default_shape("round"), default_shape("round")], (3.0,))
+    fg, truth, _ = _still(out, None, channel=None)
+    det = detect_cells(fg, 0, [], noise=0.03)
+    assert len(det) == 2
+    assert (det.channel == -1).all() and det.s.isna().all() and (det["shape"] == "other").all()
+    pairs, missed, extra = _match(truth, det, fg.shape[-2:])
+    assert missed == 0 and _errors(pairs, 0.25)["centroid"] <= 0.1
+
+
+def test_params_validated():
+    with pytest.raises(ValueError, match="edge_level"):
+        SegmentParams(edge_level=1.5)
