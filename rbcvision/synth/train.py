@@ -168,7 +168,8 @@ def entrance_train(rng: np.random.Generator, n_cells: int, *, params: TrainParam
 
 
 def advance(train: pd.DataFrame, law: PairLaw, *, t_s: np.ndarray, length_um: float,
-            dt_s: float | None = None, break_up: bool = False) -> np.ndarray:
+            dt_s: float | None = None, break_up: bool = False,
+            return_contacts: bool = False):
     """Integrate the train and sample cell positions at the times ``t_s``.
 
     Parameters
@@ -185,12 +186,18 @@ def advance(train: pd.DataFrame, law: PairLaw, *, t_s: np.ndarray, length_um: fl
         Time step; default resolves the pair law's fastest relaxation.
     break_up : bool
         True when the flow is above the adhering pairs' break-up velocity:
-        adhering contacts then follow the hydrodynamic law instead of sticking.
+        adhering contacts then follow the hydrodynamic law instead of sticking,
+        and aggregates that entered together come apart.
+    return_contacts : bool
+        Also return which neighbours are stuck together at each sample time.
 
     Returns
     -------
-    (T, N) ndarray
-        Centre positions ``s`` in um at each sample time.
+    s : (T, N) ndarray
+        Centre positions in um at each sample time (0 = the entrance).
+    stuck : (T, N - 1) bool ndarray
+        Only with ``return_contacts``: ``stuck[k, i]`` when cells ``i`` and
+        ``i + 1`` adhere at time ``k``.
 
     Notes
     -----
@@ -199,6 +206,8 @@ def advance(train: pd.DataFrame, law: PairLaw, *, t_s: np.ndarray, length_um: fl
     reproduces the simulator's ``d(gap)/dt``. Cells never pass each other in a
     single-file channel: a gap that would fall below ``law.contact_um`` is held
     there (the follower is slowed), and adhering contacts move together.
+    Cells upstream of the entrance (``s < 0``, still in the reservoir) do not
+    interact.
     """
     s = train["s0_um"].to_numpy(float).copy()
     v_free = train["v_free_um_s"].to_numpy(float)
@@ -211,8 +220,11 @@ def advance(train: pd.DataFrame, law: PairLaw, *, t_s: np.ndarray, length_um: fl
         # and followers close in by at most a tenth of a cell length per step
         dv = np.ptp(v_free) if v_free.size else 0.0
         dt_s = min(dt_s, 0.1 * length_um / max(dv, 1e-9))
-    stuck = np.zeros(max(s.size - 1, 0), bool)  # contact i: between cell i and i + 1
+    agg = train["aggregate"].to_numpy()
+    # contact i: between cell i and i + 1; aggregates enter stuck if adhesion holds
+    stuck = (agg[:-1] == agg[1:]) & (agg[:-1] >= 0) & law.adhesive & (not break_up)
     out = np.empty((t_s.size, s.size))
+    contacts = np.empty((t_s.size, max(s.size - 1, 0)), bool)
     t = 0.0
     for k, target in enumerate(t_s):
         while t < target - 1e-12:
@@ -220,13 +232,14 @@ def advance(train: pd.DataFrame, law: PairLaw, *, t_s: np.ndarray, length_um: fl
             s, stuck = _step(s, v_free, law, stuck, h, length_um, break_up)
             t += h
         out[k] = s
-    return out
+        contacts[k] = stuck
+    return (out, contacts) if return_contacts else out
 
 
 def _step(s, v_free, law, stuck, h, length, break_up):
     gap = s[:-1] - s[1:] - length  # leader i ahead of follower i + 1
     rate = law.rate(gap)
-    rate[stuck] = 0.0
+    rate[stuck | (s[1:] < 0)] = 0.0
     v = v_free.copy()
     v[:-1] += 0.5 * rate
     v[1:] -= 0.5 * rate

@@ -1,0 +1,247 @@
+"""What a virtual experiment needs to know about cells at one flow condition.
+
+A :class:`Condition` holds, for one solution and mean cell velocity, the
+steady outline of a cell, its span-wise position, the law by which two
+neighbours approach or separate (:class:`~rbcvision.synth.train.PairLaw`) and
+whether adhering pairs hold together. :func:`from_simulator` measures all of
+it with the bundled vesicle simulator (the default, cached on disk);
+:func:`parametric` is a fast stand-in built from the renderer's parametric
+shapes and numbers quoted in the paper, for tests and quick looks.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import os
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import RbcVisionError
+from .train import PairLaw
+
+#: Twice the Lennard-Jones zero-force distance: a simulated pair with a smaller
+#: surface gap counts as adhering (virtual-experiment issue).
+ADHERING_GAP_UM = 2 * 0.48
+#: Span-wise position of off-centre slippers at 1000 mbar, Claveria et al. 2016
+#: ("Span wise positions": 1.45 +- 0.35 um from the axis).
+PAPER_SLIPPER_OFFSET_UM = 1.45
+
+
+@dataclass(frozen=True)
+class Condition:
+    """Cells at one (solution, velocity).
+
+    Parameters
+    ----------
+    solution : str
+    v_mean_um_s : float
+        Mean cell velocity.
+    outline_x_um, outline_y_um : tuple of float
+        Steady outline of a single cell, centroid at 0, ``x`` downstream,
+        ``y`` towards positive offset.
+    shape : str
+        Its label (parachute, slipper, bullet, round).
+    offset_um : float
+        Steady distance of the centroid from the axis (cells take either side).
+    law : PairLaw
+        Relative velocity of neighbours against their surface gap.
+    adhered_clearance_um : float
+        Axial clearance of an adhering pair (NaN when adhesion is off).
+    source : str
+        "simulator" or "parametric".
+    """
+
+    solution: str
+    v_mean_um_s: float
+    outline_x_um: tuple[float, ...]
+    outline_y_um: tuple[float, ...]
+    shape: str
+    offset_um: float
+    law: PairLaw
+    adhered_clearance_um: float
+    source: str
+
+    @property
+    def outline_um(self) -> np.ndarray:
+        return np.c_[self.outline_x_um, self.outline_y_um]
+
+    @property
+    def length_um(self) -> float:
+        return float(np.ptp(self.outline_x_um))
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["law"] = asdict(self.law)
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict) -> Condition:
+        d = dict(d)
+        law = d.pop("law")
+        law = PairLaw(tuple(law["gap_um"]), tuple(law["rate_um_s"]),
+                      float(law["contact_um"]), bool(law["adhesive"]))
+        return cls(law=law, **{k: tuple(v) if isinstance(v, list) else v for k, v in d.items()})
+
+
+def parametric(solution: str, v_mean_um_s: float) -> Condition:
+    """A stand-in condition from parametric shapes (no simulation).
+
+    Parachutes on the axis below 5 mm/s, slippers 1.45 um off the axis above
+    (the paper's observation at 1000 mbar); a pair law that holds neighbours at
+    3 um and is screened over the channel's 2.85 um e-fold length; adhesion on
+    for the dextran solutions below the paper's simulated break-up velocities
+    (3.5 mm/s for Dex70, 20 mm/s for Dex150). Every number here is an
+    assumption for tests; the simulator supplies the real ones.
+    """
+    from ..render.shapes import default_shape
+
+    fast = v_mean_um_s > 5000
+    kind = "slipper" if fast else "parachute"
+    xy = default_shape(kind).outline(64)
+    rate_scale = 0.004 * v_mean_um_s  # um/s per um of gap mismatch
+    gaps = np.array([0.0, 0.5, 1, 2, 3, 4, 6, 8, 11, 15])
+    rates = rate_scale * (3.0 - gaps) * np.exp(-gaps / 2.85)
+    rates[-1] = 0.0
+    breaks = {"BS+Dex70": 3500.0, "BS+Dex150": 20000.0}
+    adhesive = solution in breaks and v_mean_um_s < breaks[solution]
+    law = PairLaw(tuple(gaps), tuple(rates), contact_um=0.05, adhesive=adhesive)
+    return Condition(solution, float(v_mean_um_s), tuple(xy[:, 0]), tuple(xy[:, 1]), kind,
+                     PAPER_SLIPPER_OFFSET_UM if fast else 0.0, law,
+                     0.1 if adhesive else math.nan, "parametric")
+
+
+# --- from the simulator ---------------------------------------------------------------
+
+
+def cache_dir() -> Path:
+    """Where simulator-derived conditions are kept (``$RBCVISION_CACHE`` or ~/.cache)."""
+    root = os.environ.get("RBCVISION_CACHE") or Path.home() / ".cache" / "rbcvision"
+    return Path(root) / "synth"
+
+
+def from_simulator(solution: str, v_mean_um_s: float, *, points: int = 48,
+                   cache: bool = True) -> Condition:
+    """Measure a condition with the vesicle simulator (cached by its inputs).
+
+    Runs (channel 12 um, period 60 um, R0 = 3 um, reduced area 0.65, the paper's
+    viscosities and adhesion energies):
+
+    1. one vesicle released slightly off the axis until steady: its outline,
+       span-wise position, and the ratio of its velocity to the centreline
+       velocity, used to set the centreline velocity that gives ``v_mean_um_s``;
+    2. two vesicles without adhesion from several initial gaps: every saved
+       ``(gap, d gap / dt)`` after the shapes relax is binned into the pair law;
+    3. with adhesion on: a pair released at contact; it stays adhering when its
+       gap stays below twice the zero-force distance.
+    """
+    key = hashlib.sha256(json.dumps([solution, round(v_mean_um_s, 3), points, 1]).encode())
+    path = cache_dir() / f"{key.hexdigest()[:16]}.json"
+    if cache and path.is_file():
+        return Condition.from_dict(json.loads(path.read_text()))
+    cond = _simulate_condition(solution, v_mean_um_s, points)
+    if cache:
+        from ..outputs import write_json
+
+        write_json(cond.to_dict(), path)
+    return cond
+
+
+def _sim_config(solution, vmax_mm_s, vesicles, t_end_s, points, *, adhesion=True):
+    from ..sim.config import SimConfig
+
+    data = {"solution": solution, "channel": {"vmax_mm_s": vmax_mm_s},
+            "vesicle": vesicles,
+            "run": {"t_end_s": t_end_s, "points_per_vesicle": points,
+                    "save_every_s": t_end_s / 60}}
+    if not adhesion:
+        data["adhesion"] = {"epsilon_uJ_m2": 0.0}
+        data.pop("solution")
+        from ..sim.config import SOLUTIONS
+
+        data["fluid"] = {"eta_out_mPas": SOLUTIONS[solution][0]}
+    return SimConfig.from_dict(data)
+
+
+def _simulate_condition(solution: str, v_mean_um_s: float, points: int) -> Condition:
+    from ..sim.run import run_case
+
+    # 1. single vesicle; the cell moves at ~0.8-0.9 of the centreline in 2D
+    vmax = v_mean_um_s / 1000 / 0.85
+    tau_flow = 12.0 / (v_mean_um_s)  # one channel width of travel, s
+    single = run_case(_sim_config(solution, vmax, [{"y_um": 0.3}], 40 * tau_flow, points))
+    ser = single.series
+    ratio = float(ser["velocity_mm_s"].iloc[-5:].mean()) / vmax
+    vmax = v_mean_um_s / 1000 / ratio
+    last = single.outlines[single.outlines["t_s"] == single.outlines["t_s"].max()]
+    xy = last[["x_um", "y_um"]].to_numpy(float)
+    from ..geometry import polygon_centroid
+
+    cx, cy = polygon_centroid(xy)
+    xy = xy - (cx, cy)
+    offset = abs(cy)
+    shape = _label(xy, offset)
+    # 2. pair law from several starting gaps
+    samples = []
+    length = float(np.ptp(xy[:, 0]))
+    for g0 in (0.8, 2.5, 6.0):
+        res = run_case(_sim_config(solution, vmax, [{"x_um": 0.0, "y_um": 0.0},
+                                                    {"x_um": -(length + g0), "y_um": 0.0}],
+                                   60 * tau_flow, points, adhesion=False))
+        samples.append(_gap_rates(res))
+    law = _bin_law(np.concatenate(samples), adhesive=False)
+    # 3. adhesion
+    clearance = math.nan
+    if solution != "BS":
+        res = run_case(_sim_config(solution, vmax, [{"x_um": 0.0, "y_um": 0.0},
+                                                    {"x_um": -(length + 0.5), "y_um": 0.0}],
+                                   40 * tau_flow, points))
+        gap = float(res.summary["gaps_um"][0])
+        if gap < ADHERING_GAP_UM:
+            clearance = gap
+            law = PairLaw(law.gap_um, law.rate_um_s, law.contact_um, adhesive=True)
+    return Condition(solution, float(v_mean_um_s), tuple(xy[:, 0]), tuple(xy[:, 1]), shape,
+                     offset, law, clearance, "simulator")
+
+
+def _gap_rates(res) -> np.ndarray:
+    """(gap, d gap / dt) of a two-vesicle run after its shapes relaxed."""
+    t, g = _surface_gaps(res.outlines)
+    keep = t > t[len(t) // 5]
+    return np.c_[g[keep], np.gradient(g, t)[keep]]
+
+
+def _surface_gaps(outlines) -> tuple[np.ndarray, np.ndarray]:
+    """Axial clearance between vesicle 1's front and vesicle 0's rear, per saved time."""
+    x = outlines.pivot_table(index="t_s", columns="vesicle", values="x_um",
+                             aggfunc=["min", "max"])
+    return x.index.to_numpy(float), (x[("min", 0)] - x[("max", 1)]).to_numpy(float)
+
+
+def _bin_law(samples: np.ndarray, *, adhesive: bool) -> PairLaw:
+    edges = np.array([0.0, 0.5, 1, 1.5, 2, 3, 4, 5, 6.5, 8, 10, 13])
+    g, r = samples[:, 0], samples[:, 1]
+    centres, rates = [], []
+    for lo, hi in zip(edges[:-1], edges[1:], strict=True):
+        sel = (g >= lo) & (g < hi)
+        if sel.sum() >= 2:
+            centres.append(float(np.median(g[sel])))
+            rates.append(float(np.median(r[sel])))
+    if len(centres) < 2:
+        raise RbcVisionError("the simulated pairs did not cover enough gaps for a pair law")
+    centres.append(centres[-1] + 3.0)
+    rates.append(0.0)
+    return PairLaw(tuple(centres), tuple(rates), contact_um=0.05, adhesive=adhesive)
+
+
+def _label(xy: np.ndarray, offset_um: float) -> str:
+    # mirror asymmetry about the centroid's axis-parallel line tells a slipper
+    top = xy[xy[:, 1] > 0]
+    bottom = xy[xy[:, 1] < 0]
+    asym = abs(np.ptp(top[:, 0]) - np.ptp(bottom[:, 0])) if len(top) and len(bottom) else 0
+    if offset_um > 0.5 or asym > 0.5:
+        return "slipper"
+    return "parachute"
