@@ -1,12 +1,15 @@
 """``rbcvision figures``: every figure and table from a synthetic result folder."""
 
+import shutil
+from pathlib import Path
+
 import numpy as np
 import pandas as pd
 import pytest
 
 from rbcvision.cli import main
 from rbcvision.figures import FIGURES, make_figures
-from rbcvision.figures.montage import cut_cluster, typical_cluster
+from rbcvision.figures.montage import cut_cluster, cut_typical, typical_cluster
 from rbcvision.figures.tables import markdown_table
 from rbcvision.manifest import read_manifest
 from rbcvision.stats.peaks import PeakFitParams
@@ -15,8 +18,9 @@ from rbcvision.stats.statistics import StatsParams, paper_statistics
 from rbcvision.stats.synthetic import SyntheticRecording, write_results
 
 FAST = StatsParams(peaks=PeakFitParams(n_bootstrap=5))
+N1, N0 = 80, 50   # passing clusters of the 1 mm and 0 mm recordings
 RECS = [SyntheticRecording(f"{sol}/{dp:g}/p{pos:g}", solution=sol, dp_mbar=dp, position_mm=pos,
-                           n_clusters=120 if pos else 60, hydrodynamic_share=h,
+                           n_clusters=N1 if pos else N0, hydrodynamic_share=h,
                            class_probabilities={"PP": 0.4, "PS": 0.3, "SS": 0.2, "Other": 0.1},
                            type_probabilities=(0.5, 0.3, 0.12, 0.08) if pos else (0.9, 0.1))
         for sol, h in (("BS", 1.0), ("BS+Dex70", 0.5)) for dp in (100.0, 1000.0)
@@ -64,7 +68,7 @@ def test_tables_hold_the_statistics_of_the_truth(made):
     occ = pd.read_csv(out / "cluster_occ_data.csv")
     # position 0 recordings were drawn with P(n=1) = 0.9: the occurrence keeps position 0
     p0 = occ[(occ.position_mm == 0) & (occ.n == 1)]
-    assert len(p0) == 4 and (np.abs(p0["probability"] - 0.9) < 4 * np.sqrt(0.09 / 60)).all()
+    assert len(p0) == 4 and (np.abs(p0["probability"] - 0.9) < 4 * np.sqrt(0.09 / N0)).all()
     # ... while lengths pool positions 1, 2, 10 only: counts are those of the 1 mm files
     n2 = med[(med.n == 2)]["count"].sum()
     passing = folder / "results"
@@ -188,3 +192,48 @@ def test_figures_from_recordings_without_clusters(tmp_path):
         assert (tmp_path / "out" / f"{label}.png").is_file()
     assert res.stats["median"].empty and res.stats["table3"].empty
     assert (tmp_path / "out" / "tablemedian.md").read_text().count("\n") == 4  # header only
+
+
+def test_cut_typical_prefers_a_cluster_inside_the_frame():
+    # two n = 2 clusters in one 60 x 80 frame: the one nearest the median length is cut
+    # by the left border, the other lies inside
+    yy, xx = np.mgrid[0:60, 0:80]
+    img = np.full((60, 80), 200.0)
+    for x in (2.0, 20.0, 45.0, 65.0):
+        img[(xx - x) ** 2 + (yy - 30) ** 2 <= 16] = 50.0
+    cells = pd.DataFrame({"key": "k", "frame": 0, "channel": 0, "cluster": [0, 0, 1, 1],
+                          "x_px": [20.0, 2.0, 65.0, 45.0], "y_px": 30.0,
+                          "s_px": [20.0, 2.0, 65.0, 45.0], "length_px": 8.0, "width_px": 8.0})
+    # equal lengths: cluster 0 comes first in the order of distance to the median
+    passing = pd.DataFrame({"key": "k", "frame": 0, "channel": 0, "cluster": [0, 1],
+                            "length_um": [5.0, 5.0]})
+    crop = cut_typical(cells, passing, _Frames(img))
+    cols = np.flatnonzero((crop < 0.5).any(axis=0))
+    assert cols.max() - cols.min() + 1 == pytest.approx(20 + 9, abs=2)   # 45..65 +- r
+    # alone, the clipped cluster is still shown (clipped) rather than nothing
+    assert cut_typical(cells, passing.iloc[:1], _Frames(img)) is not None
+
+
+def test_figures_from_the_sample_recording_and_its_truth(tmp_path):
+    sample = Path(__file__).resolve().parents[1] / "sample_data"
+    if not (sample / "truth" / "clusters.csv").is_file():
+        pytest.skip("sample_data/truth is not present")
+    shutil.copytree(sample / "truth", tmp_path / "results" / "rbc")
+    shutil.copyfile(sample / "rbc_30fps_1p39mm_s.tif", tmp_path / "rbc.tif")
+    (tmp_path / "m.csv").write_text("path,um_per_px,fps,solution,dp_mbar,position_mm\n"
+                                    "rbc.tif,0.25,30,BS,100,1\n")
+    res = make_figures(tmp_path / "m.csv", tmp_path / "results", tmp_path / "out",
+                       params=FAST, dpi=30)
+    assert not [n for n in res.notes if "montage" in n]
+    truth = pd.read_csv(sample / "truth" / "clusters.csv")
+    followed = truth[truth.cluster_track >= 0]
+    expect = followed.groupby("cluster_track")["n"].agg(lambda s: s.mode().min())
+    expect = expect.value_counts().sort_index()
+    unfollowed = truth[truth.cluster_track < 0]["n"].value_counts()
+    got = res.stats["cluster_occ"].set_index("n")["count"]
+    np.testing.assert_array_equal(got.to_numpy(),
+                                  expect.add(unfollowed, fill_value=0).loc[got.index])
+    med = res.stats["median"]
+    two = followed[followed.n == 2].groupby("cluster_track")["length_um"].median()
+    two = pd.concat([two, truth[(truth.cluster_track < 0) & (truth.n == 2)]["length_um"]])
+    assert med.loc[med.n == 2, "median_um"].item() == pytest.approx(two.median())

@@ -180,6 +180,7 @@ def test_fit_peaks_command_prints_the_issue_json(tmp_path, capsys, fmt):
     (["--column", "width_um"], "no column 'width_um'"),
     (["--column", "kind"], "not numeric"),
     (["--column", "length_um", "--where", "n === 2"], "bad --where"),
+    (["--column", "length_um", "--where", "n"], "not a true/false condition"),
     (["--column", "length_um", "--where", "n == 9"], "need at least"),
 ])
 def test_fit_peaks_command_errors_are_one_line(tmp_path, capsys, extra, match):

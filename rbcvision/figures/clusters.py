@@ -142,9 +142,9 @@ def pure_hydro_clas_shape_figure(stats, *, solution="BS"):
     for ax, dp in zip(axes, dps, strict=True):
         _stacked_shares(ax, s[s["dp_mbar"] == dp], PAIR_CLASSES, CLASS_COLOURS)
         ax.set_title(f"{sol_label(solution)}, {dp_label(dp)}", loc="left")
-        ax.set_ylabel("%")
+        ax.set_ylabel("percentage (%)")
     axes[-1].set_xlabel("cluster length L, hydrodynamic n = 2 (µm)")
     handles, labels = axes[0].get_legend_handles_labels()
     if handles:
-        fig.legend(handles, labels, loc="outside upper center", ncols=6, frameon=False)
+        fig.legend(handles, labels, loc="outside upper center", ncols=3, frameon=False)
     return fig

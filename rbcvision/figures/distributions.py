@@ -65,7 +65,8 @@ def length_pdf_figure(stats, name, *, solutions, title):
         ax.set_ylabel("prob. density (1/µm)")
         ax.set_title(sol_label(sol), loc="left")
         if not g_sol.empty:
-            ax.legend(frameon=False)
+            ax.set_ylim(0, 1.5 * float(g_sol["density"].max()) or 1.0)   # room for the legend
+            ax.legend(frameon=False, loc="upper right", fontsize=6)
     axes[-1].set_xlabel("cluster length L, n = 2 (µm)")
     fig.suptitle(title)
     return fig

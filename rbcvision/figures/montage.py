@@ -78,12 +78,37 @@ class FrameSource:
         self._open.clear()
 
 
+def cut_typical(cells: pd.DataFrame, passing: pd.DataFrame, source: FrameSource, *,
+                tries: int = 10) -> np.ndarray | None:
+    """Crop of the typical cluster of ``passing``, preferring one inside the frame.
+
+    Candidates are taken in order of distance to the median length; the first whose
+    crop is not clipped by the frame border is used (else the nearest one, clipped).
+    """
+    finite = passing[np.isfinite(passing["length_um"].to_numpy(dtype=float))]
+    if finite.empty:
+        finite = passing
+    if finite.empty:
+        return None
+    med = finite["length_um"].median()
+    order = (finite["length_um"] - med).abs().sort_values(kind="stable").index[:tries]
+    fallback = None
+    for idx in order:
+        crop = cut_cluster(cells, finite.loc[idx], source, inside=True)
+        if crop is not None:
+            return crop
+        if fallback is None:
+            fallback = cut_cluster(cells, finite.loc[idx], source)
+    return fallback
+
+
 def cut_cluster(cells: pd.DataFrame, cluster: pd.Series, source: FrameSource, *,
-                pad_cells: float = 0.6) -> np.ndarray | None:
+                pad_cells: float = 0.6, inside: bool = False) -> np.ndarray | None:
     """Crop of ``cluster`` (a passing-cluster row) from its representative frame.
 
     Returns a (h, w) float32 image with the flow left to right, scaled to [0, 1] by
-    its 1st-99th percentiles, or None when the cells or the frame are unavailable.
+    its 1st-99th percentiles, or None when the cells or the frame are unavailable
+    (or, with ``inside``, when the frame border clips the crop).
     """
     on = ["key", "frame", "channel", "cluster"]
     m = cells
@@ -98,8 +123,14 @@ def cut_cluster(cells: pd.DataFrame, cluster: pd.Series, source: FrameSource, *,
     size = np.nanmax(np.r_[m["length_px"].to_numpy(float), m["width_px"].to_numpy(float), 8.0])
     pad = pad_cells * size + 2
     h, w = img.shape
-    r0, r1 = int(max(0, np.floor(y.min() - pad))), int(min(h, np.ceil(y.max() + pad) + 1))
-    c0, c1 = int(max(0, np.floor(x.min() - pad))), int(min(w, np.ceil(x.max() + pad) + 1))
+    box = (np.floor(y.min() - pad), np.ceil(y.max() + pad) + 1,
+           np.floor(x.min() - pad), np.ceil(x.max() + pad) + 1)
+    if inside and (box[2] < 0 or box[3] > w):   # along a horizontal channel: cut cells
+        return None
+    if inside and np.ptp(y) > np.ptp(x) and (box[0] < 0 or box[1] > h):
+        return None
+    r0, r1 = int(max(0, box[0])), int(min(h, box[1]))
+    c0, c1 = int(max(0, box[2])), int(min(w, box[3]))
     crop = img[r0:r1, c0:c1]
     if crop.size == 0:
         return None
@@ -152,9 +183,8 @@ def geo_clust_figure(stats, cells, source, *, dp_mbar=100.0, n_max=7):
     panels = {}
     for sol in sols:
         for n in ns:
-            row = typical_cluster(_select(passing, solution=sol, dp_mbar=dp_mbar, n=n))
-            if row is not None:
-                panels[(sol, n)] = cut_cluster(cells, row, source)
+            panels[(sol, n)] = cut_typical(
+                cells, _select(passing, solution=sol, dp_mbar=dp_mbar, n=n), source)
     return _grid_figure(panels, sols, ns, title=f"typical clusters at {dp_label(dp_mbar)}",
                         row_label=sol_label, col_label=lambda n: f"n = {n}")
 
@@ -169,9 +199,8 @@ def shape_figure(stats, cells, source):
     panels = {}
     for sol in sols:
         for dp in dps:
-            row = typical_cluster(_select(two, solution=sol, dp_mbar=dp))
-            if row is not None:
-                panels[(sol, dp)] = cut_cluster(cells, row, source)
+            panels[(sol, dp)] = cut_typical(cells, _select(two, solution=sol, dp_mbar=dp),
+                                            source)
     return _grid_figure(panels, sols or ["(none)"], dps or [np.nan],
                         title="n = 2 clusters at the median length L̃",
                         row_label=sol_label, col_label=dp_label)
@@ -185,8 +214,6 @@ def shape_clas_figure(stats, cells, source):
     panels = {}
     for cls in PAIR_CLASSES:
         sel = hyd[hyd["pair_class"] == cls] if "pair_class" in hyd else hyd.iloc[:0]
-        row = typical_cluster(sel)
-        if row is not None:
-            panels[("", cls)] = cut_cluster(cells, row, source)
+        panels[("", cls)] = cut_typical(cells, sel, source)
     return _grid_figure(panels, [""], list(PAIR_CLASSES), title="cluster shape classes",
                         row_label=lambda r: "", col_label=str, width_in=6.8)

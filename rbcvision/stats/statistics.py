@@ -49,16 +49,22 @@ class StatsParams:
 # --- helpers for the CLI ---------------------------------------------------------------
 
 def select_rows(table: pd.DataFrame, where: str) -> pd.DataFrame:
-    """Rows of ``table`` matching the pandas query ``where``; one-line error if it is bad."""
+    """Rows of ``table`` where the pandas expression ``where`` is true.
+
+    Raises a one-line :class:`RbcVisionError` when the expression is bad or is not a
+    true/false condition per row (``"n"`` alone would otherwise select by label).
+    """
     try:
-        out = table.query(where, engine="python")
+        mask = table.eval(where, engine="python")
     except Exception as exc:  # pandas raises many types for a bad expression
         msg = str(exc).splitlines()[0] if str(exc) else exc.__class__.__name__
         raise RbcVisionError(f"bad --where {where!r} ({msg}); columns are "
                              f"{list(table.columns)}") from None
-    if not isinstance(out, pd.DataFrame):
-        raise RbcVisionError(f"--where {where!r} is not a row filter")
-    return out
+    if not (isinstance(mask, pd.Series) and len(mask) == len(table)
+            and pd.api.types.is_bool_dtype(mask)):
+        raise RbcVisionError(f"--where {where!r} is not a true/false condition per row; "
+                             "write e.g. \"n == 2 and kind == 'hydrodynamic'\"")
+    return table[mask.fillna(False).to_numpy(dtype=bool)]
 
 
 def numeric_column(table: pd.DataFrame, column: str) -> np.ndarray:
