@@ -97,6 +97,9 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:
         print(f"rbcvision {args.command}: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:  # output piped into `head` and the like: stop quietly
+        sys.stderr.close()
+        return 0
     except Exception as exc:
         if args.debug:
             raise

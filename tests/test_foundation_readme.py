@@ -22,7 +22,7 @@ def test_ci_runs_the_readme_commands_on_the_readme_sample():
     install, _ = readme_commands()
     sample = re.search(r"rbcvision process (\S+) --out", install).group(1)
     ci = (REPO / ".ci" / "run").read_text()
-    assert 'pip install --quiet -e ".[test]"' in ci
+    assert 'pip install --quiet -e ".[test]" && rbcvision process "$SAMPLE"' in ci
     assert f'SAMPLE="{sample}"' in ci
     assert (REPO / sample).exists(), f"the README's sample {sample} is missing"
     assert "python -m pytest" in ci

@@ -149,3 +149,65 @@ def test_relief_darkens_the_side_it_points_to():
     left, right = d[32, int(40 - r)], d[32, int(40 + r)]
     assert left < -0.01 and right > 0.01  # darker towards -x, brighter on the far side
     assert abs(d[32, 40]) < 1e-4  # the flat interior is untouched
+
+
+def test_per_cell_patches_equal_a_whole_frame_blur():
+    from rbcvision.render.optics import modulation
+
+    o = Optics(noise=0.0, photons=0.0, contrast_sd=0.0, relief=0.5, blur_px=1.5)
+    mic = Microscope((60, 200), optics=o, rng=np.random.default_rng(0))
+    outs = [_cell_px(k, at=(x, 30.0)) for k, x in
+            (("parachute", 2.0), ("slipper", 60.0), ("bullet", 120.0), ("round", 197.0))]
+    cov = rasterise(outs, (60, 200))
+    m = modulation(cov, contrast=o.contrast, halo=o.halo, halo_px=o.halo_px,
+                   blur_px=o.blur_px, relief=o.relief, relief_angle_deg=o.relief_angle_deg)
+    whole = mic.illumination * (1 - (mic.static + m))
+    assert np.abs(mic.clean(outs) - whole).max() < 1e-5
+
+
+@pytest.mark.parametrize("exact", [False, True])
+def test_shot_noise_mean_and_variance_at_low_counts(exact):
+    # 20 electrons per background pixel: mean and variance of the Poisson law
+    optics = Optics(dust=0, gradient=0.0, drift=0.0, bit_depth=32, noise=0.0,
+                    photons=20 / 0.55, exact_poisson=exact)
+    mic = Microscope((300, 300), optics=optics, rng=np.random.default_rng(1))
+    e = mic.frame([]) * optics.photons
+    assert e.mean() == pytest.approx(20.0, rel=0.01)
+    assert e.var() == pytest.approx(20.0, rel=0.03)
+    # the exact law gives whole electrons, never a negative count
+    assert (np.allclose(e, np.round(e), atol=1e-3) and e.min() >= 0) == exact
+
+
+def test_membrane_line_shows_where_adhering_cells_touch():
+    from rbcvision.render.shapes import place_cluster
+
+    outs = place_cluster([default_shape("bullet")] * 2, [0.05], nest_um=0.8)
+    xy = [o / UM_PER_PX + (70.0, 32.0) for o in outs]
+    contact = 70.0 + (outs[0][:, 0].min() + outs[1][:, 0].max()) / 2 / UM_PER_PX
+    base = {"noise": 0.0, "photons": 0.0, "dust": 0, "gradient": 0.0, "drift": 0.0,
+            "bit_depth": 32, "contrast_sd": 0.0}
+    row = {}
+    for membrane in (0.0, 0.15):
+        img = render_frame(xy, (64, 120), optics=Optics(**base, membrane=membrane))
+        row[membrane] = img[32]
+    c = int(round(contact))
+    line = row[0.15] - row[0.0]
+    # a dark line at the contact (on the axis the halo of the summed coverage shows
+    # only what the notches at the sides leak), little change deep inside the cells
+    assert line[c - 1:c + 2].min() < -0.03
+    assert abs(line[c - 10]) < 0.01 and abs(line[c + 10]) < 0.01
+
+
+def test_negative_halo_is_the_other_side_of_focus():
+    from scipy import ndimage
+
+    base = {"noise": 0.0, "photons": 0.0, "dust": 0, "gradient": 0.0, "drift": 0.0,
+            "bit_depth": 32, "contrast_sd": 0.0}
+    xy = _cell_px(at=(60.0, 32.0))
+    mask = rasterise([xy], (64, 120)) > 0.5
+    ring_out = ndimage.binary_dilation(mask, iterations=3) & ~ndimage.binary_dilation(mask)
+    for halo, brighter in ((0.7, True), (-0.7, False)):
+        f = render_frame([xy], (64, 120), optics=Optics(**base, halo=halo))
+        assert (f[ring_out].mean() > 0.55) == brighter
+    with pytest.raises(RbcVisionError, match="halo"):
+        Optics(halo=9.0)

@@ -164,6 +164,10 @@ def test_write_recording_tiff_and_avi(tmp_path):
         assert rec.n_frames == 12 and rec.bit_depth == 12
         cal = rec.metadata_calibration
         assert cal.um_per_px == pytest.approx(0.25) and cal.fps == pytest.approx(100.0)
+    f32, _, _ = render_recording(_scene(), seed=0)  # QUIET: float32
+    p = write_recording(f32, tmp_path / "clip32.tif", um_per_px=0.25, fps=100.0)
+    with open_recording(p) as rec:
+        assert rec.bit_depth == 32 and np.array_equal(rec.read(range(12)), f32)
     f8, _, _ = render_recording(_scene(optics=Optics()), seed=0)
     p = write_recording(f8, tmp_path / "clip8.avi", fps=100.0)
     with open_recording(p) as rec:
@@ -300,3 +304,56 @@ def test_each_cell_keeps_its_own_darkness():
     per_cell = np.array([np.mean(v) for v in dark.values()])
     assert all(np.ptp(v) < 1e-6 for v in dark.values())  # the same in every frame
     assert np.ptp(per_cell) > 0.1 and (per_cell >= 0.5).all() and (per_cell <= 1.5).all()
+
+
+def test_truth_cluster_parameters_can_be_chosen():
+    from rbcvision.clusters import ClusterParams
+
+    _, default, _ = render_recording(_scene(), seed=0)
+    _, strict, _ = render_recording(_scene(), seed=0,
+                                    cluster_params=ClusterParams(adhering_gap_um=0.05))
+    assert default["pairs"].adhering.all() and not strict["pairs"].adhering.any()
+
+
+def test_stuck_cells_are_drawn_but_not_in_the_truth():
+    stuck = (GroupSpec(40.0, 0.0, (default_shape("round"),), (), (2.0,)),)
+    spec = _scene(stuck=stuck, channels=(ChannelSpec(wall_um=0.0),))
+    frames, truth, _ = render_recording(spec, seed=0)
+    plain, truth0, _ = render_recording(_scene(channels=(ChannelSpec(wall_um=0.0),)), seed=0)
+    d = plain - frames  # darker where the stuck cell sits, the same in every frame
+    x, y = 40.0 / 0.25 - 0.5, 31.5 - 2.0 / 0.25
+    assert d[:, int(y), int(x)].min() > 0.5 * QUIET.contrast * 0.55
+    assert np.ptp(d[:, int(y), int(x)]) < 1e-6
+    pd.testing.assert_frame_equal(truth["cells"], truth0["cells"])
+
+
+def test_the_example_in_docs_rendering_runs():
+    import re
+    from pathlib import Path
+
+    doc = Path(__file__).resolve().parents[1] / "docs" / "rendering.md"
+    code = re.search(r"```python\n(.*?)```", doc.read_text(), re.S).group(1)
+    scope = {}
+    exec(code, scope)  # our own documentation
+    assert scope["frames"].shape == (100, 88, 960)
+    assert set(scope["truth"]["clusters"].kind) >= {"single", "adhering", "hydrodynamic"}
+
+
+def test_blur_halo_and_motion_keep_the_darkness_centred_on_the_truth():
+    # Gaussian PSF and halo (a difference of Gaussians, zero net mass) preserve the
+    # first moment, and motion blur is centred on the frame time: the darkening's
+    # centroid is the outline's centroid, its mass contrast x area
+    optics = replace(QUIET, halo=0.8, blur_px=1.2, exposure_s=0.01)
+    spec = _scene(optics=optics, channels=(ChannelSpec(wall_um=0.0, tilt_deg=2.0),))
+    frames, truth, _ = render_recording(spec, seed=0)
+    mic = Microscope((64, 240), optics=optics, rng=np.random.default_rng(0))
+    cells = truth["cells"]
+    yy, xx = np.mgrid[0:64, 0:240]
+    k = 5
+    dark = 1 - frames[k] / mic.illumination
+    row = cells[(cells.frame == k) & (cells.particle == 0)].iloc[0]
+    near = np.hypot(xx - row.x_px, yy - row.y_px) < 0.5 * row.length_px + 12
+    w = dark * near
+    assert w.sum() == pytest.approx(optics.contrast * row.area_um2 / 0.25**2, rel=0.01)
+    cx, cy = (w * xx).sum() / w.sum(), (w * yy).sum() / w.sum()
+    assert (cx, cy) == pytest.approx((row.x_px, row.y_px), abs=0.05)

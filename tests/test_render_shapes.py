@@ -120,3 +120,35 @@ def test_cluster_arguments_are_validated():
     with pytest.raises(RbcVisionError, match="offsets_um"):
         place_cluster([CellShape()] * 2, [1.0], offsets_um=[0.0])
     assert len(place_cluster([CellShape()], [])) == 1
+
+
+def _self_intersects(xy):
+    a, b = xy, np.roll(xy, -1, axis=0)
+    k = len(xy)
+
+    def orient(p, q, r):
+        return np.sign((q[..., 0] - p[..., 0]) * (r[..., 1] - p[..., 1])
+                       - (q[..., 1] - p[..., 1]) * (r[..., 0] - p[..., 0]))
+
+    o1 = orient(a[:, None], b[:, None], a[None])
+    o2 = orient(a[:, None], b[:, None], b[None])
+    o3 = orient(a[None], b[None], a[:, None])
+    o4 = orient(a[None], b[None], b[:, None])
+    cross = (o1 * o2 < 0) & (o3 * o4 < 0)
+    i, j = np.nonzero(cross)
+    far = np.abs(i - j) % (k - 1) > 1  # neighbours share a vertex
+    return bool(far.any())
+
+
+def test_random_parameters_within_range_give_simple_outlines():
+    rng = np.random.default_rng(8)
+    for _ in range(40):
+        ff = rng.uniform(0.2, 0.8)
+        sh = CellShape(kind=str(rng.choice(KINDS)), length_um=rng.uniform(5, 10),
+                       width_um=rng.uniform(3, 7), front_flatness=rng.uniform(1, 6),
+                       rear_flatness=rng.uniform(1, 8),
+                       cup=rng.uniform(0, 0.95 * (1 + ff / (1 - ff))),
+                       asymmetry=rng.uniform(-0.9, 0.9), tilt_deg=rng.uniform(-30, 30),
+                       front_fraction=ff)
+        xy = sh.outline(96)
+        assert polygon_area(xy) > 0 and not _self_intersects(xy), sh

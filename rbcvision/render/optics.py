@@ -46,7 +46,8 @@ class Optics:
     contrast: float = 0.12
     """Darkening of a cell's interior, fraction of the local background."""
     halo: float = 0.7
-    """Strength of the edge ring: dark rim inside, bright halo outside."""
+    """Strength of the edge ring: dark rim inside, bright halo outside (negative:
+    the other side of focus, a bright rim inside and a dark ring outside)."""
     halo_px: float = 1.2
     """Width (sigma) of the rim; the halo's outer Gaussian is twice as wide."""
     blur_px: float = 0.9
@@ -59,6 +60,12 @@ class Optics:
     brighter (the directional derivative of the blurred coverage, per pixel)."""
     relief_angle_deg: float = 225.0
     """Direction the relief darkens towards, degrees from +x (225 = upper left)."""
+    membrane: float = 0.0
+    """Darkening (about its peak) of a band just inside each cell's own outline. The
+    halo, drawn on the summed coverage, shows nothing where adhering cells touch;
+    this line does (as membranes in contact often do). 0 = contacts invisible."""
+    membrane_px: float = 0.7
+    """Width (sigma) of the membrane band."""
     gradient: float = 0.08
     """Relative illumination change across the image diagonal (linear ramp)."""
     gradient_angle_deg: float = 30.0
@@ -79,6 +86,9 @@ class Optics:
     """Read noise sigma, fraction of full scale."""
     photons: float = 5000.0
     """Photo-electrons at full scale, for shot noise; 0 = no shot noise."""
+    exact_poisson: bool = False
+    """Draw shot noise from the Poisson law itself (slower; matters below ~20
+    electrons per pixel) instead of its Gaussian large-count limit."""
     bit_depth: int = 8
     """8 (uint8), 12 (uint16, 0-4095), 16 (uint16) or 32 (float32, full scale = 1)."""
     exposure_s: float = 0.0
@@ -96,7 +106,10 @@ class Optics:
                                  f"got {self.bit_depth}")
         if not 0 < self.background < 1:
             raise RbcVisionError(f"optics.background must lie in (0, 1), got {self.background}")
-        for name in ("contrast", "contrast_sd", "relief", "halo", "halo_px", "blur_px",
+        if not (math.isfinite(self.halo) and abs(self.halo) <= 5):
+            raise RbcVisionError(f"optics.halo must lie in [-5, 5], got {self.halo!r}")
+        for name in ("contrast", "contrast_sd", "relief", "membrane", "membrane_px",
+                     "halo_px", "blur_px",
                      "gradient", "drift",
                      "wall_contrast", "dust_contrast", "dust_px", "noise", "photons",
                      "exposure_s"):
@@ -273,11 +286,25 @@ def modulation(cov: np.ndarray, *, contrast: float, halo: float, halo_px: float,
         gy = cv2.Sobel(blurred, cv2.CV_32F, 0, 1, ksize=3, scale=0.125)
         # coverage falls outwards: -grad points out, so -grad . u > 0 on the u side
         m -= np.float32(relief) * (gx * np.float32(math.cos(a)) + gy * np.float32(math.sin(a)))
-    if halo > 0 and halo_px > 0:
+    if halo != 0 and halo_px > 0:
         sa = math.hypot(halo_px, blur_px)
         sb = math.hypot(2 * halo_px, blur_px)
         m += np.float32(halo) * (_blur(cov, sa) - _blur(cov, sb))
     return m
+
+
+def membrane_band(cov: np.ndarray, width_px: float, blur_px: float) -> np.ndarray:
+    """A band just inside one object's outline, about 1 at its peak, through the PSF.
+
+    ``4 cov (1 - G * cov / max)``: 0 outside and deep inside, largest at the edge.
+    Not linear in ``cov``, so it is computed per cell: where two cells touch, both
+    bands stay (a line) instead of cancelling as the halo does.
+    """
+    top = float(cov.max())
+    if top <= 0:
+        return np.zeros_like(cov)
+    band = cov * (1.0 - _blur(cov, max(width_px, 0.3)) * np.float32(1.0 / top))
+    return _blur(band * np.float32(4.0 / top), blur_px)
 
 
 class Microscope:
@@ -290,11 +317,15 @@ class Microscope:
     optics : Optics
     walls : sequence of (K, 2) ndarray
         Wall polygons in pixels (drawn dark, with the same halo as cells).
+    stuck : sequence of (K, 2) ndarray
+        Outlines in pixels of cells or debris that never move: drawn like cells,
+        into the static part of the view.
     rng : numpy.random.Generator
         Places the dust and draws the noise of every frame.
     """
 
-    def __init__(self, shape, *, optics: Optics, walls=(), rng: np.random.Generator):
+    def __init__(self, shape, *, optics: Optics, walls=(), rng: np.random.Generator,
+                 stuck=()):
         self.shape = (int(shape[0]), int(shape[1]))
         self.optics = optics
         self.rng = rng
@@ -310,6 +341,11 @@ class Microscope:
             cov = rasterise(list(walls), self.shape, supersample=o.supersample)
             static += modulation(cov, contrast=o.wall_contrast, halo=o.halo,
                                  halo_px=o.halo_px, blur_px=o.blur_px)
+        if len(stuck):
+            cov = rasterise(list(stuck), self.shape, supersample=o.supersample)
+            static += modulation(cov, contrast=o.contrast, halo=o.halo, halo_px=o.halo_px,
+                                 blur_px=o.blur_px, relief=o.relief,
+                                 relief_angle_deg=o.relief_angle_deg)
         if o.dust:
             static += self._dust(rng)
         self.static = static
@@ -331,19 +367,25 @@ class Microscope:
         """Noise-free intensity (H, W) float32, fraction of full scale.
 
         ``density``: per-outline darkness factors (see ``Optics.contrast_sd``).
+        Outlines that overlap add their darkness (no clipping, unlike
+        :func:`rasterise`): cells of a scene never overlap.
         """
         o = self.optics
         m = self.static.copy()
         # the modulation is linear in the coverage: each cell's patch is blurred alone,
         # with a margin past the widest Gaussian's reach (4 sigma, as cv2 truncates it)
-        reach = int(math.ceil(4 * math.hypot(2 * o.halo_px if o.halo else 0.0, o.blur_px))) + 2
+        reach = int(math.ceil(4 * math.hypot(2 * o.halo_px if o.halo else 0.0,
+                                             max(o.blur_px, o.membrane_px)))) + 2
         for y0, x0, cov in coverage_patches(outlines, self.shape, supersample=o.supersample,
                                             motion_px=motion_px, substep_px=o.substep_px,
                                             max_substeps=o.max_substeps, weights=density,
                                             margin_px=reach):
-            m[y0:y0 + cov.shape[0], x0:x0 + cov.shape[1]] += modulation(
-                cov, contrast=o.contrast, halo=o.halo, halo_px=o.halo_px, blur_px=o.blur_px,
-                relief=o.relief, relief_angle_deg=o.relief_angle_deg)
+            patch = m[y0:y0 + cov.shape[0], x0:x0 + cov.shape[1]]
+            patch += modulation(cov, contrast=o.contrast, halo=o.halo, halo_px=o.halo_px,
+                                blur_px=o.blur_px, relief=o.relief,
+                                relief_angle_deg=o.relief_angle_deg)
+            if o.membrane > 0:
+                patch += membrane_band(cov, o.membrane_px, o.blur_px) * np.float32(o.membrane)
         level = 1.0 + o.drift * math.sin(2 * math.pi * t_s / o.drift_period_s)
         return self.illumination * np.float32(level) * (1.0 - m)
 
@@ -377,10 +419,15 @@ class Microscope:
     def expose(self, intensity: np.ndarray) -> np.ndarray:
         """Add shot and read noise to an intensity image and quantise it."""
         o = self.optics
-        var = np.float32(o.noise**2)
-        if o.photons > 0:
-            var = var + np.maximum(intensity, 0) * np.float32(1.0 / o.photons)
-        img = intensity + np.sqrt(var) * self._unit_noise(intensity.shape)
+        if o.exact_poisson and o.photons > 0:
+            electrons = self.rng.poisson(np.maximum(intensity, 0) * o.photons)
+            img = (electrons * (1.0 / o.photons)).astype(np.float32)
+            img += np.float32(o.noise) * self._unit_noise(intensity.shape)
+        else:
+            var = np.float32(o.noise**2)
+            if o.photons > 0:
+                var = var + np.maximum(intensity, 0) * np.float32(1.0 / o.photons)
+            img = intensity + np.sqrt(var) * self._unit_noise(intensity.shape)
         if o.bit_depth == 32:
             return img.astype(np.float32, copy=False)
         img *= np.float32(o.full_scale)
@@ -398,4 +445,4 @@ def render_frame(outlines, shape, *, optics: Optics | None = None, walls=(), see
     """
     optics = optics or Optics()
     mic = Microscope(shape, optics=optics, walls=walls, rng=np.random.default_rng(seed))
-    return mic.frame(outlines, motion_px=motion_px)
+    return mic.frame(outlines, motion_px=motion_px, density=mic.densities(len(outlines)))

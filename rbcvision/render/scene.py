@@ -122,6 +122,15 @@ class GroupSpec:
     channel: int = 0
     """Index into :attr:`SceneSpec.channels`."""
 
+    def __post_init__(self):
+        if not (math.isfinite(self.s0_um) and math.isfinite(self.velocity_um_s)):
+            raise RbcVisionError(f"group s0_um and velocity_um_s must be finite, got "
+                                 f"{self.s0_um}, {self.velocity_um_s}")
+        if len(self.shapes) == 0:
+            raise RbcVisionError("a group needs at least one cell shape")
+        if self.nest_um < 0:
+            raise RbcVisionError(f"group nest_um must be >= 0, got {self.nest_um}")
+
     def outlines_um(self, n_points: int = 96) -> list[np.ndarray]:
         """Member outlines in the cluster frame (um, front cell centroid at x = 0)."""
         return place_cluster(self.shapes, self.gaps_um, offsets_um=self.offsets_um,
@@ -133,13 +142,24 @@ class SceneSpec:
     """A synthetic recording: view, calibration, channels, cells and optics."""
 
     width_px: int = 960
+    """View width (the paper's 0.25 mm field at 0.25 um/px is 1000 px)."""
     height_px: int = 88
+    """View height."""
     um_per_px: float = 0.25
+    """Pixel size."""
     fps: float = 30.0
+    """Frame rate."""
     n_frames: int = 100
+    """Frames to render."""
     channels: tuple[ChannelSpec, ...] = (ChannelSpec(),)
+    """Channels (or chamber paths) in the view."""
     groups: tuple[GroupSpec, ...] = ()
+    """Cells and clusters, each in one of the channels."""
     optics: Optics = field(default_factory=Optics)
+    """Optics and camera."""
+    stuck: tuple[GroupSpec, ...] = ()
+    """Cells or debris stuck at ``s0_um`` (velocity ignored): drawn in every frame,
+    not in the truth, for the background model to remove."""
     n_points: int = 96
     """Vertices per cell outline."""
 
@@ -150,7 +170,7 @@ class SceneSpec:
         if self.n_frames < 1:
             raise RbcVisionError(f"n_frames must be >= 1, got {self.n_frames}")
         Calibration(self.um_per_px, self.fps)  # validates both
-        for g in self.groups:
+        for g in self.groups + self.stuck:
             if not 0 <= g.channel < len(self.channels):
                 raise RbcVisionError(f"group channel {g.channel} is not one of the "
                                      f"{len(self.channels)} channels")
@@ -189,10 +209,10 @@ class _Placed:
     """Outlines of one group in its channel frame, in pixels, for fast per-frame placement."""
 
     def __init__(self, group: GroupSpec, channel: Channel, um_per_px: float, fps: float,
-                 first_id: int, n_points: int):
+                 first_id: int, n_points: int, chamber: bool):
         self.group = group
         self.channel = channel
-        self.chamber = False
+        self.chamber = chamber
         outs = group.outlines_um(n_points)
         self.local = [o / um_per_px for o in outs]  # (K, 2): s, offset relative to the front
         same_k = len({len(o) for o in outs}) == 1
@@ -228,7 +248,8 @@ def _touches(xy: np.ndarray, w: int, h: int) -> bool:
                 and xy[:, 0].min() < w - 0.5 and xy[:, 1].min() < h - 0.5)
 
 
-def render_recording(spec: SceneSpec, *, seed: int = 0, frames_out=None):
+def render_recording(spec: SceneSpec, *, seed: int = 0, frames_out=None,
+                     cluster_params=None):
     """Render a recording and its truth.
 
     Parameters
@@ -238,16 +259,20 @@ def render_recording(spec: SceneSpec, *, seed: int = 0, frames_out=None):
         Seeds dust and noise (``np.random.default_rng(seed)``).
     frames_out : ndarray, optional
         ``(n_frames, H, W)`` array of the optics' dtype to render into (e.g. a memmap).
+    cluster_params : rbcvision.clusters.ClusterParams, optional
+        For the truth's clusters and pairs (default: the pipeline's defaults).
 
     Returns
     -------
     frames : (T, H, W) ndarray
         uint8 / uint16 / float32 by ``spec.optics.bit_depth``.
     truth : dict of DataFrame
-        ``cells`` and ``tracks`` in the public contract columns (``particle`` =
-        the true cell id; extra ``edge`` and ``group`` columns), plus ``pairs``
-        and ``clusters`` once :func:`rbcvision.clusters.find_clusters` exists;
-        ``detections``: the pixel truth (the segmentation's columns + ``particle``).
+        ``cells``, ``pairs``, ``clusters`` and ``tracks`` in the public contract
+        columns (``particle`` = the true cell id; ``cells`` has extra ``edge`` and
+        ``group`` columns; clusters and pairs from
+        :func:`rbcvision.clusters.find_clusters` on the true outlines), and
+        ``detections``: the pixel truth (the segmentation's columns + ``particle``,
+        ``velocity``, ``group``, ``edge``).
     channels : list of Channel
         The channels (not the chamber paths), oriented with the flow; ``id`` is
         the index in ``spec.channels``.
@@ -256,8 +281,8 @@ def render_recording(spec: SceneSpec, *, seed: int = 0, frames_out=None):
     paths, mic, frames = _setup(spec, seed, frames_out)
     placed, next_id = [], 0
     for g in spec.groups:
-        p = _Placed(g, paths[g.channel], spec.um_per_px, spec.fps, next_id, spec.n_points)
-        p.chamber = spec.channels[g.channel].chamber
+        p = _Placed(g, paths[g.channel], spec.um_per_px, spec.fps, next_id, spec.n_points,
+                    spec.channels[g.channel].chamber)
         placed.append(p)
         next_id += len(p.ids)
     density = mic.densities(next_id)  # one darkness per cell, kept in every frame
@@ -284,7 +309,7 @@ def render_recording(spec: SceneSpec, *, seed: int = 0, frames_out=None):
         frames[k] = mic.frame(outlines, t_s=k / spec.fps,
                               motion_px=np.array(motion) if motion else None,
                               density=np.array(dens) if dens else None)
-    return _finish(spec, paths, frames, [r for part in parts for r in part])
+    return _finish(spec, paths, frames, [r for part in parts for r in part], cluster_params)
 
 
 def _setup(spec: SceneSpec, seed: int, frames_out):
@@ -294,7 +319,9 @@ def _setup(spec: SceneSpec, seed: int, frames_out):
     paths = spec.build_channels()
     walls = [p for c, cs in zip(paths, spec.channels, strict=True)
              if cs.wall_um > 0 and not cs.chamber for p in wall_polygons(c, cs, spec.um_per_px)]
-    mic = Microscope(spec.shape, optics=spec.optics, walls=walls, rng=rng)
+    stuck = [o for g in spec.stuck for o in _Placed(
+        g, paths[g.channel], spec.um_per_px, spec.fps, 0, spec.n_points, False).outlines_at(0)]
+    mic = Microscope(spec.shape, optics=spec.optics, walls=walls, rng=rng, stuck=stuck)
     if frames_out is None:
         return paths, mic, np.empty((spec.n_frames, h, w), spec.optics.dtype)
     if frames_out.shape != (spec.n_frames, h, w) or frames_out.dtype != spec.optics.dtype:
@@ -303,19 +330,20 @@ def _setup(spec: SceneSpec, seed: int, frames_out):
     return paths, mic, frames_out
 
 
-def _finish(spec: SceneSpec, paths, frames, rows):
+def _finish(spec: SceneSpec, paths, frames, rows, cluster_params=None):
     """Truth tables from the truth rows; the channels (not chamber paths)."""
     det = pd.DataFrame(rows, columns=list(DETECTION_COLUMNS)) if rows else empty_detections()
     if rows:
         det = det.astype({"frame": "int64", "channel": "int64", "blob": "int64",
                           "particle": "int64", "group": "int64", "edge": "bool"})
     channels = [c for c, cs in zip(paths, spec.channels, strict=True) if not cs.chamber]
-    truth = truth_tables(det, channels, spec.calibration)
+    truth = truth_tables(det, channels, spec.calibration, cluster_params=cluster_params)
     truth["detections"] = det
     return frames, truth, channels
 
 
-def render_cells(spec: SceneSpec, cells: pd.DataFrame, *, seed: int = 0, frames_out=None):
+def render_cells(spec: SceneSpec, cells: pd.DataFrame, *, seed: int = 0, frames_out=None,
+                 cluster_params=None):
     """Render given outlines frame by frame (e.g. a simulation) with truth.
 
     Parameters
@@ -330,7 +358,7 @@ def render_cells(spec: SceneSpec, cells: pd.DataFrame, *, seed: int = 0, frames_
         from the centroid track, used for motion blur and the truth), ``shape``
         (default "other"), ``group`` (default -1).
     seed : int
-    frames_out : ndarray, optional
+    frames_out, cluster_params
         As in :func:`render_recording`.
 
     Returns
@@ -390,7 +418,7 @@ def render_cells(spec: SceneSpec, cells: pd.DataFrame, *, seed: int = 0, frames_
         frames[k] = mic.frame(outlines, t_s=k / spec.fps,
                               motion_px=np.array(motion) if motion else None,
                               density=density[sel] if len(sel) else None)
-    return _finish(spec, paths, frames, rows)
+    return _finish(spec, paths, frames, rows, cluster_params)
 
 
 def _track_velocity(particle, frame, s) -> np.ndarray:

@@ -10,8 +10,6 @@ from :func:`rbcvision.clusters.find_clusters` run on the true outlines.
 
 from __future__ import annotations
 
-import logging
-import warnings
 from pathlib import Path
 
 import numpy as np
@@ -21,8 +19,6 @@ from .. import contracts
 from ..calibration import Calibration
 from ..geometry import Channel, line_crossings, polygon_area, polygon_centroid
 from ..outputs import table_path, write_json, write_table
-
-log = logging.getLogger(__name__)
 
 #: columns of the internal (pixel) truth detections, as the segment/measure stages give
 DETECTION_COLUMNS = ("frame", "x", "y", "channel", "s", "offset", "length", "width", "area",
@@ -91,16 +87,8 @@ def empty_detections() -> pd.DataFrame:
                          for c in DETECTION_COLUMNS})
 
 
-def find_clusters_or_none():
-    """``rbcvision.clusters.find_clusters`` if the cluster stage is built, else None."""
-    try:
-        from ..clusters import find_clusters
-    except ImportError:
-        return None
-    return find_clusters
-
-
-def truth_tables(det: pd.DataFrame, channels, calibration: Calibration) -> dict:
+def truth_tables(det: pd.DataFrame, channels, calibration: Calibration, *,
+                 cluster_params=None) -> dict:
     """Public truth tables from the pixel truth detections.
 
     Parameters
@@ -110,38 +98,28 @@ def truth_tables(det: pd.DataFrame, channels, calibration: Calibration) -> dict:
         ``particle`` = true cell id, ``velocity`` in px/frame along the axis).
     channels : list of Channel
     calibration : Calibration
+    cluster_params : rbcvision.clusters.ClusterParams, optional
+        Criterion and adhesion threshold of the truth's clusters (default: the
+        pipeline's defaults; e.g. a threshold from the simulator's potential).
 
     Returns
     -------
     dict of DataFrame
-        ``cells`` and ``tracks`` always; ``pairs`` and ``clusters`` when the
-        cluster stage exists. ``cells`` keeps the extra columns ``edge`` (the
-        outline leaves the image: scored as "don't care") and ``group`` (the
-        cluster the scene placed, for reference).
+        ``cells``, ``pairs``, ``clusters`` and ``tracks`` in the public contract
+        columns. ``cells`` keeps the extra columns ``edge`` (the outline leaves the
+        image: scored as "don't care") and ``group`` (the group the scene placed).
     """
-    det = det.reset_index(drop=True)
-    out = {}
-    pairs_px = clusters_px = None
-    find_clusters = find_clusters_or_none()
-    if find_clusters is not None and len(det):
-        from ..clusters import ClusterParams
+    from ..clusters import ClusterParams, find_clusters
 
-        try:
-            det, pairs_px, clusters_px = find_clusters(det, channels, params=ClusterParams(),
-                                                       calibration=calibration)
-        except NotImplementedError:
-            pairs_px = clusters_px = None
-    elif find_clusters is None:
-        log.info("cluster stage not built: truth without pairs and clusters")
-    out["cells"] = _cells(det, calibration)
-    out["tracks"] = _tracks(det, calibration)
-    if pairs_px is not None:
-        out["pairs"] = _pairs(pairs_px, calibration)
-        out["clusters"] = _clusters(clusters_px, calibration)
-    elif find_clusters is not None and not len(det):
-        out["pairs"] = contracts.empty("pairs")
-        out["clusters"] = contracts.empty("clusters")
-    return out
+    det = det.reset_index(drop=True)
+    if len(det):
+        det, pairs_px, clusters_px = find_clusters(
+            det, channels, params=cluster_params or ClusterParams(), calibration=calibration)
+        pairs, clusters = _pairs(pairs_px, calibration), _clusters(clusters_px, calibration)
+    else:
+        pairs, clusters = contracts.empty("pairs"), contracts.empty("clusters")
+    return {"cells": _cells(det, calibration), "pairs": pairs, "clusters": clusters,
+            "tracks": _tracks(det, calibration)}
 
 
 def _cells(det: pd.DataFrame, cal: Calibration) -> pd.DataFrame:
@@ -202,15 +180,16 @@ def _clusters(c: pd.DataFrame, cal: Calibration) -> pd.DataFrame:
 
 
 def write_truth(truth: dict, folder, *, fmt: str = "parquet", meta: dict | None = None) -> Path:
-    """Write the truth tables (and ``truth.json`` with ``meta``) into ``folder``."""
+    """Write the truth tables (and ``truth.json`` with ``meta``) into ``folder``.
+
+    ``truth`` maps table names to DataFrames (a ``detections`` entry, with its
+    outline arrays, is skipped: it has no file form).
+    """
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     for name, df in truth.items():
-        write_table(df, table_path(folder, name, fmt))
+        if name != "detections":
+            write_table(df, table_path(folder, name, fmt))
     if meta is not None:
         write_json(meta, folder / "truth.json")
-    missing = [n for n in ("pairs", "clusters") if n not in truth]
-    if missing:
-        warnings.warn(f"truth written without {missing}: the cluster stage "
-                      "(rbcvision.clusters.find_clusters) is not built yet", stacklevel=2)
     return folder
