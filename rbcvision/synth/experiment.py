@@ -82,13 +82,34 @@ def run_experiment(cfg: SynthConfig, *, condition: Condition | None = None) -> E
     n_cells = math.ceil(1.3 * v * (t_first + duration) / params.mean_spacing_um) + 10
     train = entrance_train(rng, n_cells, params=params, law=cond.law)
     times = t_first + np.arange(rec.frames) / fps
-    s, stuck = advance(train, cond.law, t_s=times, length_um=cond.length_um,
-                       break_up=not cond.law.adhesive, return_contacts=True)
+    s, stuck = _observe(train, cond, times, x0=x0, fov=fov, v_target=v)
     cells = _dress(rng, cond, s, stuck, x0=x0, fov=fov, fps=fps)
     spec = SceneSpec(width_px=rec.width_px, height_px=rec.height_px, um_per_px=um, fps=fps,
                      n_frames=rec.frames, channels=(ChannelSpec(),), optics=cfg.optics)
     frames, truth, channels = render_cells(spec, cells, seed=rec.seed)
     return Experiment(frames, _adhering_by_gap(truth), channels, cond, cfg)
+
+
+def _observe(train, cond: Condition, times, *, x0, fov, v_target):
+    """Positions at the frame times, with the observed mean velocity set to ``v_target``.
+
+    Cells held up behind slower leaders move at the leader's pace, so the cells
+    seen in the view are slower on average than their free velocities. Scaling
+    every velocity by ``c`` only rescales time (``s_c(t) = s(c t)``), so sampling
+    the same run at ``c x times`` gives a train with the observed mean velocity
+    of the paper's Table 1 and the same configuration along the channel.
+    """
+    run = {"law": cond.law, "length_um": cond.length_um,
+           "break_up": not cond.law.adhesive, "return_contacts": True}
+    s, stuck = advance(train, t_s=times, **run)
+    if len(times) > 1:
+        dt = times[1] - times[0]
+        v = np.diff(s, axis=0) / dt
+        seen = (s[:-1] > x0) & (s[:-1] < x0 + fov)
+        if seen.any():
+            c = v_target / float(np.median(v[seen]))
+            s, stuck = advance(train, t_s=times * c, **run)
+    return s, stuck
 
 
 def _dress(rng, cond: Condition, s, stuck, *, x0, fov, fps) -> pd.DataFrame:
