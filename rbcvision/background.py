@@ -286,10 +286,9 @@ def background_from_samples(samples: np.ndarray, indices, *,
     windows = np.stack(windows).astype(np.float32)
     centres = np.asarray(centres, float)
     bg = Background(windows, centres, step=step, per_frame_gain=params.per_frame_gain)
-    fg = 1.0 - s * bg._inv[_nearest_window(indices, centres)]
-    if params.per_frame_gain:  # residual gain after the second pass
-        fg = 1.0 - (1.0 - fg) / np.median((1.0 - fg).reshape(len(s), -1)[:, ::7],
-                                          axis=1)[:, None, None]
+    # noise and motion statistics from up to 24 of the samples: plenty, and cheap
+    some = np.unique(np.linspace(0, n - 1, min(n, 24)).round().astype(int))
+    fg = bg.foreground(samples[some], 0, indices=indices[some])
     bg.noise = _robust_std(fg)
     # what moved, on lightly smoothed samples so that noisy cells come out whole
     smooth = ndi.gaussian_filter(fg, (0, 1.5, 1.5), truncate=3.0)
@@ -305,7 +304,7 @@ def background_from_samples(samples: np.ndarray, indices, *,
 
 
 def _robust_std(x: np.ndarray) -> float:
-    v = x.ravel()[:: max(1, x.size // 2_000_000)]
+    v = x.ravel()[:: max(1, x.size // 300_000)]
     med = np.median(v)
     return float(_MAD * np.median(np.abs(v - med)))
 

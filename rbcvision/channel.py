@@ -85,10 +85,11 @@ def find_channels(background, *, params: ChannelParams | None = None) -> list[Ch
     for orient in orientations:
         img = image if orient == "horizontal" else image.T
         act = activity if orient == "horizontal" else activity.T
-        angle, score = _best_angle(img, params.max_tilt_deg)
+        angle, score = _coarse_angle(img, params.max_tilt_deg)
         if best is None or score > best[2]:
             best = (orient, img, score, angle, act)
     orient, img, _, angle, act = best
+    angle = _refine_angle(img, angle, params.max_tilt_deg)
     profile, n0, act_profile = _profile(img, angle, act)
     spans = _segment_darkness(img, angle, profile, n0)
     gaps = _bright_gaps(profile, params, noise, spans)
@@ -165,20 +166,28 @@ def _sharpness(img, angle_deg, step):
     return float(np.mean(np.diff(prof) ** 2))
 
 
-def _best_angle(img, max_tilt):
+def _coarse_angle(img, max_tilt):
+    """Best tilt on a 1-degree grid and its sharpness (decides the orientation)."""
     step = max(1, int(math.sqrt(img.size / 250_000)))  # subsample large frames
     norm = img / max(float(np.median(img)), 1e-12)
-    span = max_tilt
-    angles = np.arange(-span, span + 1e-9, 0.5) if span > 0 else np.zeros(1)
+    angles = np.arange(-max_tilt, max_tilt + 1e-9, 1.0) if max_tilt > 0 else np.zeros(1)
     scores = [_sharpness(norm, a, step) for a in angles]
-    best = float(angles[int(np.argmax(scores))])
-    for res in (0.1, 0.02):
-        if span == 0:
-            break
-        fine = np.clip(np.arange(best - 5 * res, best + 5 * res + 1e-9, res), -span, span)
-        scores_f = [_sharpness(norm, a, step) for a in fine]
-        best = float(fine[int(np.argmax(scores_f))])
-    return best, _sharpness(norm, best, step)
+    i = int(np.argmax(scores))
+    return float(angles[i]), float(scores[i])
+
+
+def _refine_angle(img, best, max_tilt):
+    """Tilt refined around ``best`` at 0.2, 0.04 and 0.01 degree steps."""
+    if max_tilt == 0:
+        return best
+    step = max(1, int(math.sqrt(img.size / 250_000)))
+    norm = img / max(float(np.median(img)), 1e-12)
+    for res in (0.2, 0.04, 0.01):
+        fine = np.clip(np.arange(best - 4 * res, best + 4 * res + 1e-9, res),
+                       -max_tilt, max_tilt)
+        scores = [_sharpness(norm, a, step) for a in fine]
+        best = float(fine[int(np.argmax(scores))])
+    return best
 
 
 def _segment_darkness(img, angle_deg, profile, n0, n_segments=6):

@@ -117,3 +117,113 @@ def find_closed_contours(img: np.ndarray, level: float) -> list[np.ndarray]:
     xs, ys, starts = _march(np.ascontiguousarray(img, dtype=np.float64), float(level))
     xy = np.stack([xs, ys], axis=1)
     return [xy[a:b] for a, b in zip(starts[:-1], starts[1:], strict=True)]
+
+
+# ---------------------------------------------------------------------------
+# Nearly touching cells: the neighbour's blur and halo move the half-contrast edge
+# ---------------------------------------------------------------------------
+#: signed distances (px) from an edge at which the edge response is tabulated; > 0 inside
+EDGE_GRID = np.arange(-8.0, 8.0 + 1e-9, 0.25)
+
+
+def edge_response(image: np.ndarray, outlines, channels, *, origin=(0, 0),
+                  max_cells: int = 40) -> np.ndarray | None:
+    """Mean profile across the side edges of isolated cells, in units of their contrast.
+
+    Parameters
+    ----------
+    image : (H, W) or (n, H, W) float32
+        The (smoothed) foreground the outlines were traced on.
+    outlines : sequence of (frame_row, (K, 2) outline, Channel)
+        Isolated cells (not split, not on the border), image coordinates.
+    origin : (x0, y0)
+        Position of ``image[..., 0, 0]`` in image coordinates (a crop).
+
+    Returns
+    -------
+    (len(EDGE_GRID),) float64 or None
+        ``E(d)``: 0.5 at the edge (by construction of the outline), ~1 deep
+        inside, the halo's dip outside; None without usable cells. The sides of
+        a cell (at its centroid, across the axis) are the straightest edges, so
+        their profile is the optics' own edge response.
+    """
+    from scipy.ndimage import map_coordinates
+
+    from .geometry import line_crossings, polygon_centroid
+
+    img = image if image.ndim == 3 else image[None]
+    acc = np.zeros_like(EDGE_GRID)
+    n = 0
+    for row, xy, ch in list(outlines)[:max_cells]:
+        cx, cy = polygon_centroid(xy)
+        s_c, _ = ch.to_axis(cx, cy)
+        su, ou = ch.to_axis(xy[:, 0], xy[:, 1])
+        cross = line_crossings(ou, su, float(s_c))  # offsets where the outline meets s = s_c
+        if cross.size < 2:
+            continue
+        for edge, sign in ((cross.max(), 1.0), (cross.min(), -1.0)):
+            off = edge - sign * EDGE_GRID
+            x, y = ch.from_axis(np.full_like(off, s_c), off)
+            v = map_coordinates(img[row], [y - origin[1], x - origin[0]], order=1,
+                                mode="nearest")
+            inside = v[EDGE_GRID >= 4.0]
+            c = float(np.median(inside)) if inside.size else 0.0
+            if c > 0:
+                acc += v / c
+                n += 1
+    return acc / n if n >= 4 else None
+
+
+def kernel_from_response(response: np.ndarray, *, inside_max: float = 8.0):
+    """The optics' 2D point spread (halo included) as a sum of Gaussians.
+
+    The derivative of the edge response is the line spread function; fitted by
+    Gaussians of fixed widths (least squares, signed weights: the halo is a
+    negative lobe), it gives the 2D kernel with the same weights, since a 2D
+    Gaussian projects onto a line as the 1D Gaussian of the same width.
+
+    Parameters
+    ----------
+    response : (len(EDGE_GRID),) ndarray
+        From :func:`edge_response`.
+    inside_max : float
+        Distance inside the edge (px) up to which the measured response is used.
+
+    Returns
+    -------
+    sigmas, weights : (m,) ndarray
+    """
+    lsf = np.gradient(response, EDGE_GRID)
+    # Deeper than ``inside_max`` (about half a cell's width) the profile meets the
+    # cell's other side: there the kernel's symmetry gives it from the outside.
+    deep = inside_max < EDGE_GRID
+    lsf[deep] = np.interp(-EDGE_GRID[deep], EDGE_GRID, lsf)
+    sigmas = np.array([0.6, 1.0, 1.6, 2.6, 4.0])
+    basis = np.exp(-0.5 * (EDGE_GRID[:, None] / sigmas[None]) ** 2) / (
+        np.sqrt(2 * np.pi) * sigmas[None])
+    weights, *_ = np.linalg.lstsq(basis, lsf, rcond=None)
+    return sigmas, weights
+
+
+def coverage(xy: np.ndarray, shape, *, supersample: int = 4) -> np.ndarray:
+    """Area fraction (float32) of each pixel of a crop inside the outline ``xy`` (crop px)."""
+    import cv2
+
+    ss = supersample
+    big = np.zeros((shape[0] * ss, shape[1] * ss), np.uint8)
+    pts = np.round(((xy + 0.5) * ss - 0.5) * 16).astype(np.int32)
+    cv2.fillPoly(big, [pts], 255, lineType=cv2.LINE_8, shift=4)
+    small = cv2.resize(big, (shape[1], shape[0]), interpolation=cv2.INTER_AREA)
+    return small.astype(np.float32) * np.float32(1 / 255)
+
+
+def blurred(cov: np.ndarray, sigmas, weights) -> np.ndarray:
+    """``cov`` seen through the kernel of :func:`kernel_from_response`."""
+    import cv2
+
+    out = np.zeros_like(cov)
+    for sg, wt in zip(sigmas, weights, strict=True):
+        if abs(wt) > 1e-4:
+            out += np.float32(wt) * cv2.GaussianBlur(cov, (0, 0), sigmaX=float(sg),
+                                                      borderType=cv2.BORDER_CONSTANT)
+    return out

@@ -51,7 +51,8 @@ _DESC_LEVELS = np.array([0.2, 0.35, 0.5, 0.65, 0.8])
 def _outline_stats(x, y, ox, oy, dx, dy, fracs):
     """Area centroid, channel coordinates, extents and axis-parallel crossings.
 
-    Returns (cx, cy, area, s, off, length, width, front, rear, tip_off, rears, fronts):
+    Returns (cx, cy, area, s, off, length, width, front, rear, (tip_off, tail_off), rears,
+    fronts): offsets of the front-most / rear-most vertex from the centroid's;
     ``rears``/``fronts`` are the rear-most / front-most crossings of the lines at
     offsets ``min + fracs * width`` (relative to the centroid's s), NaN if missed.
     """
@@ -78,6 +79,7 @@ def _outline_stats(x, y, ox, oy, dx, dy, fracs):
     omin, omax = ou.min(), ou.max()
     width = omax - omin
     tip_off = ou[np.argmax(su)] - off
+    tail_off = ou[np.argmin(su)] - off
     n_lv = len(fracs) + 1
     lv = np.empty(n_lv)
     lv[0] = off
@@ -98,7 +100,7 @@ def _outline_stats(x, y, ox, oy, dx, dy, fracs):
         if lo[m] == np.inf:
             lo[m] = np.nan
             hi[m] = np.nan
-    return (cx, cy, abs(a2) * 0.5, s, off, smax - smin, width, hi[0], lo[0], tip_off,
+    return (cx, cy, abs(a2) * 0.5, s, off, smax - smin, width, hi[0], lo[0], (tip_off, tail_off),
             lo[1:] - s, hi[1:] - s)
 
 
@@ -171,9 +173,17 @@ def shape_descriptors(xy: np.ndarray, channel: Channel | None) -> dict:
     return _descriptors(length, width, tip, rears, fronts)
 
 
-def _descriptors(length, width, tip, rear, front):
+def _descriptors(length, width, tips, rear, front):
     if not (length > 0 and width > 0):
         return {"elongation": math.nan, "cup": math.nan, "asymmetry": math.nan}
+    tip = tips[0]
+    # The rear is the end whose middle sticks out least (a cup or a flat rear, not a
+    # nose), whichever way the channel's direction points: the labels do not depend
+    # on the channel being oriented with the flow yet.
+    bulge_front = front[2] - 0.5 * (front[0] + front[-1])
+    bulge_rear = 0.5 * (rear[0] + rear[-1]) - rear[2]
+    if bulge_rear > bulge_front + 0.02 * length:
+        rear, front, tip = -front, -rear, tips[1]
     corners = 0.5 * (rear[0] + rear[-1])
     cup = (rear[2] - corners) / length
     # slippers: one side of the rear trails longer, and the outline leans

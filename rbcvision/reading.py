@@ -424,10 +424,7 @@ class _VideoRecording(Recording):
         declared = int(st.frames or 0)
         self._pts = self._count_packets()
         self.n_frames = len(self._pts)
-        if declared and self.n_frames < declared:
-            self.truncated_at = self.n_frames
-            warnings.warn(f"{path}: video truncated, {self.n_frames} of {declared} frames "
-                          "readable; processing those", stacklevel=3)
+        self._opening = True  # damage found while opening is reported once, below
         self._pos = None  # index of the next frame the decoder will give
         self._iter = None
         rate = st.average_rate or st.guessed_rate
@@ -440,6 +437,25 @@ class _VideoRecording(Recording):
                 raise RbcVisionError(f"{path}: no frame could be decoded; the file is corrupt")
             self._set_bit_depth(first)
             self._check_chroma()
+            self._check_tail()
+        self._opening = False
+        if declared and self.n_frames < declared and self.truncated_at is None:
+            self.truncated_at = self.n_frames
+        if self.truncated_at is not None:
+            warnings.warn(f"{path}: video truncated, {self.n_frames} of {declared or '?'} "
+                          "frames readable; processing those", stacklevel=3)
+
+    def _check_tail(self, tries: int = 8):
+        """Make ``n_frames`` the count of *decodable* frames at the end of the file.
+
+        A cut file often ends in a partial packet: it counts, but does not decode.
+        Decoding the last frames (a seek each) finds that before any stage asks.
+        """
+        for _ in range(tries):
+            last = self.n_frames - 1
+            if last <= 0 or len(self._read_sorted(np.array([last]))) == 1:
+                return
+            # _note_damage has lowered n_frames to `last`: try the frame before
 
     def _check_chroma(self):
         """Warn when a YUV stream's first frame carries colour (its luma is used)."""
@@ -529,8 +545,9 @@ class _VideoRecording(Recording):
     def _note_damage(self, index: int):
         if self.truncated_at is None or index < self.truncated_at:
             self.truncated_at = index
-            warnings.warn(f"{self.path}: frame {index} could not be decoded; "
-                          "stopping there (truncated or damaged video)", stacklevel=4)
+            if not self._opening:
+                warnings.warn(f"{self.path}: frame {index} could not be decoded; "
+                              "stopping there (truncated or damaged video)", stacklevel=4)
         self.n_frames = min(self.n_frames, index)
 
     def close(self):

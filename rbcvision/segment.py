@@ -5,10 +5,10 @@ Pipeline per chunk of foreground frames (contrast units, cells positive):
 1. crop to the channels, smooth lightly (Gaussian, ``smooth_px``) and skip the
    frames whose maximum stays below the detection threshold;
 2. label the connected regions above the threshold (``detect_sigma`` noise
-   sigmas), every frame of the chunk at once;
+   sigmas), frame by frame (OpenCV);
 3. per region, estimate the cell's interior contrast ``C`` (median over the
    pixels at least ``core_px`` inside the region) and trace the sub-pixel
-   contour at ``edge_level * C`` (marching squares, skimage.measure.find_contours).
+   contour at ``edge_level * C`` (marching squares, :mod:`rbcvision.edges`).
    A blurred edge of an absorbing object crosses half its contrast at the true
    edge whatever the blur, and the rim/halo of bright-field optics is close to
    antisymmetric about the edge, so ``edge_level = 0.5`` is unbiased;
@@ -17,10 +17,14 @@ Pipeline per chunk of foreground frames (contrast units, cells positive):
    (the front cell's rear corners), a minimum of the width profile along the
    axis. The cut between the two follows the rear profile of the cluster's
    last cell (whose rear is free): a cell's nose fills the cup ahead of it;
-5. measure each outline (:mod:`rbcvision.measure`).
+5. measure each outline (:mod:`rbcvision.measure`);
+6. deblend nearly touching cells (1-10 px apart): their images add, which moves
+   each one's half-contrast edge; the optics' kernel is measured on the chunk
+   and each cell is re-traced without its neighbours' predicted images.
 
-No library splits single-file RBC clusters by their width profile, hence the
-code here; contours, labelling and smoothing are skimage / scipy / OpenCV.
+No library splits single-file RBC clusters by their width profile or deblends
+neighbouring cells' edges, hence the code here; labelling, distance transforms
+and smoothing are OpenCV.
 """
 
 from __future__ import annotations
@@ -33,7 +37,13 @@ import numpy as np
 import pandas as pd
 from numba import njit
 
-from .edges import find_closed_contours
+from .edges import (
+    blurred,
+    coverage,
+    edge_response,
+    find_closed_contours,
+    kernel_from_response,
+)
 from .errors import RbcVisionError
 from .geometry import Channel
 from .measure import MeasureParams, measure_cell
@@ -74,6 +84,14 @@ class SegmentParams:
     """A split piece must be at least this many cell widths long."""
     channel_margin_px: float = 3.0
     """Cells whose centroid lies this far outside a channel's walls still belong to it."""
+    correct_neighbours: bool = True
+    """Correct the facing ends of nearly touching cells for each other's blur and halo
+    (the half-contrast edge of a cell moves when a neighbour is within a few px)."""
+    deblend_iterations: int = 3
+    """Re-tracings of nearly touching cells (each one converges the gap further)."""
+    neighbour_gap_px: tuple[float, float] = (1.0, 10.0)
+    """Apparent gaps (px) between which the correction applies; below the lower bound
+    the cells touch (cut or merged outlines), above the upper one they are apart."""
 
     def __post_init__(self):
         if not 0 < self.edge_level < 1:
@@ -126,7 +144,7 @@ def detect_cells(foreground: np.ndarray, start_index: int, channels, *,
         raise RbcVisionError(f"foreground must be (n, H, W), got shape {fg.shape}")
     channels = list(channels or [])
     n, h, w = fg.shape
-    counts = {"frames": n, "empty_frames": 0, "blobs": 0, "splits": 0}
+    counts = {"frames": n, "empty_frames": 0, "blobs": 0, "splits": 0, "corrected_pairs": 0}
     (y0, y1, x0, x1), inside = _region(channels, (h, w), segment.channel_margin_px)
     work = _smooth(fg[:, y0:y1, x0:x1], segment.smooth_px)
     if inside is not None:
@@ -147,15 +165,18 @@ def detect_cells(foreground: np.ndarray, start_index: int, channels, *,
             img = work[k]
             # 8-connected regions of one frame with their boxes and areas (OpenCV is
             # ~10x faster than ndimage.label + find_objects here)
+            mask = (img > thr).view(np.uint8)
             n_lab, labels, boxes, _ = cv2.connectedComponentsWithStats(
-                (img > thr).view(np.uint8), connectivity=8, ltype=cv2.CV_32S)
+                mask, connectivity=8, ltype=cv2.CV_32S)
+            interior = _interior_contrast(img, mask, labels, n_lab, segment.core_px)
             frame = start_index + int(k) * frame_step
             b = 0
             for lab in range(1, n_lab):
                 bx, by, bw, bh, area = boxes[lab]
                 if area < segment.min_area_px:
                     continue
-                cells = seg.cells_of(img, labels, lab, (slice(by, by + bh), slice(bx, bx + bw)))
+                cells = seg.cells_of(img, labels, lab, (slice(by, by + bh), slice(bx, bx + bw)),
+                                     interior[lab])
                 if not cells:
                     continue
                 counts["blobs"] += 1
@@ -163,8 +184,13 @@ def detect_cells(foreground: np.ndarray, start_index: int, channels, *,
                 for c in cells:
                     c["frame"] = frame
                     c["blob"] = b
+                    c["_k"] = int(k)
+                    c["_split"] = c.pop("_cut", False)
                     rows.append(c)
                 b += 1
+        if segment.correct_neighbours and channels:
+            counts["corrected_pairs"] = _correct_close_pairs(
+                rows, work, (x0, y0), channels, segment, measure, (h, w))
     if stats is not None:
         for key, v in counts.items():
             stats[key] = stats.get(key, 0) + v
@@ -174,6 +200,130 @@ def detect_cells(foreground: np.ndarray, start_index: int, channels, *,
     df = df[list(DETECTION_COLUMNS)].astype({"frame": "int64", "channel": "int64",
                                              "blob": "int64"})
     return df.sort_values(["frame", "channel", "s"], kind="stable").reset_index(drop=True)
+
+
+def _correct_close_pairs(rows, work, origin, channels, p: SegmentParams, m: MeasureParams,
+                         shape) -> int:
+    """Deblend nearly touching cells so each outline is its own half-contrast edge.
+
+    Two cells' images add. Near a neighbour the half-contrast contour of a cell
+    moves (the neighbour's blur raises it, its halo lowers it), so gaps come out
+    too wide by up to ~0.5 um. The optics' kernel is measured on this chunk (the
+    edge response across the sides of the cells, fitted by Gaussians); each cell
+    of a chain of close cells is re-traced after subtracting the others'
+    predicted images (their outlines through the kernel), iteratively. Returns the
+    number of cells re-traced. Works in place on ``rows``.
+    """
+    from .geometry import line_crossings
+
+    by_id = {c.id: c for c in channels}
+    iso = [(c["_k"], c["outline"], by_id[c["channel"]]) for c in rows
+           if c["channel"] >= 0 and not c["_border"]]
+    resp = edge_response(work, iso, channels, origin=origin)
+    if resp is None:
+        return 0
+    half = 0.5 * float(np.median([c["width"] for c in rows if c["channel"] >= 0]))
+    kernel = kernel_from_response(resp, inside_max=float(np.clip(half - 1.5, 3.0, 8.0)))
+    groups: dict = {}
+    for c in rows:
+        if c["channel"] >= 0:
+            groups.setdefault((c["_k"], c["channel"]), []).append(c)
+    lo_gap, hi_gap = p.neighbour_gap_px
+    done = 0
+    for (k, cid), cells in groups.items():
+        ch = by_id[cid]
+        cells.sort(key=lambda c: c["s"])
+        chains, chain = [], [cells[0]]
+        for back, ahead in zip(cells[:-1], cells[1:], strict=True):
+            sb, ob = ch.to_axis(back["outline"][:, 0], back["outline"][:, 1])
+            sa, oa = ch.to_axis(ahead["outline"][:, 0], ahead["outline"][:, 1])
+            at = 0.5 * (back["offset"] + ahead["offset"])
+            cb, ca = line_crossings(sb, ob, at), line_crossings(sa, oa, at)
+            gap = float(ca.min() - cb.max()) if cb.size and ca.size else math.inf
+            # below the lower bound the two touch (pieces of a cut meet at it)
+            if lo_gap <= gap <= hi_gap:
+                chain.append(ahead)
+            else:
+                chains.append(chain)
+                chain = [ahead]
+        chains.append(chain)
+        for chain in chains:
+            if len(chain) > 1 and _deblend(work[k], origin, chain, ch, kernel, p, m):
+                done += len(chain)
+    return done
+
+
+def _deblend(img, origin, chain, ch, kernel, p: SegmentParams, m: MeasureParams) -> bool:
+    """Re-trace each outline of ``chain`` without the others' images (see above)."""
+    import cv2
+
+    h, w = img.shape
+    pts = np.vstack([c["outline"] for c in chain]) - origin
+    x0, y0 = max(int(pts[:, 0].min()) - 8, 0), max(int(pts[:, 1].min()) - 8, 0)
+    x1, y1 = min(int(pts[:, 0].max()) + 9, w), min(int(pts[:, 1].max()) + 9, h)
+    crop = img[y0:y1, x0:x1]
+    shift = np.asarray(origin, float) + (x0, y0)
+    local = [c["outline"] - shift for c in chain]
+    covs = [coverage(o, crop.shape) for o in local]
+    contrast = []
+    for cov in covs:  # interior contrast: pixels well inside the outline
+        core = cv2.erode((cov > 0.99).astype(np.uint8), np.ones((3, 3), np.uint8),
+                         iterations=3) > 0
+        vals = crop[core] if core.sum() >= 5 else crop[cov > 0.99]
+        contrast.append(float(np.median(vals)) if vals.size else 0.0)
+    if min(contrast) <= 0:
+        return False
+    for _ in range(p.deblend_iterations):
+        fields = [c * blurred(cov, *kernel) for c, cov in zip(contrast, covs, strict=True)]
+        total = np.sum(fields, axis=0)
+        new = []
+        for i, o in enumerate(local):
+            own = crop - (total - fields[i])
+            traced = _retrace(own, p.edge_level * contrast[i], o)
+            if traced is None:
+                return False
+            new.append(traced)
+        local = new
+        covs = [coverage(o, crop.shape) for o in local]
+    for c, o in zip(chain, local, strict=True):
+        xy = o + shift
+        c.update(measure_cell(xy, ch, params=m))
+        c["outline"] = xy
+    return True
+
+
+def _retrace(img, level, near):
+    """The contour of ``img`` at ``level`` that matches outline ``near`` (or None)."""
+    pad = 2
+    vals = np.pad(img.astype(np.float32), pad)
+    cx, cy = near[:, 0].mean(), near[:, 1].mean()
+    a0 = _area(near)
+    best, best_d = None, math.inf
+    for xy in _contours(vals, level, 0.3 * a0):
+        xy = xy - pad
+        d = math.hypot(xy[:, 0].mean() - cx, xy[:, 1].mean() - cy)
+        if d < best_d and 0.6 * a0 <= _area(xy) <= 1.6 * a0:
+            best, best_d = xy, d
+    return best if best_d < 0.25 * math.sqrt(a0) else None
+
+
+def _interior_contrast(img, mask, labels, n_lab, core_px):
+    """Median of each region's pixels at least ``core_px`` inside it (NaN if < 5 such)."""
+    import cv2
+
+    dist = cv2.distanceTransform(np.pad(mask, 1), cv2.DIST_L2, 3)[1:-1, 1:-1]
+    core = dist >= core_px
+    lab, val = labels[core], img[core]
+    out = np.full(n_lab, np.nan)
+    if lab.size == 0:
+        return out
+    order = np.lexsort((val, lab))
+    lab, val = lab[order], val[order]
+    count = np.bincount(lab, minlength=n_lab)
+    start = np.concatenate(([0], np.cumsum(count)[:-1]))
+    ok = count >= 5
+    out[ok] = val[start[ok] + count[ok] // 2]
+    return out
 
 
 def _region(channels, shape, margin):
@@ -225,9 +375,7 @@ class _Segmenter:
         self.y0, self.x0 = corner
         self.contrast_seen = []  # interior contrasts of regions with a core
 
-    def cells_of(self, img, lab_img, lab, sl):
-        import cv2
-
+    def cells_of(self, img, lab_img, lab, sl, interior=math.nan):
         pad = 2
         ys, xs = sl
         hh, ww = ys.stop - ys.start, xs.stop - xs.start
@@ -236,10 +384,8 @@ class _Segmenter:
         vals = np.zeros(mask.shape, np.float32)
         vals[pad:-pad, pad:-pad] = img[ys, xs]
         vals *= mask
-        dist = cv2.distanceTransform(mask, cv2.DIST_L2, 3)
-        core = vals[dist >= self.p.core_px]
-        if core.size >= 5:
-            c = float(np.partition(core, core.size // 2)[core.size // 2])
+        if interior > 0:
+            c = float(interior)
             self.contrast_seen.append(c)
         elif self.contrast_seen:
             c = float(np.median(self.contrast_seen[-50:]))
@@ -270,6 +416,9 @@ class _Segmenter:
                 m = measure_cell(piece, ch, params=self.m)
                 m["channel"] = -1 if ch is None else ch.id
                 m["outline"] = piece
+                m["_cut"] = len(pieces) > 1
+                m["_border"] = bool(piece[:, 0].min() < 0 or piece[:, 1].min() < 0
+                                    or piece[:, 0].max() > w - 1 or piece[:, 1].max() > h - 1)
                 cells.append(m)
         return cells
 
@@ -303,8 +452,14 @@ class _Segmenter:
 
 
 def _area(xy):
+    return abs(_signed_area(xy))
+
+
+def _signed_area(xy):
+    """Shoelace area of a closed polygon (no repeated vertex), without copies."""
     x, y = xy[:, 0], xy[:, 1]
-    return 0.5 * abs(float(np.dot(x, np.roll(y, -1)) - np.dot(np.roll(x, -1), y)))
+    return 0.5 * float(np.dot(x[:-1], y[1:]) - np.dot(x[1:], y[:-1])
+                       + x[-1] * y[0] - x[0] * y[-1])
 
 
 def _inside(xy, shape):
@@ -328,9 +483,7 @@ def _contours(vals, level, min_area, *, subpixel=True):
     for xy in find_closed_contours(img, level if subpixel else 0.5):
         if len(xy) < 4:
             continue
-        x, y = xy[:, 0], xy[:, 1]
-        area = 0.5 * (np.dot(x[:-1], y[1:]) - np.dot(x[1:], y[:-1]) + x[-1] * y[0] - x[0] * y[-1])
-        if -area >= min_area:
+        if -_signed_area(xy) >= min_area:
             out.append(xy)
     return out
 
@@ -406,23 +559,35 @@ def _best_notch(wid, lo, hi, min_piece_bins):
     return best, depth
 
 
-def _notches(su, ou, depth, min_piece_widths):
+@njit(cache=True)
+def _find_cuts(su, ou, depth, min_piece_widths):
     """Axial positions (ascending) where touching cells meet: deep width minima."""
-    s, wid = _width_profile(su, ou)
-    if len(s) < 5:
-        return []
-    wid = np.convolve(np.r_[wid[0], wid, wid[-1]], np.ones(3) / 3, mode="valid")
-    wmax = float(wid.max())
-    min_piece = int(math.ceil(min_piece_widths * wmax))
-    cuts, todo = [], [(0, len(s))]
-    while todo:
+    s, raw = _width_profile(su, ou)
+    n = len(s)
+    if n < 5:
+        return np.empty(0)
+    wid = np.empty(n)
+    for i in range(n):  # 3-tap mean, edges repeated
+        wid[i] = (raw[max(i - 1, 0)] + raw[i] + raw[min(i + 1, n - 1)]) / 3.0
+    wmax = wid.max()
+    min_piece = int(np.ceil(min_piece_widths * wmax))
+    cuts = []
+    todo = [(0, n)]
+    while len(todo) > 0:
         lo, hi = todo.pop()
         i, d = _best_notch(wid, lo, hi, min_piece)
         if i < 0 or d < depth * wmax:
             continue
-        cuts.append(float(s[i]))
-        todo += [(lo, i + 1), (i, hi)]
-    return sorted(cuts)
+        cuts.append(s[i])
+        todo.append((lo, i + 1))
+        todo.append((i, hi))
+    out = np.array(cuts) if len(cuts) > 0 else np.empty(0)
+    return np.sort(out)
+
+
+def _notches(su, ou, depth, min_piece_widths):
+    """Axial positions (ascending list) where touching cells meet."""
+    return [float(c) for c in _find_cuts(su, ou, float(depth), float(min_piece_widths))]
 
 
 @njit(cache=True)
@@ -469,4 +634,5 @@ def _end_profile(su, ou, first_cut):
     corners = min(r[0], r[-1])
     bulge = float(corners - np.nanmin(r[5:8]))
     depth = np.clip(r - corners, 0.0, None)
-    return np.r_[lo - 1e3, levels[good], hi + 1e3], np.r_[0.0, depth[good], 0.0], bulge
+    offs = np.concatenate(([lo - 1e3], levels[good], [hi + 1e3]))
+    return offs, np.concatenate(([0.0], depth[good], [0.0])), bulge

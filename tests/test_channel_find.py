@@ -115,3 +115,12 @@ def test_no_walls_gives_no_channel():
     frames = np.stack([mic.frame([_disc((20 + 15 * t, 44))]) for t in range(12)])
     bg = background_from_samples(frames, np.arange(12))
     assert find_channels(bg) == []
+
+
+def test_forced_orientation():
+    frames, true, d = _view((88, 300), [0.0], 24.0, 1.0)
+    bg = background_from_samples(frames, np.arange(len(frames)))
+    _check(find_channels(bg, params=ChannelParams(orientation="horizontal")), true, d, 24.0)
+    assert find_channels(bg, params=ChannelParams(orientation="vertical")) == []
+    with pytest.raises(ValueError, match="orientation"):
+        ChannelParams(orientation="diagonal")

@@ -56,6 +56,8 @@ def test_true_outlines_get_their_label(kind):
                 xy = xy[::-1] * (1, -1)
             placed = _place(xy, ch, rng.uniform(60, 300), rng.normal(0, 2))
             assert measure_cell(placed, ch)["shape"] == kind
+            # the label does not need the channel oriented with the flow
+            assert measure_cell(placed, ch.reversed())["shape"] == kind
 
 
 def test_descriptors_order_the_kinds():
@@ -94,10 +96,10 @@ def test_measured_outlines_get_their_label(um):
             kinds.append(kind)
         mic = Microscope((88, 960), optics=optics, rng=np.random.default_rng(trial))
         fg = (1 - mic.frame(outs).astype(np.float32) / (mic.clean([]) * 255)).astype(np.float32)
-        det = detect_cells(fg[None], 0, [ch], noise=0.025)
+        det = detect_cells(fg[None], 0, [ch if trial != 1 else ch.reversed()], noise=0.025)
         assert len(det) == len(outs)
         for r in det.itertuples():
-            k = kinds[int(np.argmin([abs(r.s - o[:, 0].mean()) for o in outs]))]
+            k = kinds[int(np.argmin([abs(r.x - o[:, 0].mean()) for o in outs]))]
             total[k] = total.get(k, 0) + 1
             right[k] = right.get(k, 0) + (r.shape == k)
     for k in KINDS:

@@ -166,6 +166,23 @@ def test_truncated_video_reads_what_is_there(tmp_path):
     np.testing.assert_array_equal(got, frames[: len(got)])
 
 
+@pytest.mark.parametrize("fraction", [0.6, 0.61, 0.62])
+def test_cut_video_counts_only_decodable_frames(tmp_path, fraction):
+    # a cut often ends inside a packet: it counts, but must not be handed out
+    yy, xx = np.mgrid[:H, :W]
+    frames = np.stack([(100 + 50 * np.sin(xx / 4 + t) * np.cos(yy / 3)).astype(np.uint8)
+                       for t in range(T)])
+    full = tmp_path / "full.avi"
+    _write_video(full, frames, "FFV1")
+    cut = tmp_path / "cut.avi"
+    data = full.read_bytes()
+    cut.write_bytes(data[: int(len(data) * fraction)])
+    with pytest.warns(UserWarning, match="truncated"), open_recording(cut) as rec:
+        n = rec.n_frames
+        assert rec.truncated_at == n and 0 < n < T
+        np.testing.assert_array_equal(rec.read(np.arange(n)), frames[:n])
+
+
 @pytest.mark.parametrize("kind", ["missing", "empty", "text", "garbage_tif", "empty_dir"])
 def test_bad_input_raises_one_clear_error(tmp_path, kind):
     path = {"missing": tmp_path / "nope.avi", "empty": tmp_path / "e.avi",

@@ -223,3 +223,46 @@ def test_no_channel_still_detects():
 def test_params_validated():
     with pytest.raises(ValueError, match="edge_level"):
         SegmentParams(edge_level=1.5)
+
+
+@pytest.mark.parametrize("gap_um", [0.3, 0.7, 1.0])
+def test_gap_of_nearly_touching_cells(gap_um):
+    # the half-contrast edges of two close cells are pushed apart by each other's blur
+    # and halo; the facing-edge correction brings the gap back (bullets, 0.25 um/px)
+    from rbcvision.geometry import line_crossings
+
+    out = place_cluster([default_shape("bullet"), default_shape("bullet")], (gap_um,))
+    fg, truth, ch = _still(out, None, channel=ChannelSpec(wall_um=0.0))
+
+    def gap(a, b):
+        sa, oa = ch.to_axis(a[:, 0], a[:, 1])
+        sb, ob = ch.to_axis(b[:, 0], b[:, 1])
+        if sa.mean() < sb.mean():
+            sa, oa, sb, ob = sb, ob, sa, oa
+        at = 0.5 * (oa.mean() + ob.mean())
+        return line_crossings(sa, oa, at).min() - line_crossings(sb, ob, at).max()
+
+    true = gap(*truth.outline) * 0.25
+    found = {}
+    for correct in (False, True):
+        det = detect_cells(fg, 0, [ch], noise=0.03,
+                           segment=SegmentParams(correct_neighbours=correct))
+        assert len(det) == 2
+        found[correct] = gap(*det.outline) * 0.25
+    assert abs(found[True] - true) <= 0.1
+    assert abs(found[True] - true) < abs(found[False] - true) or abs(found[False] - true) < 0.05
+
+
+def test_options_split_and_subpixel():
+    out = place_cluster([default_shape("bullet"), default_shape("bullet")], (0.05,),
+                        nest_um=0.8)
+    fg, truth, ch = _still(out, None, channel=ChannelSpec(wall_um=0.0))
+    assert len(detect_cells(fg, 0, [ch], noise=0.03)) == 2
+    whole = detect_cells(fg, 0, [ch], noise=0.03, segment=SegmentParams(split=False))
+    assert len(whole) == 1
+    assert whole.length.iloc[0] == pytest.approx(truth.length.sum(), rel=0.05)
+    # pixel-mask outlines: same cells, coarser edges
+    coarse = detect_cells(fg, 0, [ch], noise=0.03, segment=SegmentParams(subpixel=False))
+    fine = detect_cells(fg, 0, [ch], noise=0.03)
+    assert len(coarse) == 2
+    assert np.allclose(coarse.sort_values("x").x, fine.sort_values("x").x, atol=0.5)
