@@ -53,6 +53,8 @@ def main(argv=None):
     ap.add_argument("--recordings", type=int, default=8)
     ap.add_argument("--frames", type=int, default=400)
     ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--shape", default="96x480", help="frame size HxW in pixels")
+    ap.add_argument("--max-workers", type=int, default=2)
     ap.add_argument("--study-recordings", type=int, default=1000)
     ap.add_argument("--study-frames", type=int, default=3000,
                     help="frames per recording of the study to estimate")
@@ -62,28 +64,31 @@ def main(argv=None):
     body = process_recording if args.body == "pipeline" else batch_synth.frame_stats
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
+        shape = tuple(int(v) for v in args.shape.lower().split("x"))
         recs = [batch_synth.write_recording(tmp / "data" / f"rec{i:03d}.tif", args.frames,
-                                            seed=i) for i in range(args.recordings)]
+                                            seed=i, shape=shape)
+                for i in range(args.recordings)]
         manifest = batch_synth.write_manifest(tmp / "data", recs)
-        rows = [run(manifest, tmp / "out", body, w, args.repeats) for w in (1, 2)]
+        rows = [run(manifest, tmp / "out", body, w, args.repeats)
+                for w in range(1, args.max_workers + 1)]
     base = rows[0]["frames_per_s"]
     print(f"\nbody={args.body}: {args.recordings} recordings x {args.frames} frames "
-          f"{batch_synth.SHAPE}, median of {args.repeats}")
+          f"{shape}, median of {args.repeats}")
     print("workers  startup_s  wall_s  frames/s  speed-up  per-recording frames/s")
     for r in rows:
         print(f"{r['workers']:7d}  {r['startup_s']:9.1f}  {r['wall_s']:6.2f}  "
               f"{r['frames_per_s']:8.1f}  {r['frames_per_s'] / base:8.2f}  "
               f"{r['per_worker_frames_per_s']:10.1f}")
-    eff = rows[1]["frames_per_s"] / base / 2
+    eff = rows[-1]["frames_per_s"] / base / len(rows)
     per_worker = rows[0]["per_worker_frames_per_s"]
     total = args.study_recordings * args.study_frames
     hours = total / (per_worker * args.cluster_workers * min(eff, 1.0)) / 3600
-    print(f"\nparallel efficiency at 2 workers: {eff:.2f}")
+    print(f"\nparallel efficiency at {len(rows)} workers: {eff:.2f}")
     per_recording_min = args.study_frames / per_worker / 60
     print(f"estimate: {args.study_recordings} recordings x {args.study_frames} frames on "
           f"{args.cluster_workers} workers at {per_worker:.0f} frames/s each "
           f"({per_recording_min:.1f} min per recording) and efficiency {min(eff, 1.0):.2f}: "
-          f"{hours:.1f} h")
+          f"{hours:.2f} h")
 
 
 if __name__ == "__main__":

@@ -28,7 +28,10 @@ from rbcvision.batch.chunks import (
 from rbcvision.errors import RbcVisionError
 from rbcvision.reading import ReadParams
 
-client = test_batch_tasks.client  # the 2-worker cluster the batch tests share
+
+@pytest.fixture
+def client(request):
+    return test_batch_tasks.shared_client(request)  # one cluster for all batch tests
 
 UM, FPS = 0.5, 100.0
 CHANNEL = {"id": 0, "origin_x_px": 0.0, "origin_y_px": 40.0, "direction_x": 1.0,
@@ -67,7 +70,8 @@ def clusters_of(cells):
     cells["cluster"] = new.astype(int).groupby(cells["frame"]).cumsum() - 1
     cells["cluster_n"] = cells.groupby(["frame", "cluster"])["s_px"].transform("size")
     cl = cells.groupby(["frame", "channel", "cluster"]).agg(
-        n=("s_px", "size"), length_px=("s_px", lambda s: s.max() - s.min())).reset_index()
+        n=("s_px", "size"), hi=("s_px", "max"), lo=("s_px", "min")).reset_index()
+    cl["length_px"] = cl.pop("hi") - cl.pop("lo")
     cl["kind"] = np.where(cl["n"] > 1, "hydrodynamic", "single")
     pr = cells[cells["cluster_n"] > 1].groupby(["frame", "cluster"]).agg(
         front=("particle", "last"), back=("particle", "first")).reset_index()

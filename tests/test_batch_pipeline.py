@@ -4,13 +4,17 @@ import json
 
 import numpy as np
 import pandas as pd
+import pytest
 import test_batch_tasks
 import tifffile
 
 from rbcvision.batch import SYNC, BatchParams, run_batch
 from rbcvision.cli import main
 
-client = test_batch_tasks.client  # the 2-worker cluster the batch tests share
+
+@pytest.fixture
+def client(request):
+    return test_batch_tasks.shared_client(request)  # one cluster for all batch tests
 
 UM, FPS = 0.4, 300.0
 
@@ -72,13 +76,13 @@ def test_batch_equals_sequential_process(tmp_path, client):
             sorted(p.name for p in seq.iterdir())
 
 
-def test_chunked_recording_matches_whole_recording(tmp_path):
+def test_chunked_recording_matches_whole_recording(tmp_path, client):
     (tmp_path / "data").mkdir()
     write_clip(tmp_path / "data" / "long.tif", 210, seed=5)
     manifest = tmp_path / "data" / "manifest.csv"
     manifest.write_text(f"path,um_per_px,fps\nlong.tif,{UM},{FPS}\n")
     whole = run_batch(manifest, tmp_path / "whole", scheduler=SYNC)
-    chunked = run_batch(manifest, tmp_path / "chunked", scheduler=SYNC,
+    chunked = run_batch(manifest, tmp_path / "chunked", client=client,
                         params=BatchParams(split_frames=70, chunk_overlap=12))
     assert whole.done == chunked.done == ["long"]
     assert chunked.record["recordings"][0]["chunks"] == 3

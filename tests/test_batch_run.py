@@ -27,7 +27,10 @@ from rbcvision.config import PipelineConfig
 from rbcvision.errors import RbcVisionError
 from rbcvision.outputs import AtomicDir, write_json, write_table
 
-client = test_batch_tasks.client  # the 2-worker cluster the batch tests share
+
+@pytest.fixture
+def client(request):
+    return test_batch_tasks.shared_client(request)  # one cluster for all batch tests
 
 cloudpickle.register_pickle_by_value(sys.modules[__name__])
 
@@ -121,7 +124,7 @@ def test_batch_equals_sequential(tmp_path, client):
 
 
 def test_worker_killed_mid_recording_is_retried_and_done_once(tmp_path):
-    manifest = make_study(tmp_path / "data", 4)
+    manifest = make_study(tmp_path / "data", 5)
     log, started = tmp_path / "completed.log", tmp_path / "started"
     started.mkdir()
     victim = stem_keys(manifest)[2]
@@ -139,19 +142,31 @@ def test_worker_killed_mid_recording_is_retried_and_done_once(tmp_path):
         killed.append(pid)
 
     body = _partial(frame_stats, log=str(log), delay=0.6, started=str(started))
+
+    def body_or_crash(path, out_dir, **kwargs):
+        if "extra" in path:  # kills whichever worker runs it, every time
+            os.kill(os.getpid(), signal.SIGKILL)
+        return body(path, out_dir, **kwargs)
+    body_or_crash.__qualname__ = "frame_stats"
+
     thread = threading.Thread(target=killer, daemon=True)
     thread.start()
-    report = run_batch(manifest, tmp_path / "out", workers=2, process_one=body)
+    report = run_batch(manifest, tmp_path / "out", workers=2, process_one=body_or_crash,
+                       params=BatchParams(allowed_failures=1))
     thread.join(5)
     assert killed, "the test never killed a worker"
     keys = stem_keys(manifest)
-    assert report.done == keys and report.failures.empty
+    crasher = [k for k in keys if "extra" in k]
+    assert report.done == [k for k in keys if k not in crasher], report.record["recordings"]
     completed = log.read_text().split()
-    assert sorted(completed) == sorted(k.replace("/", "_") for k in keys)  # each exactly once
+    assert sorted(completed) == sorted(k.replace("/", "_") for k in report.done)  # once each
     attempts = {r["key"]: r["attempts"] for r in report.record["recordings"]}
-    assert attempts[victim] == 2
-    assert all(a == 1 for k, a in attempts.items() if k != victim)
-    for key in keys:
+    assert attempts[victim] == 2  # killed once, done on the second attempt
+    assert all(a == 1 for k, a in attempts.items() if k not in [victim, *crasher])
+    failure = report.failures.set_index("key").loc[crasher[0]]
+    assert failure["reason"].startswith("KilledWorker: every worker that ran it died")
+    assert failure["attempts"] == 2  # allowed_failures=1: one retry elsewhere
+    for key in report.done:
         assert len(read_out(tmp_path / "out" / key)[0]) > 0
     assert not list((tmp_path / "out").rglob(".*.partial-*"))
 

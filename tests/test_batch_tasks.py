@@ -31,11 +31,26 @@ def flaky(path):
     return "ok"
 
 
-@pytest.fixture(scope="session")
-def client():
-    """One 2-worker LocalCluster shared by the batch tests (imported by the others)."""
-    with open_client(workers=2) as c:
-        yield c
+_SHARED = {}
+
+
+def shared_client(request):
+    """One 2-worker LocalCluster for all batch test modules, closed at the session's end."""
+    if "client" not in _SHARED:
+        context = open_client(workers=2)
+        _SHARED["client"] = context.__enter__()
+
+        def close():
+            _SHARED.clear()
+            context.__exit__(None, None, None)
+
+        request.session.addfinalizer(close)
+    return _SHARED["client"]
+
+
+@pytest.fixture
+def client(request):
+    return shared_client(request)
 
 
 @pytest.mark.parametrize("mode", ["sync", "dask"])
@@ -146,3 +161,26 @@ def test_marker_round_trip_needs_the_output_folder(tmp_path):
     fpr.clear_marker(tmp_path, "x/rec")
     fpr.clear_marker(tmp_path, "x/rec")  # twice is fine
     assert not fpr.is_done(tmp_path, "x/rec", fp)
+
+
+def test_open_client_connects_to_a_running_scheduler(client):
+    from rbcvision.batch.tasks import describe_client
+
+    address = client.scheduler.address
+    with open_client(address) as external:
+        info = describe_client(external)
+        assert info == {"kind": "external", "address": address, "workers": 2, "threads": 2}
+        outcomes = map_tasks(square_or_fail, [2, 3], client=external)
+    assert [o.value for o in outcomes] == [4, 9]
+    assert describe_client(client)["kind"] == "LocalCluster"
+    assert describe_client(None)["kind"] == SYNC
+
+
+def test_open_client_from_a_scheduler_file(tmp_path):
+    from distributed import LocalCluster
+
+    sched = tmp_path / "scheduler.json"
+    with LocalCluster(n_workers=1, processes=False, dashboard_address="127.0.0.1:0",
+                      scheduler_kwargs={"scheduler_file": str(sched)}), \
+            open_client(str(sched)) as c:
+        assert [o.value for o in map_tasks(square_or_fail, [4], client=c)] == [16]

@@ -106,11 +106,13 @@ class ChunkJob:
 
     @property
     def key(self) -> str:
-        return f"{self.recording.key}/chunk-{self.chunk.index}"
+        """Name of its marker and attempts (a tree apart from the recordings')."""
+        return f".chunks/{self.recording.key}/chunk-{self.chunk.index}"
 
     @property
     def folder(self) -> Path:
-        return Path(self.recording.out_dir) / ".batch" / "chunks" / self.key
+        rec = self.recording
+        return Path(rec.out_dir) / ".batch" / "chunks" / rec.key / f"chunk-{self.chunk.index}"
 
     @property
     def fingerprint(self) -> str:
@@ -127,10 +129,12 @@ class StitchJob:
     chunks: tuple
     seconds: float
     """Worker time the chunks took (for frames/s)."""
+    peak_rss_mb: float
+    """Largest peak memory of the chunks."""
 
     @property
     def key(self) -> str:
-        return f"{self.recording.key}/stitch"
+        return f".chunks/{self.recording.key}/stitch"
 
 
 @dataclasses.dataclass
@@ -239,10 +243,17 @@ def run_batch(manifest, out_dir, *, config=None, params: BatchParams = BatchPara
 
     task = functools.partial(_run_job, process_one=process_one)
     interrupted = True
+    nothing_to_do = not jobs and client is None
     with (contextlib.nullcontext(client) if client is not None or scheduler == SYNC
-          else open_client(scheduler, workers=workers,
-                           allowed_failures=params.allowed_failures)) as active:
-        scheduler_info = describe_client(active)
+          or nothing_to_do else open_client(scheduler, workers=workers,
+                                            allowed_failures=params.allowed_failures)) as active:
+        scheduler_info = (describe_client(active) if not nothing_to_do else
+                          {"kind": "none (nothing to do)", "address": "", "workers": 0,
+                           "threads": 0})
+        if active is not None and process_one is process_recording:
+            # Import the stages on every worker now, so that no recording's frames/s
+            # carries the import time.
+            active.run(_import_stages)
         chunks_done: dict[str, list] = {}
         run = functools.partial(map_tasks, task, client=active,
                                 scheduler=SYNC if active is None else None,
@@ -270,6 +281,14 @@ def run_batch(manifest, out_dir, *, config=None, params: BatchParams = BatchPara
     return report
 
 
+def _import_stages() -> None:
+    import trackpy
+
+    from .. import background, channel, clusters, flow, link, measure, pipeline, reading, segment
+
+    del background, channel, clusters, flow, link, measure, pipeline, reading, segment, trackpy
+
+
 def _collect_chunk(outcome, out: Path, chunks_done: dict, records: dict, on_result) -> None:
     """Keep a finished chunk; a failed chunk fails its recording (once)."""
     job: ChunkJob = outcome.item
@@ -295,7 +314,8 @@ def _stitch_job(parts) -> StitchJob:
     if len(parts) != first.n_chunks:
         raise AssertionError(f"{first.recording.key}: {len(parts)} of {first.n_chunks} chunks")
     return StitchJob(first.recording, tuple(j.chunk for j, _ in parts),
-                     float(sum(v.get("seconds", 0.0) for _, v in parts)))
+                     float(sum(v.get("seconds", 0.0) for _, v in parts)),
+                     float(max(v.get("peak_rss_mb", math.nan) for _, v in parts)))
 
 
 def _plan(row, out: Path, config, params: BatchParams, process_one):
@@ -348,36 +368,41 @@ def _reset(out: Path, job) -> None:
         if final is not None and final.parent.is_dir():
             for stale in final.parent.glob(f".{final.name}.partial-*"):
                 shutil.rmtree(stale, ignore_errors=True)
-    for k in (job.key, f"{key}/stitch"):
+    for k in (job.key, f".chunks/{key}/stitch"):
         shutil.rmtree(_attempts_dir(out, k), ignore_errors=True)
 
 
 def _attempts_dir(out: Path, key: str) -> Path:
-    return out / ".batch" / "attempts" / key
+    # ".d" keeps the attempts of "a" apart from those of a recording "a/b".
+    return out / ".batch" / "attempts" / f"{key}.d"
 
 
 def _run_job(job, *, process_one: Callable) -> dict:
     """Task body, on a worker: a recording, a chunk of one, or the stitching of its chunks."""
-    out = Path(job.recording.out_dir if not isinstance(job, RecordingJob) else job.out_dir)
-    attempts = _attempts_dir(out, job.key)
-    attempts.mkdir(parents=True, exist_ok=True)
-    (attempts / uuid.uuid4().hex).touch()
-    attempt = sum(1 for _ in attempts.iterdir())
     try:
         if isinstance(job, ChunkJob):
             return _run_chunk(job, process_one)
         if isinstance(job, StitchJob):
-            return _run_stitch(job, process_one, attempt)
-        return _run_recording(job, process_one, attempt)
+            return _run_stitch(job, process_one)
+        return _run_recording(job, process_one)
     except _FINAL_ERRORS as exc:
         return {"status": "failed", "reason": f"{type(exc).__name__}: {exc}"}
 
 
-def _run_recording(job: RecordingJob, process_one: Callable, attempt: int) -> dict:
+def _note_attempt(out: Path, key: str) -> int:
+    """Count one more start of ``key`` (a file per attempt: workers share no memory)."""
+    attempts = _attempts_dir(out, key)
+    attempts.mkdir(parents=True, exist_ok=True)
+    (attempts / uuid.uuid4().hex).touch()
+    return _count_attempts(out, key)
+
+
+def _run_recording(job: RecordingJob, process_one: Callable) -> dict:
     out = Path(job.out_dir)
     if fpr.is_done(out, job.key, job.fingerprint):
-        # An earlier attempt finished but its worker died before reporting back.
+        # An earlier attempt finished but its result was lost with its worker.
         return {**_pick(fpr.read_marker(out, job.key) or {}), "status": "done"}
+    attempt = _note_attempt(out, job.key)
     _reset_peak_rss()
     t0 = time.perf_counter()
     info = process_one(job.path, str(out / job.key), um_per_px=job.um_per_px, fps=job.fps,
@@ -390,8 +415,8 @@ def _mark_done(job: RecordingJob, frames: int, seconds: float, attempt: int,
                **extra) -> dict:
     stats = {"seconds": seconds, "frames": frames,
              "frames_per_s": frames / seconds if seconds > 0 else math.nan,
-             "peak_rss_mb": _peak_rss_mb(), "attempt": attempt, "finished": _now_iso(),
-             **extra}
+             "peak_rss_mb": _peak_rss_mb(), "attempt": attempt, "finished": _now_iso()}
+    stats.update(extra)
     fpr.write_marker(job.out_dir, job.key, job.fingerprint, stats)
     return {**stats, "status": "done"}
 
@@ -402,6 +427,7 @@ def _run_chunk(job: ChunkJob, process_one: Callable) -> dict:
     rec, out = job.recording, Path(job.recording.out_dir)
     if fpr.is_done(out, job.key, job.fingerprint, folder=job.folder):
         return {**_pick(fpr.read_marker(out, job.key) or {}), "status": "done"}
+    _note_attempt(out, job.key)
     _reset_peak_rss()
     t0 = time.perf_counter()
     info = process_one(rec.path, str(job.folder), um_per_px=rec.um_per_px, fps=rec.fps,
@@ -414,13 +440,15 @@ def _run_chunk(job: ChunkJob, process_one: Callable) -> dict:
     return {**stats, "status": "done"}
 
 
-def _run_stitch(job: StitchJob, process_one: Callable, attempt: int) -> dict:
+def _run_stitch(job: StitchJob, process_one: Callable) -> dict:
     from .chunks import check_channels, read_chunk, stitch
 
     rec, out = job.recording, Path(job.recording.out_dir)
     if fpr.is_done(out, rec.key, rec.fingerprint):
         return {**_pick(fpr.read_marker(out, rec.key) or {}), "status": "done"}
+    attempt = _note_attempt(out, job.key)
     folders = [ChunkJob(rec, c, len(job.chunks)).folder for c in job.chunks]
+    _reset_peak_rss()
     t0 = time.perf_counter()
     parts = [read_chunk(f, c) for f, c in zip(folders, job.chunks, strict=True)]
     why = check_channels(parts)
@@ -439,6 +467,7 @@ def _run_stitch(job: StitchJob, process_one: Callable, attempt: int) -> dict:
         frames, note = int(info.get("frames", 0)), f"not stitched ({why}): processed whole"
         seconds = job.seconds + time.perf_counter() - t0
     stats = _mark_done(rec, frames, seconds, attempt, chunks=len(job.chunks),
+                       peak_rss_mb=max(job.peak_rss_mb, _peak_rss_mb()),
                        **({"note": note} if note else {}))
     for f, c in zip(folders, job.chunks, strict=True):
         shutil.rmtree(f, ignore_errors=True)
@@ -462,7 +491,7 @@ def _record(outcome, out: Path) -> dict:
 
 def _count_attempts(out: Path, key: str) -> int:
     d = _attempts_dir(out, key)
-    return sum(1 for _ in d.iterdir()) if d.is_dir() else 0
+    return sum(1 for p in d.iterdir() if p.is_file()) if d.is_dir() else 0
 
 
 def _failure(key, path, reason, attempts) -> dict:

@@ -128,8 +128,11 @@ def open_client(scheduler: str | None = None, *, workers: int | None = None,
     n = workers or default_workers()
     if n < 1:
         raise RbcVisionError(f"workers must be at least 1, got {n}")
-    # The scheduler reads allowed-failures when it starts; the setting is scoped.
-    with dask.config.set({"distributed.scheduler.allowed-failures": allowed_failures}):
+    # The scheduler reads these when it starts; the settings are scoped. Saturation 1.0:
+    # a worker holds only the task it runs (tasks are long, prefetching gains nothing),
+    # so a worker that dies takes no queued bystander down with it.
+    with dask.config.set({"distributed.scheduler.allowed-failures": allowed_failures,
+                          "distributed.scheduler.worker-saturation": 1.0}):
         cluster = distributed.LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
                                            memory_limit=memory_limit,
                                            dashboard_address="127.0.0.1:0")
@@ -207,6 +210,8 @@ def map_tasks(fn: Callable[[Any], Any], items: Iterable, *, client=None,
     items = list(items)
     if retries < 0:
         raise RbcVisionError(f"retries must be >= 0, got {retries}")
+    if not items:
+        return []
     if client is None and scheduler != SYNC:
         with open_client(scheduler, workers=workers) as own:
             return map_tasks(fn, items, client=own, retries=retries, on_done=on_done,
@@ -247,9 +252,13 @@ def _run_dask(client, fn, items, retries) -> Iterator[TaskOutcome]:
     futures = [client.submit(_timed_call, fn, item, key=f"rbcvision-{tag}-{i}",
                              retries=retries, pure=False) for i, item in enumerate(items)]
     index = {f.key: i for i, f in enumerate(futures)}
+    seen: set[int] = set()
     try:
         for future in as_completed(futures):
             i = index[future.key]
+            if i in seen:  # reported again after its worker died holding the result
+                continue
+            seen.add(i)
             if future.status == "finished":
                 value, seconds, worker = future.result()
                 yield TaskOutcome(i, items[i], value=value, seconds=seconds, worker=worker)
@@ -265,5 +274,8 @@ def _run_dask(client, fn, items, retries) -> Iterator[TaskOutcome]:
 
 
 def _describe(exc: BaseException) -> str:
+    if type(exc).__name__ == "KilledWorker":
+        return ("KilledWorker: every worker that ran it died (out of memory, or a crash "
+                "in compiled code); see the worker logs")
     text = " ".join(str(exc).split())
     return f"{type(exc).__name__}: {text}" if text else type(exc).__name__

@@ -22,6 +22,8 @@ def add_arguments(p):
 
 
 def run(args):
+    import contextlib
+    import logging
     import sys
 
     from ..batch import BatchParams, run_batch
@@ -29,6 +31,10 @@ def run(args):
 
     if args.workers is not None and args.workers < 1:
         raise RbcVisionError(f"--workers must be at least 1, got {args.workers}")
+    if args.verbose < 2:  # dask's INFO lines (workers starting, closing) drown ours
+        with contextlib.suppress(ImportError):
+            import distributed  # noqa: F401  (its import sets its loggers' levels)
+        logging.getLogger("distributed").setLevel(logging.WARNING)
     params = BatchParams(retries=args.retries, fmt=args.format, split_frames=args.split_frames,
                          chunk_overlap=args.chunk_overlap)
     # run_batch reads the manifest and the config before any cluster starts.
