@@ -16,3 +16,12 @@ def shared_dir() -> Path:
     if not SHARED.is_dir():
         pytest.skip("../shared is not present in this checkout")
     return SHARED
+
+
+@pytest.fixture(scope="session")
+def batch_client():
+    """One 2-worker dask LocalCluster shared by every batch test, closed at the end."""
+    from rbcvision.batch import open_client
+
+    with open_client(workers=2) as client:
+        yield client

@@ -12,7 +12,6 @@ import cloudpickle
 import numpy as np
 import pandas as pd
 import pytest
-import test_batch_tasks
 import tifffile
 
 from rbcvision import contracts
@@ -30,8 +29,8 @@ from rbcvision.reading import ReadParams
 
 
 @pytest.fixture
-def client(request):
-    return test_batch_tasks.shared_client(request)  # one cluster for all batch tests
+def client(batch_client):
+    return batch_client
 
 UM, FPS = 0.5, 100.0
 CHANNEL = {"id": 0, "origin_x_px": 0.0, "origin_y_px": 40.0, "direction_x": 1.0,

@@ -5,7 +5,6 @@ import json
 import numpy as np
 import pandas as pd
 import pytest
-import test_batch_tasks
 import tifffile
 
 from rbcvision.batch import SYNC, BatchParams, run_batch
@@ -13,8 +12,8 @@ from rbcvision.cli import main
 
 
 @pytest.fixture
-def client(request):
-    return test_batch_tasks.shared_client(request)  # one cluster for all batch tests
+def client(batch_client):
+    return batch_client
 
 UM, FPS = 0.4, 300.0
 

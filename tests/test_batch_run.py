@@ -18,7 +18,6 @@ import cloudpickle
 import numpy as np
 import pandas as pd
 import pytest
-import test_batch_tasks
 import tifffile
 
 from rbcvision.batch import SYNC, BatchParams, run_batch
@@ -29,8 +28,8 @@ from rbcvision.outputs import AtomicDir, write_json, write_table
 
 
 @pytest.fixture
-def client(request):
-    return test_batch_tasks.shared_client(request)  # one cluster for all batch tests
+def client(batch_client):
+    return batch_client
 
 cloudpickle.register_pickle_by_value(sys.modules[__name__])
 

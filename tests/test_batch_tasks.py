@@ -31,26 +31,9 @@ def flaky(path):
     return "ok"
 
 
-_SHARED = {}
-
-
-def shared_client(request):
-    """One 2-worker LocalCluster for all batch test modules, closed at the session's end."""
-    if "client" not in _SHARED:
-        context = open_client(workers=2)
-        _SHARED["client"] = context.__enter__()
-
-        def close():
-            _SHARED.clear()
-            context.__exit__(None, None, None)
-
-        request.session.addfinalizer(close)
-    return _SHARED["client"]
-
-
 @pytest.fixture
-def client(request):
-    return shared_client(request)
+def client(batch_client):
+    return batch_client
 
 
 @pytest.mark.parametrize("mode", ["sync", "dask"])
