@@ -20,7 +20,6 @@ against video length, which must stay flat.
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import statistics
 import subprocess
@@ -160,6 +159,12 @@ def main_benchmark(args, tmp: Path):
         pstats.Stats(str(tmp / "p.prof")).sort_stats("tottime").print_stats(15)
 
 
+def _streaming_s(res) -> float:
+    """Seconds of the per-frame stages (all but the one-off background/channel work)."""
+    t = res.summary["timings_s"]
+    return t["total"] - sum(t.get(k, 0.0) for k in ("open", "background", "channels"))
+
+
 def sizes_benchmark(args, tmp: Path):
     print("frames/s against frame size (200 frames; channels 22 um apart):")
     for w, h, n_ch in [(960, 88, 1), (1024, 256, 3), (1024, 1024, 8), (2048, 2048, 12)]:
@@ -167,9 +172,12 @@ def sizes_benchmark(args, tmp: Path):
         path, cpf, _ = render(tmp / f"size_{w}x{h}.tif", n_frames=n, width=w, height=h,
                               n_channels=n_ch)
         time_pipeline(path)
-        dt = statistics.median(time_pipeline(path)[0] for _ in range(2))
+        runs = [time_pipeline(path) for _ in range(2)]
+        dt = statistics.median(r[0] for r in runs)
+        stream = statistics.median(_streaming_s(r[1]) for r in runs)
         print(f"  {w:5d}x{h:<5d} {n_ch:2d} channels {cpf:5.1f} cells/frame: {n / dt:8.1f} "
-              f"frames/s  {n * w * h / dt / 1e6:7.1f} Mpx/s")
+              f"frames/s  {n * w * h / dt / 1e6:7.1f} Mpx/s  (per-frame stages only: "
+              f"{n / stream:8.1f} frames/s)")
 
 
 def cells_benchmark(args, tmp: Path):
@@ -178,15 +186,20 @@ def cells_benchmark(args, tmp: Path):
         path, cpf, _ = render(tmp / f"cells_{int(spacing[0])}.tif", n_frames=300,
                               spacing_um=spacing)
         time_pipeline(path)
-        dt = statistics.median(time_pipeline(path)[0] for _ in range(2))
-        print(f"  {cpf:5.1f} cells/frame: {300 / dt:8.1f} frames/s")
+        runs = [time_pipeline(path) for _ in range(2)]
+        dt = statistics.median(r[0] for r in runs)
+        stream = statistics.median(_streaming_s(r[1]) for r in runs)
+        print(f"  {cpf:5.1f} cells/frame: {300 / dt:8.1f} frames/s  (per-frame stages only: "
+              f"{300 / stream:8.1f} frames/s)")
 
 
 def memory_benchmark(args, tmp: Path):
     print("peak RSS against video length (960x88, each in a fresh process):")
-    code = ("import sys, resource, warnings; warnings.simplefilter('ignore');"
+    # VmHWM, not ru_maxrss: the latter survives exec and would report the parent's peak.
+    code = ("import sys, warnings; warnings.simplefilter('ignore');"
             "from rbcvision.pipeline import process_video; process_video(sys.argv[1]);"
-            "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)")
+            "print([l.split()[1] for l in open('/proc/self/status') "
+            "if l.startswith('VmHWM')][0])")
     for n in (500, 1000, 2000, 4000):
         path, _, _ = render(tmp / f"len_{n}.avi", n_frames=n)
         out = subprocess.run([sys.executable, "-c", code, str(path)], capture_output=True,
@@ -204,9 +217,9 @@ def main(argv=None):
     p.add_argument("--profile", action="store_true")
     p.add_argument("--skip-main", action="store_true")
     args = p.parse_args(argv)
-    import logging
+    import trackpy
 
-    logging.getLogger("trackpy").setLevel(logging.WARNING)   # a script: its own logging
+    trackpy.quiet()   # a script may set trackpy's logging; library code never does
     with tempfile.TemporaryDirectory() as d:
         tmp = Path(d)
         if not args.skip_main:
@@ -217,7 +230,6 @@ def main(argv=None):
             cells_benchmark(args, tmp)
         if args.memory:
             memory_benchmark(args, tmp)
-    json.dumps({})
 
 
 if __name__ == "__main__":

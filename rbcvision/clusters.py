@@ -156,7 +156,8 @@ def find_clusters(detections: pd.DataFrame, channels, *, params: ClusterParams =
 
     pairs = _measure_pairs(cells, back[joined], front[joined], s, offset, length, channel,
                            frame, particle, cluster, by_id, params, calibration)
-    clusters = _cluster_table(order, run, frame, channel, cluster, s, offset, particle, pairs)
+    clusters = _cluster_table(order, run, run[:-1][joined], frame, channel, cluster, s, offset,
+                              particle, pairs)
     return cells, pairs, clusters
 
 
@@ -230,7 +231,9 @@ def _pair_kernel(xy, start, back, front, frame_of, at):
         sb = (b[:, 0] - ox) * dx + (b[:, 1] - oy) * dy
         ob = (b[:, 0] - ox) * dy - (b[:, 1] - oy) * dx
         gap[k], line[k] = _gap_on_line(sa, oa, sb, ob, at[k])
-        dist[k] = _min_distance(a, b)
+        # Two boundary points ``gap`` apart on one line bound the min distance.
+        ub = gap[k] if gap[k] > 0 else np.inf
+        dist[k] = _min_distance(a, b, ub)
     return gap, line, dist
 
 
@@ -273,28 +276,66 @@ def _last_crossing(su, off, at):
 
 
 @njit(cache=True)
-def _min_distance(a, b):
-    if _intersect(a, b):
+def _min_distance(a, b, ub):
+    """Min distance of two closed outlines, given an upper bound ``ub`` (may be inf).
+
+    Only vertices within ``ub`` of the other outline's bounding box, and edges
+    that can come within ``ub`` of the other's, can hold the minimum: culling
+    the rest makes this ~10x cheaper for cells a gap apart, and exact.
+    """
+    alo, ahi = _bbox(a)
+    blo, bhi = _bbox(b)
+    overlap = (alo[0] <= bhi[0] and blo[0] <= ahi[0] and alo[1] <= bhi[1]
+               and blo[1] <= ahi[1])
+    if overlap and _intersect(a, b):
         return 0.0
-    return min(_vertex_edge(a, b), _vertex_edge(b, a))
+    return min(_vertex_edge(a, b, blo, bhi, alo, ahi, ub),
+               _vertex_edge(b, a, alo, ahi, blo, bhi, ub))
 
 
 @njit(cache=True)
-def _vertex_edge(points, poly):
-    best = np.inf
+def _bbox(p):
+    lo = np.array([p[:, 0].min(), p[:, 1].min()])
+    hi = np.array([p[:, 0].max(), p[:, 1].max()])
+    return lo, hi
+
+
+@njit(cache=True)
+def _near_box(x, y, lo, hi, r):
+    return lo[0] - r <= x <= hi[0] + r and lo[1] - r <= y <= hi[1] + r
+
+
+@njit(cache=True)
+def _vertex_edge(points, poly, plo, phi, qlo, qhi, ub):
+    """Min distance from ``points`` (box qlo-qhi) to the edges of ``poly`` (box plo-phi)."""
     m = poly.shape[0]
+    longest = 0.0
+    for j in range(m):
+        ex, ey = poly[(j + 1) % m, 0] - poly[j, 0], poly[(j + 1) % m, 1] - poly[j, 1]
+        longest = max(longest, np.sqrt(ex * ex + ey * ey))
+    cand = np.empty(points.shape[0], np.int64)
+    nc = 0
+    for i in range(points.shape[0]):
+        if _near_box(points[i, 0], points[i, 1], plo, phi, ub):
+            cand[nc] = i
+            nc += 1
+    best = np.inf
+    reach = ub + longest
     for j in range(m):
         x0, y0 = poly[j, 0], poly[j, 1]
+        if not _near_box(x0, y0, qlo, qhi, reach):
+            continue
         ex, ey = poly[(j + 1) % m, 0] - x0, poly[(j + 1) % m, 1] - y0
         len2 = max(ex * ex + ey * ey, 1e-300)
-        for i in range(points.shape[0]):
+        for c in range(nc):
+            i = cand[c]
             px, py = points[i, 0] - x0, points[i, 1] - y0
             t = min(max((px * ex + py * ey) / len2, 0.0), 1.0)
             qx, qy = px - t * ex, py - t * ey
             d = qx * qx + qy * qy
             if d < best:
                 best = d
-    return np.sqrt(best)
+    return np.sqrt(best) if np.isfinite(best) else ub
 
 
 @njit(cache=True)
@@ -383,28 +424,30 @@ def axial_gap(channel, back_xy: np.ndarray, front_xy: np.ndarray, at: float):
     return float(cf[0] - cb[-1]), at
 
 
-def _cluster_table(order, run, frame, channel, cluster, s, offset, particle, pairs):
-    """One row per cluster, with its kind and its track across frames."""
-    rows = pd.DataFrame({"run": run, "frame": frame[order], "channel": channel[order],
-                         "cluster": cluster[order], "s": s[order], "offset": offset[order]})
-    g = rows.groupby("run", sort=True)
+def _cluster_table(order, run, pair_run, frame, channel, cluster, s, offset, particle,
+                   pairs):
+    """One row per cluster, with its kind and its track across frames.
+
+    ``order`` lists the rows by (frame, channel, s), so each cluster (``run``)
+    is a contiguous slice; ``pair_run`` is the cluster of each row of ``pairs``.
+    """
+    starts = np.flatnonzero(np.r_[True, run[1:] != run[:-1]])
+    n = np.diff(np.r_[starts, len(order)])
+    last = starts + n - 1
+    so = s[order]
+    adh = (np.bincount(pair_run, pairs["adhering"].to_numpy(float), minlength=len(starts))
+           if len(pairs) else np.zeros(len(starts)))
+    kind = np.where(n == 1, "single", "hydrodynamic").astype(object)
+    kind[(n > 1) & (adh == n - 1)] = "adhering"
+    kind[(n > 1) & (adh > 0) & (adh < n - 1)] = "mixed"
     table = pd.DataFrame({
-        "frame": g["frame"].first(), "channel": g["channel"].first(),
-        "cluster": g["cluster"].first(), "n": g.size(),
-        "length_px": g["s"].max() - g["s"].min(), "mean_offset_px": g["offset"].mean(),
-    }).reset_index(drop=True)
-    kind = np.where(table["n"].to_numpy() == 1, "single", "hydrodynamic").astype(object)
-    if len(pairs):
-        adh = pairs.groupby(["frame", "channel", "cluster"])["adhering"].agg(["all", "any"])
-        key = pd.MultiIndex.from_frame(table[["frame", "channel", "cluster"]])
-        a = adh.reindex(key)
-        multi = table["n"].to_numpy() > 1
-        kind[multi & a["all"].fillna(False).to_numpy(bool)] = "adhering"
-        kind[multi & a["any"].fillna(False).to_numpy(bool)
-             & ~a["all"].fillna(False).to_numpy(bool)] = "mixed"
-    table["kind"] = kind
-    table["cluster_track"] = _cluster_tracks(run, frame[order], particle[order], len(table))
-    return table[list(_CLUSTER_COLUMNS)].astype(_CLUSTER_COLUMNS)
+        "frame": frame[order][starts], "channel": channel[order][starts],
+        "cluster": cluster[order][starts],
+        "cluster_track": _cluster_tracks(run, frame[order], particle[order], len(starts)),
+        "n": n, "length_px": so[last] - so[starts], "kind": kind,
+        "mean_offset_px": np.add.reduceat(offset[order], starts) / n,
+    })
+    return table.astype(_CLUSTER_COLUMNS)
 
 
 def cluster_tracks(cells: pd.DataFrame, clusters: pd.DataFrame) -> np.ndarray:

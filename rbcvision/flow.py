@@ -40,8 +40,11 @@ class ChannelFlow:
     n_pairs : int
         Frame pairs with signal in both frames that were combined.
     peak : float
-        Height of the combined normalised correlation at the peak (0-1);
+        Height of the combined normalised correlation at the peak (~0-1);
         low values mean an unreliable estimate.
+    at_limit : bool
+        The peak sits at the edge of the searched lags: the true displacement
+        may be larger than the search allows (too fast for this view).
     """
 
     channel: int
@@ -49,6 +52,7 @@ class ChannelFlow:
     uncertainty_px: float
     n_pairs: int
     peak: float
+    at_limit: bool = False
 
     @property
     def measured(self) -> bool:
@@ -57,7 +61,7 @@ class ChannelFlow:
     def to_dict(self) -> dict:
         return {"channel": self.channel, "displacement_px_frame": self.displacement_px,
                 "uncertainty_px_frame": self.uncertainty_px, "n_pairs": self.n_pairs,
-                "peak_correlation": self.peak}
+                "peak_correlation": self.peak, "at_search_limit": self.at_limit}
 
 
 @dataclass(frozen=True)
@@ -226,7 +230,7 @@ def _combine(channel_id: int, parts: list) -> ChannelFlow:
     own = lo + np.argmax(curves[:, lo:hi], axis=1) - m
     mad = 1.4826 * float(np.median(np.abs(own - np.median(own))))
     return ChannelFlow(channel_id, float(lag) / step, max(mad, 0.5) / step, len(curves),
-                       float(combined[i]))
+                       float(combined[i]), bool(i <= 1 or i >= len(combined) - 2))
 
 
 def _parabola_peak(c: np.ndarray, i: int) -> float:
@@ -297,7 +301,8 @@ def orient_channels(channels, flow: dict[int, ChannelFlow]):
         if f is not None and f.measured and f.displacement_px < 0:
             ch = ch.reversed()
             flipped.add(ch.id)
-            f = ChannelFlow(f.channel, -f.displacement_px, f.uncertainty_px, f.n_pairs, f.peak)
+            f = ChannelFlow(f.channel, -f.displacement_px, f.uncertainty_px, f.n_pairs, f.peak,
+                            f.at_limit)
         out.append(ch)
         if f is not None:
             new_flow[ch.id] = f

@@ -46,6 +46,9 @@ class LinkParams:
     frames) continues it when the gap, bridged with the tracks' fitted velocities,
     is below this fraction of the median cell length. It mends the first step of a
     cell whose speed departs from the flow by more than the search range."""
+    free_search_fraction: float = 0.9
+    """Cells outside every channel (a wide chamber: no flow axis to de-flow along)
+    are linked in x, y with this fraction of the median cell size as search range."""
     min_frames_in_view: float = 3.0
     """A channel whose cells cross the view in fewer frames than this is flagged:
     tracks are too short for reliable linking and velocities."""
@@ -54,7 +57,7 @@ class LinkParams:
         if not isinstance(self.memory, int) or self.memory < 0:
             raise RbcVisionError(f"link.memory must be an integer >= 0, got {self.memory!r}")
         for name in ("search_fraction", "offset_search_fraction", "stitch_fraction",
-                     "min_frames_in_view"):
+                     "free_search_fraction", "min_frames_in_view"):
             value = getattr(self, name)
             if not math.isfinite(value) or value <= 0:
                 raise RbcVisionError(f"link.{name} must be a positive number, got {value!r}")
@@ -153,7 +156,7 @@ def link_tracks(detections: pd.DataFrame, channels, flow, *, params: LinkParams 
     Notes
     -----
     Cells outside every channel (a wide chamber) are linked in ``(x, y)`` with
-    the same predictor and a search range of one cell size.
+    the same predictor and ``free_search_fraction`` of the median cell size.
     """
     import trackpy
 
@@ -164,9 +167,12 @@ def link_tracks(detections: pd.DataFrame, channels, flow, *, params: LinkParams 
         return out
     next_id = 0
     ids = {c.id for c in channels}
+    ids_out = np.full(len(out), -1, np.int64)
+    channel = out["channel"].to_numpy(np.int64)
     with _quiet_trackpy():
-        for ch_id, rows in out.groupby("channel", sort=True).groups.items():
-            sub = out.loc[rows]
+        for ch_id in np.unique(channel):
+            rows = np.flatnonzero(channel == ch_id)     # positions: any index works
+            sub = out.iloc[rows]
             if ch_id in ids:
                 f = flow.get(ch_id) if flow else None
                 v = f.displacement_px if (f is not None and f.measured) else 0.0
@@ -178,7 +184,8 @@ def link_tracks(detections: pd.DataFrame, channels, flow, *, params: LinkParams 
             uniq, local = np.unique(particle[ok], return_inverse=True)
             particle[ok] = local + next_id
             next_id += len(uniq)
-            out.loc[rows, "particle"] = particle
+            ids_out[rows] = particle
+    out["particle"] = ids_out
     inside = out["channel"].isin(ids).to_numpy()
     out["velocity"] = np.where(inside, track_velocity(out), np.nan)
     return out
@@ -212,10 +219,22 @@ def _link_channel(trackpy, sub, v, sigma, params):
 
 
 def _link_free(trackpy, sub, params):
-    size = math.sqrt(max(float(np.nanmedian(sub["area"])), 1.0)) if "area" in sub else 5.0
+    size = _free_size(sub)
     f = pd.DataFrame({"frame": sub["frame"].to_numpy(np.int64),
                       "x": sub["x"].to_numpy(float), "y": sub["y"].to_numpy(float)})
-    return _run_trackpy(trackpy, f, ["x", "y"], size, params, 2.0 * size)
+    return _run_trackpy(trackpy, f, ["x", "y"], params.free_search_fraction * size, params,
+                        2.0 * size)
+
+
+def _free_size(sub) -> float:
+    """Median cell size (px) outside channels: the larger extent, else sqrt(area)."""
+    ext = np.fmax(sub["length"].to_numpy(float), sub["width"].to_numpy(float)) \
+        if {"length", "width"} <= set(sub.columns) else np.full(len(sub), np.nan)
+    size = float(np.nanmedian(ext)) if np.isfinite(ext).any() else math.nan
+    if not math.isfinite(size) or size <= 0:
+        area = float(np.nanmedian(sub["area"])) if "area" in sub else math.nan
+        size = math.sqrt(area) if math.isfinite(area) and area > 0 else 5.0
+    return size
 
 
 def _run_trackpy(trackpy, f, pos_columns, search_range, params, neighbour_px):

@@ -69,10 +69,11 @@ def annotate(frame: np.ndarray, detections: pd.DataFrame, channels, *, kinds=Non
     for ch in channels:
         a = px(np.column_stack(ch.from_axis([0.0, ch.length_px], [0.0, 0.0])))
         cv2.line(img, tuple(a[0]), tuple(a[1]), _AXIS_COLOUR, 1, cv2.LINE_AA)
-        tip = px(np.column_stack(ch.from_axis([0.9 * ch.length_px, 0.97 * ch.length_px],
-                                              [0.0, 0.0])))
-        cv2.arrowedLine(img, tuple(tip[0]), tuple(tip[1]), _AXIS_COLOUR, 2, cv2.LINE_AA,
-                        tipLength=0.5)
+        arrow = min(0.05 * ch.length_px, 3.0 * ch.half_width_px)
+        tip = px(np.column_stack(ch.from_axis([ch.length_px - 1.5 * arrow,
+                                               ch.length_px - 0.5 * arrow], [0.0, 0.0])))
+        cv2.arrowedLine(img, tuple(tip[0]), tuple(tip[1]), _AXIS_COLOUR, 1, cv2.LINE_AA,
+                        tipLength=0.4)
     kinds = kinds or {}
     for row in detections.itertuples(index=False):
         kind = kinds.get((getattr(row, "channel", -1), getattr(row, "cluster", -1)), "")

@@ -28,6 +28,7 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
+from numba import njit
 
 from . import contracts
 from .calibration import Calibration
@@ -288,7 +289,7 @@ class _Run:
             keep = self._non_empty(fg)
             self.skipped["cheap_test"] += int(len(keep) - keep.sum())
             t = self._time("empty_test", t)
-            det = self._detect(fg[keep], index[keep])
+            det = self._detect(fg if keep.all() else fg[keep], index[keep])
             del fg
             t = self._time("detect", t)
             self.pending.append(det)
@@ -338,16 +339,12 @@ class _Run:
 
     def _non_empty(self, fg: np.ndarray) -> np.ndarray:
         y0, y1, x0, x1 = self.empty_box
-        b = _EMPTY_BLOCK
-        box = fg[:, y0:y1, x0:x1]
-        n, hh, ww = box.shape
-        if hh < b or ww < b:
-            return box.reshape(n, -1).max(axis=1) > self.threshold
-        blocks = box[:, : hh // b * b, : ww // b * b].reshape(n, hh // b, b, ww // b, b)
-        means = blocks.mean(axis=(2, 4), dtype=np.float32).reshape(n, -1)
-        centre = np.median(means, axis=1, keepdims=True)
-        spread = 1.4826 * float(np.median(np.abs(means - centre)))
-        return means.max(axis=1) > max(self.threshold, _EMPTY_SIGMA * spread)
+        peak, means = _block_means(fg, y0, y1, x0, x1, _EMPTY_BLOCK)
+        # Block noise from every 4th frame (the median is the costly part).
+        sample = means[::4].ravel()
+        centre = np.median(sample)
+        spread = 1.4826 * float(np.median(np.abs(sample - centre)))
+        return peak > max(self.threshold, _EMPTY_SIGMA * spread)
 
     def _detect(self, fg: np.ndarray, index: np.ndarray) -> pd.DataFrame:
         detect_cells = _detect_cells_function()
@@ -373,7 +370,13 @@ class _Run:
                 self.notes.append(f"channel {ch.id}: no flow measured (no frame pair with "
                                   "cells); orientation as found, linking without prediction")
                 continue
-            if f.displacement_px > 0 and ch.length_px / f.displacement_px \
+            if f.at_limit:
+                self.notes.append(
+                    f"channel {ch.id}: the flow peak sits at the edge of the search "
+                    f"({self.config.link.flow_max_fraction:.0%} of the view per frame): cells "
+                    "may move further than measured; too fast to link reliably (record at a "
+                    "higher frame rate or raise link.flow_max_fraction)")
+            elif f.displacement_px > 0 and ch.length_px / f.displacement_px \
                     < self.config.link.min_frames_in_view:
                 self.notes.append(
                     f"channel {ch.id}: cells move {f.displacement_px:.0f} px per frame and "
@@ -538,6 +541,33 @@ def _orient_detections(det: pd.DataFrame, channels, flipped: set) -> pd.DataFram
     return det
 
 
+@njit(cache=True)
+def _block_means(fg, y0, y1, x0, x1, b):
+    """Per frame: the largest ``b`` x ``b`` block mean in the box, and all block means.
+
+    One pass over the pixels; numpy's reshape-mean over strided axes is ~10x slower.
+    """
+    n = fg.shape[0]
+    ny, nx = max((y1 - y0) // b, 1), max((x1 - x0) // b, 1)
+    xe = min(x0 + nx * b, x1)
+    peak = np.empty(n, np.float32)
+    means = np.empty((n, ny * nx), np.float32)
+    rows = np.empty(xe - x0, np.float32)
+    scale = np.float32(1.0 / (b * b))
+    for i in range(n):
+        best = -np.inf
+        for by in range(ny):
+            rows[:] = 0.0
+            for y in range(y0 + by * b, min(y0 + (by + 1) * b, y1)):
+                rows += fg[i, y, x0:xe]      # contiguous: vectorised
+            for bx in range(nx):
+                v = rows[bx * b:(bx + 1) * b].sum() * scale
+                means[i, by * nx + bx] = v
+                best = max(best, v)
+        peak[i] = best
+    return peak, means
+
+
 def _channel_box(ch, shape, margin: float):
     """(y0, y1, x0, x1) pixel box holding a channel's walls, clipped to the frame."""
     h, w = shape
@@ -551,13 +581,16 @@ def _channel_box(ch, shape, margin: float):
 def _touches_border(det: pd.DataFrame, shape, margin_px: float = 1.0) -> np.ndarray:
     """True for detections whose outline reaches the image border (cut by it)."""
     h, w = shape
-    out = np.zeros(len(det), bool)
-    for i, xy in enumerate(det["outline"].to_numpy() if len(det) else []):
-        xy = np.asarray(xy)
-        out[i] = bool((xy[:, 0].min() < margin_px - 0.5) or (xy[:, 1].min() < margin_px - 0.5)
-                      or (xy[:, 0].max() > w - 0.5 - margin_px)
-                      or (xy[:, 1].max() > h - 0.5 - margin_px))
-    return out
+    if len(det) == 0:
+        return np.zeros(0, bool)
+    outlines = [np.asarray(o, np.float64) for o in det["outline"].to_numpy()]
+    sizes = np.array([len(o) for o in outlines])
+    xy = np.concatenate(outlines)
+    start = np.r_[0, np.cumsum(sizes)[:-1]]
+    lo = np.minimum.reduceat(xy, start, axis=0)
+    hi = np.maximum.reduceat(xy, start, axis=0)
+    return ((lo[:, 0] < margin_px - 0.5) | (lo[:, 1] < margin_px - 0.5)
+            | (hi[:, 0] > w - 0.5 - margin_px) | (hi[:, 1] > h - 0.5 - margin_px))
 
 
 def _concat(parts: list) -> pd.DataFrame:

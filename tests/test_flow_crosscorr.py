@@ -78,3 +78,19 @@ def test_bad_input_refused():
         estimate_flow(np.zeros((10, 10)), [ch])
     with pytest.raises(RbcVisionError):
         estimate_flow(np.zeros((2, 10, 10)), [ch], max_fraction=1.5)
+
+
+def test_chunked_accumulation_matches_one_call_and_stops_when_full():
+    from rbcvision.flow import FlowEstimator
+
+    rng = np.random.default_rng(8)
+    ch = horizontal_channel(0, 44.0, 12.0, 480)
+    fg = moving_cells(ch, (88, 480), 33.3, 30, rng)
+    whole = estimate_flow(fg, [ch])[0]
+    est = FlowEstimator([ch], (88, 480), max_pairs=20)
+    for a in range(0, 30, 10):
+        est.add(fg[a:a + 10], np.arange(a, a + 10))
+    f = est.result()[0]
+    assert est.full and f.n_pairs == 20
+    assert f.displacement_px == pytest.approx(whole.displacement_px, abs=0.3)
+    assert f.displacement_px == pytest.approx(33.3, abs=0.5)

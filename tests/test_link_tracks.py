@@ -92,6 +92,7 @@ def test_memory_bridges_a_missed_frame_and_reversed_order():
     ch = horizontal_channel(0, 44.0, 20.0, 600)
     flow = {0: ChannelFlow(0, 50.0, 1.0, 50, 0.9)}
     shuffled = det.sample(frac=1.0, random_state=3)
+    shuffled.index = np.zeros(len(shuffled), int)     # duplicate labels must not matter
     linked = link_tracks(shuffled, [ch], flow)
     assert (linked.index == shuffled.index).all()
     kept, pure = id_scores(linked)

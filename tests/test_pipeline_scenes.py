@@ -46,7 +46,7 @@ def build(name, tmp_path, seed=0):
 def match(cells, truth, max_px):
     """(truth row, measured row) pairs: nearest centroid in the same frame within max_px."""
     ti, mi = [], []
-    by_frame = {f: g for f, g in cells.groupby("frame")}
+    by_frame = dict(list(cells.groupby("frame")))
     for f, t in truth.groupby("frame"):
         m = by_frame.get(f)
         if m is None:
@@ -134,12 +134,8 @@ def test_gaps_and_adhesion(scored):
     assert gap_err <= 0.25, f"{name}: median gap error {gap_err:.3f} um"
 
 
-def test_adhering_vs_hydrodynamic(scored, request):
+def test_adhering_vs_hydrodynamic(scored):
     name, res, truth, t, m, _ = scored
-    if name == "B":
-        request.applymarker(pytest.mark.xfail(
-            strict=True, reason="nested adhering parachutes are split ~0.6 um too far apart "
-            "by segment.py, so their axial gap reads above the 0.5 um threshold"))
     tp = truth["pairs"]
     j = pair_matches(res, t, m).merge(tp, left_on=["frame", "tf", "tb"],
                                       right_on=["frame", "front_particle", "back_particle"],
@@ -168,3 +164,12 @@ def test_tables_follow_the_contract(scored):
     # a passing cluster keeps one cluster_track while it crosses the view
     multi = res.clusters[res.clusters["n"] >= 2]
     assert (multi["cluster_track"] >= 0).mean() >= 0.99
+
+
+def test_axial_frame_follows_the_flow(scored):
+    # s, offset, front and rear are in the oriented channel (also after a reversal)
+    name, res, truth, t, m, _ = scored
+    assert np.median(np.abs(m["s_px"] - t["s_px"])) <= 0.5
+    assert np.median(np.abs(m["offset_px"] - t["offset_px"])) <= 0.5
+    assert np.median(np.abs(m["front_px"] - t["front_px"])) <= 1.0
+    assert np.median(np.abs(m["rear_px"] - t["rear_px"])) <= 1.0

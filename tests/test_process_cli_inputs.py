@@ -115,8 +115,6 @@ def test_bad_calibration_refused(clip, flag, tmp_path, capsys):
     assert not (tmp_path / "r").exists()
 
 
-@pytest.mark.xfail(strict=True, reason="reading.py counts 36 readable frames of this cut AVI "
-                   "but cannot decode frame 35, so the background's read() raises")
 def test_truncated_video_processes_readable_frames(clip, tmp_path):
     path, _, _ = clip
     data = path.read_bytes()
