@@ -75,3 +75,14 @@ def test_min_distance_between_ellipses(gap):
     assert min_distance(a, b) == pytest.approx(gap, abs=2e-3)
     overlapping = ellipse(7, 0, 4, 2)
     assert min_distance(a, overlapping) == 0.0
+
+
+@pytest.mark.parametrize("angle_deg", [0.0, 17.0, 45.0])
+def test_min_distance_of_disjoint_rectangles_with_collinear_edges(angle_deg):
+    # two boxes side by side along x, sharing the lines y = 0 and y = 2, 0.5 apart
+    a = np.array([[0.0, 0.0], [3.0, 0.0], [3.0, 2.0], [0.0, 2.0]])
+    b = a + (3.5, 0.0)
+    t = math.radians(angle_deg)
+    rot = np.array([[math.cos(t), -math.sin(t)], [math.sin(t), math.cos(t)]])
+    assert min_distance(a @ rot.T, b @ rot.T) == pytest.approx(0.5, abs=1e-9)
+    assert min_distance(a @ rot.T, (a + (1.0, 0.5)) @ rot.T) == 0.0
