@@ -237,3 +237,83 @@ def test_figures_from_the_sample_recording_and_its_truth(tmp_path):
     two = followed[followed.n == 2].groupby("cluster_track")["length_um"].median()
     two = pd.concat([two, truth[(truth.cluster_track < 0) & (truth.n == 2)]["length_um"]])
     assert med.loc[med.n == 2, "median_um"].item() == pytest.approx(two.median())
+
+
+def _pdf_ct2_inputs(folder):
+    from rbcvision.figures.montage import FrameSource
+
+    man = read_manifest(folder / "manifest.csv")
+    cells = load_results(man, folder / "results")["cells"]
+    return cells, FrameSource(man)
+
+
+def test_pdf_ct2_photographs_are_the_clusters_nearest_the_peaks(made):
+    folder, res = made
+    cells, source = _pdf_ct2_inputs(folder)
+    sols = ("BS", "BS+Dex70")
+    # the fixture's fits have one peak (mode targets); a copy with two fitted peaks on
+    # every curve checks the peak targets
+    two_peaks = dict(res.stats, table3=res.stats["table3"].assign(
+        n_peaks=2, L1_um=6.2, L2_um=11.3))
+    try:
+        for stats in (res.stats, two_peaks):
+            _check_pdf_ct2_snapshots(stats, cells, source, sols)
+    finally:
+        source.close()
+
+
+def _check_pdf_ct2_snapshots(stats, cells, source, sols):
+    from rbcvision.figures.distributions import length_pdf_figure, pdf_snapshots
+
+    shots = pdf_snapshots(stats, cells, source, solutions=sols)
+    fig = length_pdf_figure(stats, "pdf_CT2", solutions=sols, title="t", cells=cells,
+                            source=source)
+    passing, t3 = stats["passing"], stats["table3"]
+    assert {s["solution"] for s in shots} == set(sols)
+    assert len(shots) == len(sols) * (2 if (t3["n_peaks"] == 2).all() else 1)
+    for shot in shots:
+        sel = passing[(passing.n == 2) & (passing.solution == shot["solution"])
+                      & (passing.dp_mbar == shot["dp_mbar"])]
+        # the photographed curve is the pressure drop with the most n = 2 clusters
+        per_dp = passing[(passing.n == 2) & (passing.solution == shot["solution"])]
+        assert len(sel) == per_dp["dp_mbar"].value_counts().max()
+        row = t3[(t3.solution == shot["solution"]) & (t3.dp_mbar == shot["dp_mbar"])]
+        if int(row["n_peaks"].iloc[0]) == 2:
+            assert shot["target_um"] in (row["L1_um"].item(), row["L2_um"].item())
+        else:                                      # the mode of the plotted density
+            d = stats["pdf_CT2"]
+            g = d[(d.solution == shot["solution"]) & (d.dp_mbar == shot["dp_mbar"])]
+            assert shot["target_um"] == g["length_um"].iloc[g["density"].argmax()]
+        # nearest the target among the clusters whose crop lies inside the frame
+        dist = (sel["length_um"] - shot["target_um"]).abs().sort_values(kind="stable")
+        first_inside = next(i for i in dist.index
+                            if cut_cluster(cells, sel.loc[i], source, inside=True)
+                            is not None)
+        assert shot["length_um"] == sel.loc[first_inside, "length_um"]
+        assert shot["crop"].ndim == 2 and shot["crop"].shape[1] > shot["crop"].shape[0]
+    # one inset per photograph in each panel, and an arrow from each to the curve
+    for ax, sol in zip(fig.axes[:len(sols)], sols, strict=True):
+        mine = [s for s in shots if s["solution"] == sol]
+        arrows = [t for t in ax.texts if getattr(t, "arrow_patch", None) is not None]
+        assert len(ax.child_axes) == len(mine) == len(arrows) >= 1
+        for arrow in arrows:
+            assert any(arrow.xy[0] == s["target_um"] for s in mine)
+
+
+def test_pdf_ct2_without_recordings_has_a_note(made, tmp_path):
+    from rbcvision.figures.distributions import length_pdf_figure
+    from rbcvision.figures.montage import FrameSource
+
+    folder, res = made
+    cells, _ = _pdf_ct2_inputs(folder)
+    man = read_manifest(folder / "manifest.csv")
+    man["path"] = [tmp_path / "gone.tif"] * len(man)      # no readable recording
+    source = FrameSource(man)
+    for src in (source, None):
+        fig = length_pdf_figure(res.stats, "pdf_CT2", solutions=("BS",), title="t",
+                                cells=cells, source=src)
+        assert not fig.axes[0].child_axes
+        why = "not readable" if src is not None else "not given"
+        assert any(why in t.get_text() for t in fig.texts)
+    assert any("not readable" in n for n in source.notes)
+    source.close()

@@ -211,3 +211,36 @@ def test_likelihood_gradient_matches_finite_differences(k):
     # counts are multiplicities: weight 2 equals the sample listed twice
     dup = np.repeat(x, counts.astype(int))
     assert value == pytest.approx(_nll_and_grad(theta, dup, k)[0], rel=1e-12)
+
+
+def test_bootstrap_restarts_leave_the_best_estimates_basin():
+    # The two-peak likelihood has several optima along a ridge (inner width vs weight):
+    # a resample refitted from the full-sample optimum alone stays in its basin, which
+    # made the bootstrap errors too small. The restarts must never do worse, and must
+    # find a better optimum in some resamples (docs/statistics.md).
+    from rbcvision.stats.peaks import _bootstrap_fits, _fit
+
+    x = draw(np.random.default_rng(8), 2000, BS50)
+    theta, _ = _fit(x, 2, PeakFitParams())
+    p = PeakFitParams(n_bootstrap=40, seed=2)
+    _, ll_restart = _bootstrap_fits(x, 2, theta, p)
+    _, ll_best = _bootstrap_fits(x, 2, theta, PeakFitParams(n_bootstrap=40, seed=2,
+                                                            bootstrap_restarts=False))
+    assert (ll_restart >= ll_best - 1e-6).all()
+    assert (ll_restart > ll_best + 0.1).sum() >= 4   # 15 of 40 here
+
+
+def test_errors_include_the_bootstrap_bias():
+    from rbcvision.stats.peaks import _bootstrap_fits, _fit, _unpack
+
+    x = draw(np.random.default_rng(6), 400, BS50)
+    with_bias = fit_peaks(x, 2, params=PeakFitParams(n_bootstrap=12, seed=5))
+    sd_only = fit_peaks(x, 2, params=PeakFitParams(n_bootstrap=12, seed=5,
+                                                   se_includes_bias=False))
+    theta, _ = _fit(x, 2, PeakFitParams())
+    reps, _ = _bootstrap_fits(x, 2, theta, PeakFitParams(n_bootstrap=12, seed=5))
+    bias = reps.mean(axis=0) - _unpack(theta, 2)
+    for j, (a, b) in enumerate(zip(with_bias.peaks, sd_only.peaks, strict=True)):
+        for i, k in enumerate(KEYS):
+            assert b[k + "_se"] == pytest.approx(reps[:, j, i].std(ddof=1), rel=1e-9)
+            assert a[k + "_se"] == pytest.approx(np.hypot(b[k + "_se"], bias[j, i]), rel=1e-9)

@@ -78,7 +78,7 @@ def make_figures(manifest, results_dir, out_dir, *, sim_dir=None, params=None,
         "inter": lambda: clusters.inter_figure(stats),
         "pdf_CT2": lambda: distributions.length_pdf_figure(
             stats, "pdf_CT2", solutions=("BS", "BS+Dex70", "BS+Dex150"),
-            title="n = 2 cluster length, all clusters"),
+            title="n = 2 cluster length, all clusters", cells=cells, source=source),
         "pure_hydro": lambda: distributions.length_pdf_figure(
             stats, "pure_hydro", solutions=hydro_sols,
             title="n = 2 cluster length, hydrodynamic clusters"),

@@ -79,26 +79,45 @@ class FrameSource:
 
 
 def cut_typical(cells: pd.DataFrame, passing: pd.DataFrame, source: FrameSource, *,
-                tries: int = 10) -> np.ndarray | None:
+                tries: int = 10, target_um: float | None = None) -> np.ndarray | None:
     """Crop of the typical cluster of ``passing``, preferring one inside the frame.
 
-    Candidates are taken in order of distance to the median length; the first whose
-    crop is not clipped by the frame border is used (else the nearest one, clipped).
+    See :func:`cut_nearest`; the target length is the median of ``passing`` unless
+    ``target_um`` is given.
+    """
+    found = cut_nearest(cells, passing, source, tries=tries, target_um=target_um)
+    return None if found is None else found[1]
+
+
+def cut_nearest(cells: pd.DataFrame, passing: pd.DataFrame, source: FrameSource, *,
+                tries: int = 10, target_um: float | None = None):
+    """The cluster of ``passing`` nearest a target length, and its crop.
+
+    Candidates are taken in order of ``|length_um - target_um|`` (default target: the
+    median length); the first whose crop is not clipped by the frame border is used,
+    else the nearest one that can be cut, clipped.
+
+    Returns
+    -------
+    (pd.Series, ndarray) or None
+        The chosen ``passing`` row and its crop (see :func:`cut_cluster`); None when
+        no candidate can be cut (no rows, no cells, unreadable recording).
     """
     finite = passing[np.isfinite(passing["length_um"].to_numpy(dtype=float))]
     if finite.empty:
         finite = passing
     if finite.empty:
         return None
-    med = finite["length_um"].median()
-    order = (finite["length_um"] - med).abs().sort_values(kind="stable").index[:tries]
+    target = finite["length_um"].median() if target_um is None else target_um
+    order = (finite["length_um"] - target).abs().sort_values(kind="stable").index[:tries]
     fallback = None
     for idx in order:
         crop = cut_cluster(cells, finite.loc[idx], source, inside=True)
         if crop is not None:
-            return crop
+            return finite.loc[idx], crop
         if fallback is None:
-            fallback = cut_cluster(cells, finite.loc[idx], source)
+            crop = cut_cluster(cells, finite.loc[idx], source)
+            fallback = None if crop is None else (finite.loc[idx], crop)
     return fallback
 
 

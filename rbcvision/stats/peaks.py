@@ -18,9 +18,11 @@ scikit-learn's mixtures are Gaussian), hence this module. The likelihood is
 maximised with SLSQP and its analytic gradient (a numba kernel) over bounded parameters
 (centres within the data range, log-widths above a floor that keeps a component
 from collapsing onto a few samples, a logit weight), from several starts split at
-data quantiles; the best optimum is kept. Uncertainties are the standard
-deviations of the estimates over seeded bootstrap resamples, each refitted from
-the best estimate, with peaks sorted by centre in every replicate. The number of
+data quantiles; the best optimum is kept. Uncertainties are the root-mean-square
+deviations of the estimates over seeded bootstrap resamples (standard deviation and
+bias in quadrature), each resample refitted from the best estimate and from fresh
+quantile starts, keeping the best likelihood (the two-peak likelihood has several
+optima along a ridge), with peaks sorted by centre in every replicate. The number of
 peaks is chosen by BIC, ``k ln n - 2 ln L`` (3 parameters for one peak, 7 for two).
 """
 
@@ -54,10 +56,21 @@ class PeakFitParams:
     start_quantiles: tuple = (0.2, 0.35, 0.5, 0.65, 0.8)
     """Where the data are split into two halves to start a two-peak fit."""
     bootstrap_restarts: bool = True
-    """Refit each bootstrap resample from every start as well as from the best
-    estimate. Slower, but the two-peak likelihood has near-equal optima along a
-    ridge, and refits from the best estimate alone stay in its basin and
-    understate the errors of the inner widths and weights."""
+    """Refit each bootstrap resample from the ``bootstrap_start_quantiles`` starts
+    as well as from the best estimate, keeping the best likelihood. The two-peak
+    likelihood has several optima along a ridge (inner width vs weight); refits from
+    the best estimate alone stay in its basin in ~10 % of resamples and understate
+    the errors of the inner widths and weights (benchmarks/peaks_coverage.py)."""
+    se_includes_bias: bool = True
+    """Report as ``_se`` the root-mean-square deviation of the bootstrap replicates
+    from the estimate, sqrt(sd^2 + bias^2), rather than their standard deviation: the
+    inner widths' estimates are biased along the likelihood ridge (by ~half an SE at
+    n = 2000); the bias term brings the +-1.96 SE coverage of w1+ from 82 % to 85 %
+    and barely changes the others (benchmarks/peaks_coverage.py)."""
+    bootstrap_start_quantiles: tuple = (0.2, 0.5, 0.8)
+    """Split quantiles of the restarts of each bootstrap resample: over 200 resamples
+    of 10 draws (n = 2000) these three and the best estimate always reached the best
+    optimum of all five ``start_quantiles``, at 2/3 of the cost."""
 
 
 @dataclass(frozen=True)
@@ -195,7 +208,7 @@ def _nll_and_grad(theta, x, k, counts=None):
     return _nll_grad_kernel(np.asarray(theta, dtype=np.float64), x, counts, k)
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath={"nsz", "arcp", "contract", "afn", "reassoc"})
 def _nll_grad_kernel(theta, x, counts, k):
     # One pass over the samples for value and gradient (numpy would build ~20
     # temporaries of n per evaluation; the bootstrap makes thousands of evaluations).
@@ -219,6 +232,7 @@ def _nll_grad_kernel(theta, x, counts, k):
     lc = np.empty(k)
     d = np.empty(k)
     z2 = np.empty(k)
+    e = np.empty(k)
     nll = 0.0
     total = 0.0
     for i in range(x.size):
@@ -234,12 +248,15 @@ def _nll_grad_kernel(theta, x, counts, k):
             top = max(top, lc[j])
         acc = 0.0
         for j in range(k):
-            acc += np.exp(lc[j] - top)
+            # the largest term is exp(0) = 1: one exp per sample instead of k (the
+            # kernel's cost is its transcendental calls)
+            e[j] = 1.0 if lc[j] == top else np.exp(lc[j] - top)
+            acc += e[j]
         logp = top + np.log(acc)
         nll -= ci * logp
         total += ci
         for j in range(k):
-            r = ci * np.exp(lc[j] - logp)
+            r = ci * e[j] / acc           # responsibility of component j
             left = d[j] < 0
             w = wm[j] if left else wp[j]
             grad[3 * j] -= r * d[j] / (w * w)
@@ -262,7 +279,7 @@ def _bounds(x, k, params):
     return b
 
 
-def _starts(x, k, params):
+def _starts(x, k, params, quantiles=None):
     xs = np.sort(x)
     floor = params.min_width_fraction * np.std(x)
 
@@ -273,7 +290,7 @@ def _starts(x, k, params):
     if k == 1:
         return [np.array(piece(xs))]
     starts = []
-    for q in params.start_quantiles:
+    for q in params.start_quantiles if quantiles is None else quantiles:
         cut = max(2, min(xs.size - 2, int(round(q * xs.size))))
         a, b = xs[:cut], xs[cut:]
         starts.append(np.array(piece(a) + piece(b) + [np.log(b.size / a.size)]))
@@ -307,23 +324,39 @@ def _bootstrap_se(x, k, theta, params):
     """(k, 4) standard deviations of (center, w_minus, w_plus, weight) over resamples."""
     if params.n_bootstrap <= 0:
         return np.full((k, 4), np.nan)
-    rng = np.random.default_rng(params.seed)
-    reps = np.empty((params.n_bootstrap, k, 4))
-    uniform = np.full(x.size, 1.0 / x.size)
-    for b in range(params.n_bootstrap):
-        # a resample with replacement is a multinomial count per original sample
-        counts = rng.multinomial(x.size, uniform).astype(np.float64)
-        xb = x[counts > 0]
-        if np.ptp(xb) == 0:
-            reps[b] = np.nan
-            continue
-        bounds = _bounds(xb, k, params)
-        starts = [theta, *(_starts(xb, k, params) if params.bootstrap_restarts and k > 1
-                           else [])]
-        fits = [_optimise(x, k, t0, bounds, counts) for t0 in starts]
-        tb = max(fits, key=lambda f: f[1])[0]
-        reps[b] = _unpack(tb, k)
+    reps, _ = _bootstrap_fits(x, k, theta, params)
     se = np.nanstd(reps, axis=0, ddof=1)
+    if params.se_includes_bias:
+        bias = np.nanmean(reps, axis=0) - _unpack(theta, k)
+        se = np.sqrt(se**2 + bias**2)
     if k == 1:
         se[:, 3] = 0.0
     return se
+
+
+def _bootstrap_fits(x, k, theta, params):
+    """Refits of ``params.n_bootstrap`` seeded resamples.
+
+    Returns (B, k, 4) rows (center, w_minus, w_plus, weight) sorted by centre within
+    each replicate, and the (B,) maximised log-likelihoods (NaN for a degenerate
+    resample).
+    """
+    rng = np.random.default_rng(params.seed)
+    reps = np.full((params.n_bootstrap, k, 4), np.nan)
+    logliks = np.full(params.n_bootstrap, np.nan)
+    uniform = np.full(x.size, 1.0 / x.size)
+    restarts = params.bootstrap_restarts and k > 1
+    for b in range(params.n_bootstrap):
+        # a resample with replacement is a multinomial count per original sample
+        counts = rng.multinomial(x.size, uniform).astype(np.float64)
+        drawn = counts > 0
+        xb, cb = x[drawn], counts[drawn]
+        if np.ptp(xb) == 0:
+            continue
+        bounds = _bounds(xb, k, params)
+        starts = [theta, *(_starts(xb, k, params, params.bootstrap_start_quantiles)
+                           if restarts else [])]
+        tb, logliks[b] = max((_optimise(xb, k, t0, bounds, cb) for t0 in starts),
+                             key=lambda f: f[1])
+        reps[b] = _unpack(tb, k)
+    return reps, logliks
