@@ -32,7 +32,7 @@ def _edge_point(img, eid, h, w, level):
 
 @njit(cache=True)
 def _march(img, level):
-    """Closed contours of ``img > level``: flat (x, y) arrays and loop start offsets."""
+    """Closed contours of ``img > level``: (n, 2) vertices (x, y) and loop start offsets."""
     h, w = img.shape
     nxt = np.full(2 * h * w, -1, np.int64)
     hi = np.empty(4, np.bool_)
@@ -67,8 +67,7 @@ def _march(img, level):
                     if leave[j]:
                         nxt[eids[k]] = eids[j]
                         break
-    xs = np.empty(2 * h * w, np.float64)
-    ys = np.empty(2 * h * w, np.float64)
+    xy = np.empty((2 * h * w, 2), np.float64)
     starts = np.empty(2 * h * w + 1, np.int64)
     seen = np.zeros(2 * h * w, np.bool_)
     n_pts = 0
@@ -82,8 +81,8 @@ def _march(img, level):
         while not seen[e]:
             seen[e] = True
             x, y = _edge_point(img, e, h, w, level)
-            xs[n_pts] = x
-            ys[n_pts] = y
+            xy[n_pts, 0] = x
+            xy[n_pts, 1] = y
             n_pts += 1
             e = nxt[e]
             if e < 0:
@@ -95,7 +94,65 @@ def _march(img, level):
         else:  # open chain (touches the crop border): drop it
             n_pts = starts[n_loops]
     starts[n_loops] = n_pts
-    return xs[:n_pts], ys[:n_pts], starts[:n_loops + 1]
+    return xy[:n_pts], starts[:n_loops + 1]
+
+
+@njit(cache=True)
+def _loop_stats(xy, starts):
+    """Signed shoelace area and vertex mean (x, y) of each loop of :func:`_march`."""
+    n = len(starts) - 1
+    area = np.zeros(n)
+    mean = np.zeros((n, 2))
+    for m in range(n):
+        a, b = starts[m], starts[m + 1]
+        acc = 0.0
+        sx = 0.0
+        sy = 0.0
+        for i in range(a, b):
+            j = i + 1 if i + 1 < b else a
+            acc += xy[i, 0] * xy[j, 1] - xy[j, 0] * xy[i, 1]
+            sx += xy[i, 0]
+            sy += xy[i, 1]
+        area[m] = 0.5 * acc
+        if b > a:
+            mean[m, 0] = sx / (b - a)
+            mean[m, 1] = sy / (b - a)
+    return area, mean
+
+
+def contour_arrays(img: np.ndarray, level: float):
+    """Closed iso-contours of a crop as flat arrays (no per-loop Python objects).
+
+    Returns
+    -------
+    xy : (N, 2) float64
+        Vertices of all loops, one after the other.
+    starts : (n + 1,) int64
+        Loop ``m`` is ``xy[starts[m]:starts[m + 1]]``.
+    area, mean
+        As :func:`contour_loops`.
+    """
+    xy, starts = _march(np.ascontiguousarray(img, dtype=np.float64), float(level))
+    area, mean = _loop_stats(xy, starts)
+    return xy, starts, area, mean
+
+
+def contour_loops(img: np.ndarray, level: float):
+    """Closed iso-contours of a crop at ``level`` with their areas and vertex means.
+
+    Returns
+    -------
+    loops : list of (K, 2) float64
+        As :func:`find_closed_contours`.
+    area : (n,) float64
+        Signed shoelace area of each loop (px^2; outer contours are negative: the
+        high side is on the left of the walk, y down).
+    mean : (n, 2) float64
+        Mean vertex ``(x, y)`` of each loop.
+    """
+    xy, starts, area, mean = contour_arrays(img, level)
+    bounds = starts.tolist()
+    return [xy[a:b] for a, b in zip(bounds[:-1], bounds[1:], strict=True)], area, mean
 
 
 def find_closed_contours(img: np.ndarray, level: float) -> list[np.ndarray]:
@@ -114,9 +171,7 @@ def find_closed_contours(img: np.ndarray, level: float) -> list[np.ndarray]:
         ``(x, y)`` (x = column, y = row), no repeated last vertex; the high
         side of each contour is on its left when walked on screen.
     """
-    xs, ys, starts = _march(np.ascontiguousarray(img, dtype=np.float64), float(level))
-    xy = np.stack([xs, ys], axis=1)
-    return [xy[a:b] for a, b in zip(starts[:-1], starts[1:], strict=True)]
+    return contour_loops(img, level)[0]
 
 
 # ---------------------------------------------------------------------------
@@ -218,7 +273,11 @@ def coverage(xy: np.ndarray, shape, *, supersample: int = 4) -> np.ndarray:
 
 
 def blurred(cov: np.ndarray, sigmas, weights) -> np.ndarray:
-    """``cov`` seen through the kernel of :func:`kernel_from_response`."""
+    """``cov`` seen through the kernel of :func:`kernel_from_response`.
+
+    ``cov`` is ``(H, W)`` float32, or an ``(H, W, n)`` stack of ``n`` images
+    blurred channel by channel in one OpenCV call per Gaussian.
+    """
     import cv2
 
     out = np.zeros_like(cov)
@@ -227,3 +286,4 @@ def blurred(cov: np.ndarray, sigmas, weights) -> np.ndarray:
             out += np.float32(wt) * cv2.GaussianBlur(cov, (0, 0), sigmaX=float(sg),
                                                       borderType=cv2.BORDER_CONSTANT)
     return out
+

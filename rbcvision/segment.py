@@ -39,9 +39,10 @@ from numba import njit
 
 from .edges import (
     blurred,
+    contour_arrays,
+    contour_loops,
     coverage,
     edge_response,
-    find_closed_contours,
     kernel_from_response,
 )
 from .errors import RbcVisionError
@@ -163,11 +164,12 @@ def detect_cells(foreground: np.ndarray, start_index: int, channels, *,
         seg = _Segmenter(segment, measure, channels, (h, w), (y0, x0))
         for k in active:
             img = work[k]
-            # 8-connected regions of one frame with their boxes and areas (OpenCV is
-            # ~10x faster than ndimage.label + find_objects here)
+            # 8-connected regions of one frame (OpenCV is ~10x faster than ndimage.label
+            # + find_objects here); their boxes and areas in one compiled pass (OpenCV's
+            # connectedComponentsWithStats costs 5x the labelling itself)
             mask = (img > thr).view(np.uint8)
-            n_lab, labels, boxes, _ = cv2.connectedComponentsWithStats(
-                mask, connectivity=8, ltype=cv2.CV_32S)
+            n_lab, labels = cv2.connectedComponents(mask, connectivity=8, ltype=cv2.CV_32S)
+            boxes = _label_boxes(labels, n_lab)
             interior = _interior_contrast(img, mask, labels, n_lab, segment.core_px)
             frame = start_index + int(k) * frame_step
             b = 0
@@ -214,8 +216,6 @@ def _correct_close_pairs(rows, work, origin, channels, p: SegmentParams, m: Meas
     predicted images (their outlines through the kernel), iteratively. Returns the
     number of cells re-traced. Works in place on ``rows``.
     """
-    from .geometry import line_crossings
-
     by_id = {c.id: c for c in channels}
     iso = [(c["_k"], c["outline"], by_id[c["channel"]]) for c in rows
            if c["channel"] >= 0 and not c["_border"]]
@@ -234,12 +234,11 @@ def _correct_close_pairs(rows, work, origin, channels, p: SegmentParams, m: Meas
         ch = by_id[cid]
         cells.sort(key=lambda c: c["s"])
         chains, chain = [], [cells[0]]
+        frame_of = (float(ch.origin[0]), float(ch.origin[1]),
+                    float(ch.direction[0]), float(ch.direction[1]))
         for back, ahead in zip(cells[:-1], cells[1:], strict=True):
-            sb, ob = ch.to_axis(back["outline"][:, 0], back["outline"][:, 1])
-            sa, oa = ch.to_axis(ahead["outline"][:, 0], ahead["outline"][:, 1])
             at = 0.5 * (back["offset"] + ahead["offset"])
-            cb, ca = line_crossings(sb, ob, at), line_crossings(sa, oa, at)
-            gap = float(ca.min() - cb.max()) if cb.size and ca.size else math.inf
+            gap = _facing_gap(back["outline"], ahead["outline"], *frame_of, at)
             # below the lower bound the two touch (pieces of a cut meet at it)
             if lo_gap <= gap <= hi_gap:
                 chain.append(ahead)
@@ -251,6 +250,35 @@ def _correct_close_pairs(rows, work, origin, channels, p: SegmentParams, m: Meas
             if len(chain) > 1 and _deblend(work[k], origin, chain, ch, kernel, p, m):
                 done += len(chain)
     return done
+
+
+@njit(cache=True)
+def _crossing_range(xy, ox, oy, dx, dy, at):
+    """Smallest and largest ``s`` where outline ``xy`` crosses ``offset = at``."""
+    lo, hi = np.inf, -np.inf
+    k = len(xy)
+    for i in range(k):
+        j = (i + 1) % k
+        o0 = (xy[i, 0] - ox) * dy - (xy[i, 1] - oy) * dx - at
+        o1 = (xy[j, 0] - ox) * dy - (xy[j, 1] - oy) * dx - at
+        if (o0 <= 0.0) != (o1 <= 0.0):
+            s0 = (xy[i, 0] - ox) * dx + (xy[i, 1] - oy) * dy
+            s1 = (xy[j, 0] - ox) * dx + (xy[j, 1] - oy) * dy
+            sc = s0 + o0 / (o0 - o1) * (s1 - s0)
+            lo = min(lo, sc)
+            hi = max(hi, sc)
+    return lo, hi
+
+
+@njit(cache=True)
+def _facing_gap(back, ahead, ox, oy, dx, dy, at):
+    """Gap on the line ``offset = at`` from ``back``'s front-most crossing to
+    ``ahead``'s rear-most one (px; inf if the line misses either outline)."""
+    _, hi = _crossing_range(back, ox, oy, dx, dy, at)
+    lo, _ = _crossing_range(ahead, ox, oy, dx, dy, at)
+    if hi == -np.inf or lo == np.inf:
+        return np.inf
+    return lo - hi
 
 
 def _deblend(img, origin, chain, ch, kernel, p: SegmentParams, m: MeasureParams) -> bool:
@@ -270,21 +298,24 @@ def _deblend(img, origin, chain, ch, kernel, p: SegmentParams, m: MeasureParams)
         core = cv2.erode((cov > 0.99).astype(np.uint8), np.ones((3, 3), np.uint8),
                          iterations=3) > 0
         vals = crop[core] if core.sum() >= 5 else crop[cov > 0.99]
-        contrast.append(float(np.median(vals)) if vals.size else 0.0)
+        contrast.append(float(_median32(vals)) if vals.size else 0.0)
     if min(contrast) <= 0:
         return False
-    for _ in range(p.deblend_iterations):
-        fields = [c * blurred(cov, *kernel) for c, cov in zip(contrast, covs, strict=True)]
-        total = np.sum(fields, axis=0)
+    weight = np.asarray(contrast, np.float32)
+    for it in range(p.deblend_iterations):
+        # all the chain's cells in one (H, W, n) stack: one blur call per Gaussian
+        fields = blurred(np.dstack(covs), *kernel) * weight
+        total = fields.sum(axis=2) if len(covs) > 2 else fields[..., 0] + fields[..., 1]
         new = []
         for i, o in enumerate(local):
-            own = crop - (total - fields[i])
+            own = crop - (total - fields[..., i])
             traced = _retrace(own, p.edge_level * contrast[i], o)
             if traced is None:
                 return False
             new.append(traced)
         local = new
-        covs = [coverage(o, crop.shape) for o in local]
+        if it + 1 < p.deblend_iterations:
+            covs = [coverage(o, crop.shape) for o in local]
     for c, o in zip(chain, local, strict=True):
         xy = o + shift
         c.update(measure_cell(xy, ch, params=m))
@@ -292,37 +323,108 @@ def _deblend(img, origin, chain, ch, kernel, p: SegmentParams, m: MeasureParams)
     return True
 
 
+@njit(cache=True)
+def _median32(vals):
+    """``np.median`` of a float32 array (same float32 rounding), compiled."""
+    v = np.sort(vals)
+    n = len(v)
+    if n % 2:
+        return v[n // 2]
+    return (v[n // 2 - 1] + v[n // 2]) * np.float32(0.5)
+
+
 def _retrace(img, level, near):
     """The contour of ``img`` at ``level`` that matches outline ``near`` (or None)."""
     pad = 2
-    vals = np.pad(img.astype(np.float32), pad)
-    cx, cy = near[:, 0].mean(), near[:, 1].mean()
-    a0 = _area(near)
-    best, best_d = None, math.inf
-    for xy in _contours(vals, level, 0.3 * a0):
-        xy = xy - pad
-        d = math.hypot(xy[:, 0].mean() - cx, xy[:, 1].mean() - cy)
-        if d < best_d and 0.6 * a0 <= _area(xy) <= 1.6 * a0:
-            best, best_d = xy, d
-    return best if best_d < 0.25 * math.sqrt(a0) else None
+    vals = np.zeros((img.shape[0] + 2 * pad, img.shape[1] + 2 * pad))
+    vals[pad:-pad, pad:-pad] = img
+    xy, starts, area, mean = contour_arrays(vals, level)
+    best = _pick_loop(starts, area, mean, near, float(pad))
+    return None if best < 0 else xy[starts[best]:starts[best + 1]] - pad
+
+
+@njit(cache=True)
+def _pick_loop(starts, area, mean, near, pad):
+    """Index of the outer loop nearest ``near`` (vertex means) of 0.6-1.6x its area,
+    if nearer than a quarter of its size; else -1."""
+    k = len(near)
+    cx, cy, a2 = 0.0, 0.0, 0.0
+    for i in range(k):
+        j = (i + 1) % k
+        cx += near[i, 0]
+        cy += near[i, 1]
+        a2 += near[i, 0] * near[j, 1] - near[j, 0] * near[i, 1]
+    cx, cy, a0 = cx / k, cy / k, abs(0.5 * a2)
+    best, best_d = -1, np.inf
+    for m in range(len(area)):
+        if starts[m + 1] - starts[m] < 4 or not 0.6 * a0 <= -area[m] <= 1.6 * a0:
+            continue
+        d = math.hypot(mean[m, 0] - pad - cx, mean[m, 1] - pad - cy)
+        if d < best_d:
+            best, best_d = m, d
+    return best if best_d < 0.25 * math.sqrt(a0) else -1
 
 
 def _interior_contrast(img, mask, labels, n_lab, core_px):
     """Median of each region's pixels at least ``core_px`` inside it (NaN if < 5 such)."""
     import cv2
 
-    dist = cv2.distanceTransform(np.pad(mask, 1), cv2.DIST_L2, 3)[1:-1, 1:-1]
-    core = dist >= core_px
-    lab, val = labels[core], img[core]
+    padded = cv2.copyMakeBorder(mask, 1, 1, 1, 1, cv2.BORDER_CONSTANT, value=0)
+    dist = cv2.distanceTransform(padded, cv2.DIST_L2, 3)[1:-1, 1:-1]
+    return _core_medians(img, labels, dist, np.float32(core_px), n_lab)
+
+
+@njit(cache=True)
+def _label_boxes(labels, n_lab):
+    """(n_lab, 5) int32 ``x, y, width, height, area`` of each label (as OpenCV's stats)."""
+    h, w = labels.shape
+    x0 = np.full(n_lab, w, np.int32)
+    y0 = np.full(n_lab, h, np.int32)
+    x1 = np.full(n_lab, -1, np.int32)
+    y1 = np.full(n_lab, -1, np.int32)
+    area = np.zeros(n_lab, np.int32)
+    for r in range(h):
+        for c in range(w):
+            lab = labels[r, c]
+            if lab > 0:
+                x0[lab] = min(x0[lab], c)
+                x1[lab] = max(x1[lab], c)
+                y0[lab] = min(y0[lab], r)
+                y1[lab] = max(y1[lab], r)
+                area[lab] += 1
+    out = np.zeros((n_lab, 5), np.int32)
+    for i in range(1, n_lab):
+        out[i, 0], out[i, 1] = x0[i], y0[i]
+        out[i, 2], out[i, 3] = x1[i] - x0[i] + 1, y1[i] - y0[i] + 1
+        out[i, 4] = area[i]
+    return out
+
+
+@njit(cache=True)
+def _core_medians(img, labels, dist, core_px, n_lab):
+    """Upper median of ``img`` per label over pixels with ``dist >= core_px``."""
+    count = np.zeros(n_lab, np.int64)
+    h, w = img.shape
+    for r in range(h):
+        for c in range(w):
+            if dist[r, c] >= core_px:
+                count[labels[r, c]] += 1
+    start = np.zeros(n_lab + 1, np.int64)
+    for i in range(n_lab):
+        start[i + 1] = start[i] + count[i]
+    vals = np.empty(start[n_lab], np.float32)
+    fill = start[:-1].copy()
+    for r in range(h):
+        for c in range(w):
+            if dist[r, c] >= core_px:
+                lab = labels[r, c]
+                vals[fill[lab]] = img[r, c]
+                fill[lab] += 1
     out = np.full(n_lab, np.nan)
-    if lab.size == 0:
-        return out
-    order = np.lexsort((val, lab))
-    lab, val = lab[order], val[order]
-    count = np.bincount(lab, minlength=n_lab)
-    start = np.concatenate(([0], np.cumsum(count)[:-1]))
-    ok = count >= 5
-    out[ok] = val[start[ok] + count[ok] // 2]
+    for i in range(n_lab):
+        if count[i] >= 5:
+            v = np.sort(vals[start[i]:start[i + 1]])
+            out[i] = v[count[i] // 2]
     return out
 
 
@@ -379,18 +481,15 @@ class _Segmenter:
         pad = 2
         ys, xs = sl
         hh, ww = ys.stop - ys.start, xs.stop - xs.start
-        mask = np.zeros((hh + 2 * pad, ww + 2 * pad), np.uint8)
-        mask[pad:-pad, pad:-pad] = lab_img[ys, xs] == lab
-        vals = np.zeros(mask.shape, np.float32)
-        vals[pad:-pad, pad:-pad] = img[ys, xs]
-        vals *= mask
+        vals = _region_crop(img, lab_img, lab, ys.start, xs.start, hh, ww, pad)
         if interior > 0:
             c = float(interior)
             self.contrast_seen.append(c)
         elif self.contrast_seen:
             c = float(np.median(self.contrast_seen[-50:]))
         else:  # small and first: its brightest pixels are the closest to the interior
-            inner = vals[mask > 0]
+            inner = vals[_region_crop(np.ones_like(img), lab_img, lab, ys.start, xs.start,
+                                      hh, ww, pad) > 0]
             c = float(np.partition(inner, int(0.9 * (inner.size - 1)))[int(0.9 * (inner.size - 1))])
         level = self.p.edge_level * c
         ox, oy = xs.start - pad + self.x0, ys.start - pad + self.y0
@@ -403,10 +502,8 @@ class _Segmenter:
         cells = []
         h, w = self.shape
         for xy in outlines:
-            xy = xy + (ox, oy)
             # a cell cut by the border ends at the image edge, not in the zero padding
-            np.clip(xy[:, 0], -0.5, w - 0.5, out=xy[:, 0])
-            np.clip(xy[:, 1], -0.5, h - 0.5, out=xy[:, 1])
+            xy = _shift_clip(xy, ox, oy, w, h)
             ch = _assign_channel(xy, self.channels, self.p.channel_margin_px,
                                  (ox + 0.5 * (ww + 2 * pad - 1), oy + 0.5 * (hh + 2 * pad - 1)))
             pieces = [xy]
@@ -417,8 +514,7 @@ class _Segmenter:
                 m["channel"] = -1 if ch is None else ch.id
                 m["outline"] = piece
                 m["_cut"] = len(pieces) > 1
-                m["_border"] = bool(piece[:, 0].min() < 0 or piece[:, 1].min() < 0
-                                    or piece[:, 0].max() > w - 1 or piece[:, 1].max() > h - 1)
+                m["_border"] = _on_border(piece, w, h)
                 cells.append(m)
         return cells
 
@@ -451,6 +547,36 @@ class _Segmenter:
         return pieces if len(pieces) > 1 else [xy]
 
 
+@njit(cache=True)
+def _region_crop(img, labels, lab, y0, x0, hh, ww, pad):
+    """Values (float32) of region ``lab`` in its box, zero elsewhere, padded by ``pad``."""
+    out = np.zeros((hh + 2 * pad, ww + 2 * pad), np.float32)
+    for r in range(hh):
+        for c in range(ww):
+            if labels[y0 + r, x0 + c] == lab:
+                out[r + pad, c + pad] = img[y0 + r, x0 + c]
+    return out
+
+
+@njit(cache=True)
+def _shift_clip(xy, ox, oy, w, h):
+    """``xy + (ox, oy)`` clipped to the image's extent (-0.5 .. size - 0.5)."""
+    out = np.empty_like(xy)
+    for i in range(len(xy)):
+        out[i, 0] = min(max(xy[i, 0] + ox, -0.5), w - 0.5)
+        out[i, 1] = min(max(xy[i, 1] + oy, -0.5), h - 0.5)
+    return out
+
+
+@njit(cache=True)
+def _on_border(xy, w, h):
+    """Whether an outline reaches beyond the outermost pixel centres."""
+    for i in range(len(xy)):
+        if xy[i, 0] < 0 or xy[i, 1] < 0 or xy[i, 0] > w - 1 or xy[i, 1] > h - 1:
+            return True
+    return False
+
+
 def _area(xy):
     return abs(_signed_area(xy))
 
@@ -479,13 +605,9 @@ def _contours(vals, level, min_area, *, subpixel=True):
     way (positive shoelace area here, outer contours negative) and are dropped.
     """
     img = vals if subpixel else (vals > level).astype(np.float32)
-    out = []
-    for xy in find_closed_contours(img, level if subpixel else 0.5):
-        if len(xy) < 4:
-            continue
-        if -_signed_area(xy) >= min_area:
-            out.append(xy)
-    return out
+    loops, area, _ = contour_loops(img, level if subpixel else 0.5)
+    return [xy for xy, a in zip(loops, area.tolist(), strict=True)
+            if len(xy) >= 4 and -a >= min_area]
 
 
 def _assign_channel(xy, channels, margin, centre=None):
@@ -621,18 +743,45 @@ def _end_profile(su, ou, first_cut):
         How far the middle of the end sticks out beyond its corners (> 0 for a
         nose, ~0 for a flat rear, < 0 for a cup).
     """
-    end = su < first_cut
-    flat = np.array([-1e9, 1e9]), np.zeros(2), 0.0
-    if end.sum() < 6:
+    su = np.ascontiguousarray(su, dtype=np.float64)
+    ou = np.ascontiguousarray(ou, dtype=np.float64)
+    offs, depth, bulge = _end_profile_kernel(su, ou, float(first_cut))
+    return offs, depth, float(bulge)
+
+
+@njit(cache=True)
+def _end_profile_kernel(su, ou, first_cut):
+    """:func:`_end_profile` compiled (13 lines across the end, as ``np.linspace``)."""
+    flat = (np.array([-1e9, 1e9]), np.zeros(2), 0.0)
+    n_end = 0
+    lo, hi = np.inf, -np.inf
+    for i in range(len(su)):
+        if su[i] < first_cut:
+            n_end += 1
+            lo = min(lo, ou[i])
+            hi = max(hi, ou[i])
+    if n_end < 6:
         return flat
-    lo, hi = ou[end].min(), ou[end].max()
-    levels = np.linspace(lo, hi, 15)[1:-1]
+    step = (hi - lo) / 14.0
+    levels = np.empty(13)
+    for i in range(13):
+        levels[i] = float(i + 1) * step + lo
     r = _rear_crossings(su, ou, levels, first_cut)
-    good = np.isfinite(r)
-    if good.sum() < 3 or not (good[0] and good[-1]):
+    n_good = 0
+    for v in r:
+        if np.isfinite(v):
+            n_good += 1
+    if n_good < 3 or not (np.isfinite(r[0]) and np.isfinite(r[-1])):
         return flat
     corners = min(r[0], r[-1])
-    bulge = float(corners - np.nanmin(r[5:8]))
-    depth = np.clip(r - corners, 0.0, None)
-    offs = np.concatenate(([lo - 1e3], levels[good], [hi + 1e3]))
-    return offs, np.concatenate(([0.0], depth[good], [0.0])), bulge
+    bulge = corners - np.nanmin(r[5:8])
+    offs = np.empty(n_good + 2)
+    depth = np.zeros(n_good + 2)
+    offs[0], offs[-1] = lo - 1e3, hi + 1e3
+    k = 1
+    for i in range(13):
+        if np.isfinite(r[i]):
+            offs[k] = levels[i]
+            depth[k] = max(r[i] - corners, 0.0)
+            k += 1
+    return offs, depth, bulge

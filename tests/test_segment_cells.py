@@ -266,3 +266,39 @@ def test_options_split_and_subpixel():
     fine = detect_cells(fg, 0, [ch], noise=0.03)
     assert len(coarse) == 2
     assert np.allclose(coarse.sort_values("x").x, fine.sort_values("x").x, atol=0.5)
+
+
+def test_compiled_helpers_match_the_library_references():
+    """The compiled per-frame helpers give what OpenCV / numpy / geometry give."""
+    import cv2
+
+    from rbcvision.geometry import Channel, line_crossings
+    from rbcvision.segment import _core_medians, _facing_gap, _label_boxes
+
+    rng = np.random.default_rng(7)
+    img = cv2.GaussianBlur(rng.random((60, 300)).astype(np.float32), (0, 0), 3.0)
+    mask = (img > np.quantile(img, 0.6)).view(np.uint8)
+    n_lab, labels, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8,
+                                                                ltype=cv2.CV_32S)
+    assert n_lab > 3
+    boxes = _label_boxes(labels, n_lab)
+    np.testing.assert_array_equal(boxes[1:], stats[1:])
+    dist = cv2.distanceTransform(np.pad(mask, 1), cv2.DIST_L2, 3)[1:-1, 1:-1]
+    med = _core_medians(img, labels, dist, np.float32(2.0), n_lab)
+    for lab in range(1, n_lab):
+        v = np.sort(img[(labels == lab) & (dist >= 2.0)])
+        assert (np.isnan(med[lab]) if v.size < 5 else med[lab] == v[v.size // 2])
+    # facing gap of two ellipses along a tilted channel
+    ch = Channel(origin=(0.0, 30.0), direction=(np.cos(0.05), np.sin(0.05)),
+                 half_width_px=20.0, length_px=300.0, id=0)
+    t = np.linspace(0, 2 * np.pi, 80, endpoint=False)
+    back = np.c_[100 + 15 * np.cos(t), 33 + 8 * np.sin(t)]
+    ahead = np.c_[136 + 15 * np.cos(t), 35 + 8 * np.sin(t)]
+    at = 1.0
+    sb, ob = ch.to_axis(back[:, 0], back[:, 1])
+    sa, oa = ch.to_axis(ahead[:, 0], ahead[:, 1])
+    want = line_crossings(sa, oa, at).min() - line_crossings(sb, ob, at).max()
+    got = _facing_gap(back, ahead, *ch.origin, *ch.direction, at)
+    assert abs(got - want) < 1e-9 and 4.0 < got < 8.0
+    assert _facing_gap(back, ahead, *ch.origin, *ch.direction, 50.0) == np.inf
+
