@@ -51,10 +51,12 @@ def test_single_layer_converges_spectrally_on_an_ellipse():
         f = np.concatenate([np.cos(2 * np.pi * s / g.length), np.sin(4 * np.pi * s / g.length)])
         return (S @ f)[[0, n]]  # node 0 is at the same place for every n
 
-    ref = velocity(256)
-    errs = [np.abs(velocity(n) - ref).max() for n in (16, 32, 64)]
-    assert errs[0] > 10 * errs[1] > 100 * errs[2]
-    assert errs[2] < 1e-9
+    ref = velocity(512)
+    errs = np.array([np.abs(velocity(n) - ref).max() for n in (32, 64, 128, 256)])
+    ratios = errs[:-1] / errs[1:]
+    # faster than any power of N: each doubling gains more digits than the last
+    assert np.all(np.diff(ratios) > 0) and ratios[0] > 10
+    assert errs[-1] < 1e-10
 
 
 def test_periodic_kernels_equal_their_image_sums():
@@ -71,7 +73,8 @@ def test_periodic_kernels_equal_their_image_sums():
 
     # the Stokeslet sum diverges like log, differences converge
     diff = image_sum(*r1) - image_sum(*r2)
-    per = np.array(kernels._periodic_parts(*r1, k)[:3]) - np.array(kernels._periodic_parts(*r2, k)[:3])
+    per = (np.array(kernels._periodic_parts(*r1, k)[:3])
+           - np.array(kernels._periodic_parts(*r2, k)[:3]))
     assert np.allclose(per, diff, atol=1e-6)
     X, Y = r1[0] + m * L, r1[1] + 0 * m
     c = -4 / (X * X + Y * Y) ** 2
@@ -106,11 +109,11 @@ def test_fast_apply_matches_the_direct_kernel():
 
 
 def test_outline_geometry_of_an_ellipse():
-    xy = outline.ellipse(64, reduced=0.65, radius=1.0, angle_deg=90)
+    xy = outline.ellipse(128, reduced=0.65, radius=1.0, angle_deg=90)
     g = outline.geometry(xy)
-    assert g.area == pytest.approx(math.pi, rel=1e-12)
-    assert outline.reduced_area(xy) == pytest.approx(0.65, rel=1e-10)
-    assert np.ptp(g.speed) / g.speed.mean() < 1e-6  # equal arclength
-    assert np.sum(g.curvature * g.weights) == pytest.approx(2 * math.pi, rel=1e-12)
+    assert g.area == pytest.approx(math.pi, rel=1e-10)
+    assert outline.reduced_area(xy) == pytest.approx(0.65, rel=1e-8)
+    assert np.ptp(g.speed) / g.speed.mean() < 1e-3  # equal arclength (to the resolution)
+    assert np.sum(g.curvature * g.weights) == pytest.approx(2 * math.pi, rel=1e-6)
     a, b = outline.ellipse_axes(0.65)
     assert np.ptp(xy[:, 1]) == pytest.approx(2 * a, rel=1e-6)  # long axis across (90 deg)

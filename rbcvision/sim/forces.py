@@ -98,6 +98,7 @@ def lj_force(tx, ty, sx, sy, w, vx, vy, eps, sig, rcut):
     jv = np.zeros((nt, 2))
     s6 = sig**6
     rc2 = rcut * rcut
+    rmin2 = (0.9 * sig) ** 2
     for i in range(nt):
         ax = 0.0
         ay = 0.0
@@ -107,7 +108,9 @@ def lj_force(tx, ty, sx, sy, w, vx, vy, eps, sig, rcut):
             r2 = rx * rx + ry * ry
             if r2 > rc2:
                 continue
-            ir2 = 1.0 / r2
+            # soft core below 0.9 sig: the force stops growing like r^-13 there, so
+            # one overshooting step cannot fling the membranes apart (equilibrium 1.06 sig)
+            ir2 = 1.0 / max(r2, rmin2)
             ir6 = ir2 * ir2 * ir2
             # -phi'(r)/r = 4 eps (12 s^12 r^-14 - 6 s^6 r^-8)
             mag = 4.0 * eps * (12.0 * s6 * s6 * ir6 * ir6 * ir2 - 6.0 * s6 * ir6 * ir2)

@@ -201,6 +201,22 @@ def dl_apply(tx, ty, sx, sy, nx, ny, qx, qy, w, k):
     return ux, uy
 
 
+@njit(cache=True)
+def dl_matrix(tx, ty, sx, sy, nx, ny, w, k):
+    """Dense double-layer matrix ``(2T, 2S)``, blocks ``[x; y]``, of sources at targets."""
+    nt = tx.shape[0]
+    ns = sx.shape[0]
+    M = np.zeros((2 * nt, 2 * ns))
+    for i in range(nt):
+        for j in range(ns):
+            kxx, kxy, kyx, kyy = _dl_block(tx[i] - sx[j], ty[i] - sy[j], nx[j], ny[j], k)
+            M[i, j] = kxx * w[j]
+            M[i, ns + j] = kxy * w[j]
+            M[nt + i, j] = kyx * w[j]
+            M[nt + i, ns + j] = kyy * w[j]
+    return M
+
+
 @njit(cache=True, inline="always")
 def _dl_block(rx, ry, nx, ny, k):
     """2x2 double-layer kernel ``-1/(4 pi) T_ijk n_k`` at separation ``r``."""

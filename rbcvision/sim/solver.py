@@ -27,6 +27,7 @@ from __future__ import annotations
 import logging
 import math
 from dataclasses import dataclass, field
+from functools import lru_cache
 
 import numpy as np
 
@@ -91,10 +92,16 @@ class StepParams:
     """A step may close at most this fraction of the smallest gap."""
     upsample_near: float = 4.0
     """Upsample a source closer than this many of its node spacings."""
+    implicit_near: bool = True
+    """Couple the double layers of close membranes implicitly (one joint solve)."""
     filter: bool = True
-    """Damp the top Fourier modes of the velocity (anti-aliasing; see _spectral_filter)."""
+    """Damp the top Fourier modes of the adhesion force (anti-aliasing; _spectral_filter)."""
     lj_step_factor: float = 0.5
     """Explicit scheme: dt <= lj_step_factor / (adhesion relaxation rate of the stiffest node)."""
+    lj_step_factor_implicit: float = 1.0
+    """The same bound for the semi-implicit scheme: stable beyond it, but the gap
+    dynamics lose accuracy: at 5 adhering pairs broke symmetry and blew up after ~1 tau
+    (Dex70, 1 mm/s, N = 48); at 1 the same run is smooth and steady-looking at 1.5 tau."""
     length_relax: float = 1e-2
     """Time over which a local length error is pulled back (at least dt)."""
 
@@ -229,6 +236,7 @@ class Simulation:
         m, lam, k = self.model, self.lam, self.k
         X, Q = state.X, state.u
         nv = len(X)
+        self._couple = {}
         ext = []
         for i in range(nv):
             ux, uy = self.background(X[i][:, 0], X[i][:, 1])
@@ -270,7 +278,8 @@ class Simulation:
             delta = -flux / (4 * m.half_width / 3)
             self.last_flux_correction = delta
             for i in range(nv):
-                need_up = np.max(np.abs(X[i][:, 1])) > m.half_width - self.params.upsample_near * W.h
+                near = m.half_width - self.params.upsample_near * W.h
+                need_up = np.max(np.abs(X[i][:, 1])) > near
                 if need_up:
                     p = 4
                     xs = np.concatenate([np.arange(W.M * p) * W.h / p] * 2)
@@ -293,7 +302,15 @@ class Simulation:
                 sx, sy, w, nx, ny, fx, fy, qx, qy = self._source(Xj, G[j], F[j], Q[j], p)
                 a = kernels.sl_apply(X[i][:, 0], X[i][:, 1], sx, sy, fx, fy, w, k)
                 ext[i] += np.stack(a)
-                if lam != 1.0:
+                if lam != 1.0 and p > 1 and self.params.implicit_near:
+                    # close membranes: their double-layer coupling goes into the joint
+                    # solve (lagged, it amplifies near contact and blew runs up)
+                    R = _resample_matrix(G[j].n, sx.shape[0])
+                    Dm = kernels.dl_matrix(X[i][:, 0], X[i][:, 1], sx, sy, nx, ny, w, k)
+                    ns = sx.shape[0]
+                    self._couple[(i, j)] = (1 - lam) * np.hstack(
+                        [Dm[:, :ns] @ R, Dm[:, ns:] @ R])
+                elif lam != 1.0:
                     b = kernels.dl_apply(X[i][:, 0], X[i][:, 1], sx, sy, nx, ny, qx, qy, w, k)
                     ext[i] += (1 - lam) * np.stack(b)
         return ext
@@ -333,9 +350,12 @@ class Simulation:
         lam, theta = self.lam, self.theta
         G = [geometry(x) for x in state.X]
         flj = self.lj_forces(state.X, G, state.u)
+        if self.params.filter and self.model.eps:
+            flj = [_spectral_filter(f.T).T for f in flj]
         F = [forces.membrane_force(g, s) + f for g, s, f in zip(G, state.sigma, flj, strict=True)]
         ext = self._external(state, G, F)
         newX, newS, newU = [], [], []
+        systems = []
         for i, g in enumerate(G):
             n = g.n
             S, D = kernels.self_matrices(g.x, g.y, g.xt, g.yt, g.xtt, g.ytt, self.k, lam != 1.0)
@@ -366,10 +386,11 @@ class Simulation:
             # rate that does not grow without bound as dt -> 0 (keeps the error O(dt))
             relax = max(dt, self.params.length_relax)
             rhs2 = (state.s_ref[i] - g.speed) / (relax * g.speed)
-            sol = np.linalg.solve(A, np.concatenate([rhs1, rhs2]))
+            systems.append((A, np.concatenate([rhs1, rhs2])))
+        sols = _solve_coupled(systems, self._couple)
+        for i, (g, sol) in enumerate(zip(G, sols, strict=True)):
+            n = g.n
             u = np.stack([sol[:n], sol[n:2 * n]], axis=1)
-            if self.params.filter:
-                u = _spectral_filter(u)
             newU.append(u)
             newS.append(sol[2 * n:])
             newX.append(state.X[i] + dt * u if move else state.X[i])
@@ -431,8 +452,9 @@ class Simulation:
             dt = remaining if remaining <= 1.2 * dt else min(dt, 0.5 * remaining)
             if P.adaptive:
                 dt = min(dt, self._gap_limit(self.state.X, self.state.u))
-                if self.lj_rate > 0 and not self.theta:
-                    dt = min(dt, P.lj_step_factor / self.lj_rate)
+                if self.lj_rate > 0:
+                    factor = P.lj_step_factor_implicit if self.theta else P.lj_step_factor
+                    dt = min(dt, factor / self.lj_rate)
             while True:
                 if dt < P.dt_min:
                     raise SimulationError(
@@ -451,6 +473,7 @@ class Simulation:
                 if reason is None:
                     break
                 self._last_reason = reason
+                log.debug("t = %.6g dt = %.3g rejected: %s", self.state.t, dt, reason)
                 if not P.adaptive and reason.startswith("area"):
                     break
                 if not P.adaptive:
@@ -477,6 +500,33 @@ class Simulation:
         return da, dl
 
 
+def _solve_coupled(systems, couple):
+    """Solve the vesicles' systems, jointly where close pairs couple their velocities.
+
+    ``systems`` holds ``(A_i, b_i)`` with unknowns ``[u_x, u_y, sigma]``; ``couple``
+    maps ``(i, j)`` to the ``(2N_i, 2N_j)`` double-layer block of ``u_j`` in
+    vesicle ``i``'s equation (moved to the left side).
+    """
+    if not couple:
+        return [np.linalg.solve(A, b) for A, b in systems]
+    sizes = [b.shape[0] for _, b in systems]
+    off = np.concatenate([[0], np.cumsum(sizes)])
+    big = np.zeros((off[-1], off[-1]))
+    rhs = np.concatenate([b for _, b in systems])
+    for i, (A, _) in enumerate(systems):
+        big[off[i]:off[i + 1], off[i]:off[i + 1]] = A
+    for (i, j), C in couple.items():
+        big[off[i]:off[i] + C.shape[0], off[j]:off[j] + C.shape[1]] -= C
+    sol = np.linalg.solve(big, rhs)
+    return [sol[off[i]:off[i + 1]] for i in range(len(systems))]
+
+
+@lru_cache(maxsize=32)
+def _resample_matrix(n: int, m: int) -> np.ndarray:
+    """``(m, n)`` Fourier interpolation matrix from ``n`` to ``m`` periodic samples."""
+    return np.ascontiguousarray(resample(np.eye(n), m).T)
+
+
 def _time_error(x0: np.ndarray, x1: np.ndarray, dt: float) -> float:
     """Area change of a step beyond its first-order part ``dt oint u . n ds``.
 
@@ -493,9 +543,9 @@ def _time_error(x0: np.ndarray, x1: np.ndarray, dt: float) -> float:
 def _spectral_filter(u: np.ndarray) -> np.ndarray:
     """Exponential filter ``exp(-36 (|m| / (N/2))^16)`` on the modes of ``(N, 2)`` values.
 
-    Products in the forces (curvature, Lennard-Jones) alias into the top modes,
-    which then grow near contact; the filter removes them and leaves the modes
-    below ~N/4 untouched (factor > 0.9995).
+    The Lennard-Jones force density is not band-limited at the edge of a contact;
+    sampled at the nodes it aliases into the top modes, which then grow. The
+    filter removes them and leaves the modes below ~N/4 untouched (> 0.9995).
     """
     n = u.shape[0]
     m = np.abs(np.fft.fftfreq(n, 1.0 / n)) / (n / 2)

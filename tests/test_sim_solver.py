@@ -1,0 +1,147 @@
+"""Time stepping, walls, flow and adhesion of the vesicle simulator against known truth."""
+
+
+import numpy as np
+import pytest
+from numpy.polynomial.legendre import leggauss
+
+from rbcvision.sim import forces, outline
+from rbcvision.sim.solver import Model, Simulation, StepParams
+
+FREE = {"flow": "none", "half_width": None, "period": None}
+
+
+@pytest.mark.parametrize("lam", [5.0])  # lam = 1 (3x more steps): benchmarks/sim_schemes.py
+def test_relaxation_at_rest_conserves_area_and_perimeter(lam):
+    # 2 tau of relaxation from an ellipse: the issue's bound is 1e-5 relative
+    X = outline.ellipse(32, reduced=0.65, angle_deg=0)
+    sim = Simulation(Model(viscosity_ratio=lam, **FREE), [X],
+                     StepParams(dt=1e-3, tol=3e-6))
+    a0 = outline.geometry(X).area
+    sim.advance(2.0)
+    da, dl = sim.drift()
+    assert da <= 1e-5 and dl <= 1e-5
+    x = sim.state.X[0]
+    assert np.all(np.isfinite(x))
+    # it relaxed (the long axis shrank) and kept its reduced area
+    assert np.ptp(x[:, 0]) < np.ptp(X[:, 0]) - 0.1
+    assert outline.geometry(x).area == pytest.approx(a0, rel=1e-5)
+
+
+def test_semi_implicit_agrees_with_explicit_euler_at_much_larger_steps():
+    X = outline.ellipse(32, reduced=0.8, angle_deg=0)
+    m = Model(**FREE)
+    exp = Simulation(m, [X], StepParams(scheme="explicit", dt=1e-4, adaptive=False))
+    exp.advance(0.1)
+    imp = Simulation(m, [X], StepParams(dt=5e-3, adaptive=False))
+    imp.advance(0.1)
+    diff = np.abs(exp.state.X[0] - imp.state.X[0]).max()
+    assert imp.steps == 20 and exp.steps == 1000
+    assert diff < 5e-3
+    # at a step 5x beyond the explicit bending limit (~0.3 ds^3 = 3e-3 here) explicit
+    # Euler is wrecked (saturated grid-scale oscillation), the semi-implicit step is fine
+    for scheme, bound in (("explicit", None), ("semi-implicit", 1e-3)):
+        sim = Simulation(m, [X], StepParams(scheme=scheme, dt=1.6e-2, adaptive=False))
+        sim.advance(0.32)
+        if bound is None:
+            assert sim.drift()[0] > 0.05
+        else:
+            assert max(sim.drift()) < bound
+
+
+def test_walls_are_no_slip_and_the_flux_is_the_poiseuille_flux():
+    X = outline.ellipse(48, reduced=0.65, angle_deg=90, center=(5.0, 0.1))
+    for lam in (1.0, 5.0):
+        sim = Simulation(Model(viscosity_ratio=lam, vmax=10.0), [X], StepParams(dt=1e-3))
+        sim.advance(0.02)
+        z, w = leggauss(48)
+        for xc in (13.0, 0.0):
+            u = sim.velocity_at(np.stack([np.full(48, xc), 2.0 * z], 1))
+            assert np.sum(u[:, 0] * w * 2.0) == pytest.approx(4 * 2.0 * 10.0 / 3, rel=1e-3)
+        # at the wall nodes the total velocity vanishes (the wall solve) — check through
+        # the no-slip of the density: velocity half a wall spacing inside is ~ shear * h/2
+        h = sim.walls.h
+        pts = np.stack([sim.walls.x[:5] + 10.0, np.full(5, 2.0 - 0.02)], 1)
+        u = sim.velocity_at(pts)
+        assert np.abs(u[:, 1]).max() < 0.05 and np.abs(u[:, 0]).max() < 2.0 * 10.0 * 0.02 + 0.3
+        assert h < 0.2
+
+
+def test_one_vesicle_goes_to_a_centred_parachute_slower_than_the_centreline():
+    vmax = 10.0
+    m = Model(viscosity_ratio=5.0, vmax=vmax)
+    # on the axis, entering across the channel: a parachute, slower than the centreline
+    X = outline.ellipse(32, reduced=0.65, angle_deg=90, center=(5.0, 0.0))
+    sim = Simulation(m, [X], StepParams(dt=1e-3, tol=2e-3))
+    sim.advance(1.0)
+    x, u = sim.state.X[0], sim.state.u[0]
+    g = outline.geometry(x)
+    c = outline.centroid(x)
+    assert abs(c[1]) < 1e-6
+    v = np.sum(x[:, 0] * (u[:, 0] * g.nx + u[:, 1] * g.ny) * g.weights) / g.area
+    assert 0.6 * vmax < v < 0.95 * vmax
+    on_axis = np.abs(x[:, 1]) < 0.3
+    rear = np.flatnonzero(on_axis)[np.argmin(x[on_axis, 0])]
+    front = np.flatnonzero(on_axis)[np.argmax(x[on_axis, 0])]
+    assert g.curvature[rear] < 0 < g.curvature[front]  # concave rear, convex front
+    # off the axis, it migrates towards it
+    X = outline.ellipse(32, reduced=0.65, angle_deg=0, center=(5.0, 0.3))
+    sim = Simulation(m, [X], StepParams(dt=1e-3, tol=2e-3))
+    sim.advance(1.0)
+    assert 0 < outline.centroid(sim.state.X[0])[1] < 0.29  # measured 0.274 at 1 tau
+
+
+def test_lennard_jones_force_vanishes_at_the_line_equilibrium():
+    eps, sig = 108.0, 0.1427
+    h0 = forces.lj_line_equilibrium(sig)
+    assert h0 == pytest.approx(1.0632 * sig, rel=1e-3)
+    s = np.linspace(-3, 3, 6001)
+    w = np.full(s.size, s[1] - s[0])
+    for h, sign in ((h0, 0), (0.9 * h0, +1), (1.3 * h0, -1)):
+        fx, fy, stiff, jac, jv = forces.lj_force(np.array([0.0]), np.array([h]), s, 0 * s, w,
+                                                 0 * s, 0 * s, eps, sig, 20 * sig)
+        assert abs(fx[0]) < 1e-8
+        if sign == 0:
+            assert abs(fy[0]) < 1e-6 * eps / sig
+        else:
+            assert np.sign(fy[0]) == sign  # repulsive inside, attractive outside
+        # the stiff Jacobian is the derivative of the normal force
+        d = 1e-6
+        fp = forces.lj_force(np.array([0.0]), np.array([h + d]), s, 0 * s, w, 0 * s, 0 * s,
+                             eps, sig, 20 * sig)[1][0]
+        fm = forces.lj_force(np.array([0.0]), np.array([h - d]), s, 0 * s, w, 0 * s, 0 * s,
+                             eps, sig, 20 * sig)[1][0]
+        if h < 1.1 * h0:  # phi'' > 0 wherever it counts
+            assert jac[0, 2] == pytest.approx((fp - fm) / (2 * d), rel=0.05)
+
+
+def test_adhering_pair_settles_at_the_lennard_jones_distance():
+    # two vesicles 0.25 R0 apart at low flow with Dex150 adhesion come to ~1.06 sigma
+    N = 32
+    a, b = outline.ellipse_axes(0.65)
+    X1 = outline.ellipse(N, reduced=0.65, angle_deg=90, center=(5.0, 0.0))
+    X2 = outline.ellipse(N, reduced=0.65, angle_deg=90, center=(5.0 + 2 * b + 0.25, 0.0))
+    m = Model(viscosity_ratio=5.0, vmax=10.0, eps=270.0)
+    sim = Simulation(m, [X1, X2], StepParams(dt=1e-3, tol=2e-3))
+    sim.advance(0.3)
+    d = np.sqrt(((sim.state.X[0][:, None] - sim.state.X[1][None]) ** 2).sum(-1)).min()
+    assert 0.8 * m.sig < d < 1.5 * m.sig
+    assert max(sim.drift()) < 5e-3
+    # the same pair without adhesion stays apart
+    sim0 = Simulation(Model(viscosity_ratio=5.0, vmax=10.0), [X1, X2], StepParams(dt=1e-3))
+    sim0.advance(0.3)
+    d0 = np.sqrt(((sim0.state.X[0][:, None] - sim0.state.X[1][None]) ** 2).sum(-1)).min()
+    assert d0 > 1.5 * d  # measured 0.27 R0 vs 0.15 R0 with adhesion
+
+
+def test_many_vesicles_no_nan_no_crossing():
+    rng = np.random.default_rng(7)
+    xs = np.arange(3) * 3.5 + rng.uniform(-0.2, 0.2, 3)
+    X = [outline.ellipse(32, reduced=0.7, angle_deg=90 + rng.uniform(-20, 20),
+                         center=(x, rng.uniform(-0.2, 0.2))) for x in xs]
+    sim = Simulation(Model(viscosity_ratio=5.0, vmax=20.0, eps=108.0), X, StepParams(dt=1e-3))
+    sim.advance(0.03)
+    assert all(np.all(np.isfinite(x)) for x in sim.state.X)
+    assert all(np.abs(x[:, 1]).max() < 2.0 for x in sim.state.X)
+    assert sim._check(sim.state.X) is None
+    assert max(sim.drift()) < 1e-2
