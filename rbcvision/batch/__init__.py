@@ -6,7 +6,7 @@ paper sweep and the benchmarks use, so that only this subpackage imports dask.
 """
 
 from .runner import BatchParams, BatchReport, process_recording, run_batch
-from .tasks import SYNC, TaskOutcome, default_workers, map_tasks, open_client
+from .tasks import SYNC, TaskOutcome, as_mapper, default_workers, map_tasks, open_client
 
-__all__ = ["SYNC", "BatchParams", "BatchReport", "TaskOutcome", "default_workers",
+__all__ = ["SYNC", "BatchParams", "BatchReport", "TaskOutcome", "as_mapper", "default_workers",
            "map_tasks", "open_client", "process_recording", "run_batch"]

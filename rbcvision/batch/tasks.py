@@ -230,6 +230,23 @@ def map_tasks(fn: Callable[[Any], Any], items: Iterable, *, client=None,
     return outcomes
 
 
+def as_mapper(*, client=None, scheduler: str | None = None, workers: int | None = None,
+              retries: int = 1, progress: bool = False, description: str = "tasks"):
+    """A ``mapper(fn, items) -> list`` on dask for code that must not import dask.
+
+    Each entry of the list is ``fn(item)``, or the ``"Type: message"`` text of an
+    item whose every attempt failed (as :class:`TaskOutcome.error`). Used by the
+    simulator's paper sweep (:func:`rbcvision.sim.paper.run_paper`).
+    """
+
+    def mapper(fn, items):
+        outcomes = map_tasks(fn, items, client=client, scheduler=scheduler, workers=workers,
+                             retries=retries, progress=progress, description=description)
+        return [o.value if o.ok else o.error for o in outcomes]
+
+    return mapper
+
+
 def _run_sync(fn, items, retries) -> Iterator[TaskOutcome]:
     for i, item in enumerate(items):
         error = None

@@ -10,6 +10,9 @@ def add_arguments(p):
                    help="parallel cases for --paper (default: the number of cores, max 2)")
     p.add_argument("--quick", action="store_true",
                    help="--paper with short runs (a smoke test, not the paper's result)")
+    p.add_argument("--scheduler", default=None,
+                   help="--paper on dask: a scheduler address or file, 'local' for a "
+                        "LocalCluster (default: local processes without dask)")
 
 
 def run(args):
@@ -18,12 +21,21 @@ def run(args):
     from ..errors import RbcVisionError
 
     log = logging.getLogger("rbcvision.simulate")
+    if args.scheduler is not None and not args.paper:
+        raise RbcVisionError("--scheduler goes with --paper (one case runs here)")
     if args.paper:
         if args.config is not None:
             raise RbcVisionError("give either CONFIG.toml or --paper, not both")
         from ..sim.paper import run_paper
 
-        table = run_paper(args.out, workers=args.workers, quick=args.quick)
+        mapper = None
+        if args.scheduler is not None:
+            from ..batch import as_mapper
+
+            address = None if args.scheduler == "local" else args.scheduler
+            mapper = as_mapper(scheduler=address, workers=args.workers, progress=True,
+                               description="cases")
+        table = run_paper(args.out, workers=args.workers, quick=args.quick, mapper=mapper)
         print(table.to_string(index=False))
         return 0
     if args.config is None:

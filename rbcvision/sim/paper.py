@@ -72,13 +72,30 @@ def _run_one(args):
 
 
 def run_paper(out, *, workers: int | None = None, quick: bool = False,
-              solutions=PAPER_SOLUTIONS, velocities=PAPER_VELOCITIES, **case_kw):
+              solutions=PAPER_SOLUTIONS, velocities=PAPER_VELOCITIES, mapper=None,
+              **case_kw):
     """Run the sweep in parallel and write the table and the figure into ``out``.
+
+    Parameters
+    ----------
+    out : str or Path
+    workers : int, optional
+        Local worker processes (default: cores, at most 2); ignored with ``mapper``.
+    quick : bool
+        Short runs (a smoke test, not the paper's result).
+    solutions, velocities : sequences
+        The sweep.
+    mapper : callable, optional
+        ``mapper(fn, jobs) -> list`` running ``fn`` on every job elsewhere (e.g.
+        on a dask cluster: :func:`rbcvision.batch.as_mapper`); each entry is
+        ``fn(job)`` or the exception text of a case that failed. The simulator
+        itself knows nothing of dask.
 
     Returns
     -------
     DataFrame
-        The rows of ``paper_pairs.csv``.
+        The rows of ``paper_pairs.csv``; a case that failed has its reason in
+        ``stopped`` and NaN numbers.
     """
     from ..outputs import write_table
     from .plot import plot_paper_grid
@@ -94,7 +111,16 @@ def run_paper(out, *, workers: int | None = None, quick: bool = False,
     jobs.sort(key=lambda j: (j[0] == "BS", j[1]))
     t0 = time.perf_counter()
     rows, results = [], {}
-    if workers > 1:
+    if mapper is not None:
+        for job, value in zip(jobs, mapper(_run_one, jobs), strict=True):
+            if isinstance(value, str):  # the case failed: keep its reason
+                rows.append({"solution": job[0], "vmax_mm_s": job[1], "gap_um": math.nan,
+                             "adhering": False, "steady": False, "stopped": value})
+                continue
+            row, res = value
+            rows.append(row)
+            results[(row["solution"], row["vmax_mm_s"])] = res
+    elif workers > 1:
         import multiprocessing as mp
 
         # spawn: a fresh interpreter per worker; the solver limits BLAS to one thread
