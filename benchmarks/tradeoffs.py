@@ -2,7 +2,9 @@
 
     python benchmarks/tradeoffs.py [--frames 150] [--repeat 3] [--out benchmarks/out]
 
-For each recording condition (pixel size 0.15-0.5 um, noise, 30 vs 300 fps) a
+Conditions run one after another, or as dask tasks with ``--scheduler`` (each
+task times its settings against each other in its own process). For each
+recording condition (pixel size 0.15-0.5 um, noise, 30 vs 300 fps) a
 virtual experiment with known truth is rendered (``rbcvision.synth``,
 parametric cells so that the benchmark does not wait for the simulator); each
 pipeline setting that trades speed for accuracy (background frames sampled,
@@ -90,27 +92,47 @@ def plot(df: pd.DataFrame, path: Path) -> None:
     fig.savefig(path, dpi=130)
 
 
+def run_condition(job) -> list[dict]:
+    """Render one condition's scene and measure every setting on it (one task)."""
+    ci, name, frames, repeat = job
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        folder = make_scene(Path(tmp) / "scene", CONDITIONS[name], frames=frames, seed=ci)
+        for setting, overrides in SETTINGS.items():
+            s = measure(folder, overrides, repeat=repeat)
+            rows.append({"condition": name, "setting": setting, **s})
+            print(f"{name:22s} {setting:24s} {s['frames_per_s']:8.0f} frames/s  "
+                  f"recall {s['recall']:.3f}  centroid {s['centroid_err_um']:.3f}  "
+                  f"length {s['length_err_um']:.3f}  gap {s['gap_err_um']:.3f} um",
+                  flush=True)
+    return rows
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--frames", type=int, default=150)
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--out", default="benchmarks/out")
     ap.add_argument("--conditions", nargs="*", default=list(CONDITIONS))
+    ap.add_argument("--scheduler", default=None,
+                    help="run the conditions on dask: an address, or 'local' (a LocalCluster)")
     args = ap.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    rows = []
-    with tempfile.TemporaryDirectory() as tmp:
-        for ci, name in enumerate(args.conditions):
-            folder = make_scene(Path(tmp) / f"c{ci}", CONDITIONS[name], frames=args.frames,
-                                seed=ci)
-            for setting, overrides in SETTINGS.items():
-                s = measure(folder, overrides, repeat=args.repeat)
-                rows.append({"condition": name, "setting": setting, **s})
-                print(f"{name:22s} {setting:24s} {s['frames_per_s']:8.0f} frames/s  "
-                      f"recall {s['recall']:.3f}  centroid {s['centroid_err_um']:.3f}  "
-                      f"length {s['length_err_um']:.3f}  gap {s['gap_err_um']:.3f} um",
-                      flush=True)
+    jobs = [(ci, name, args.frames, args.repeat) for ci, name in enumerate(args.conditions)]
+    if args.scheduler is None:
+        parts = [run_condition(job) for job in jobs]
+    else:  # one task per condition; each times its settings against each other in-process
+        from rbcvision.batch import as_mapper
+
+        address = None if args.scheduler == "local" else args.scheduler
+        parts = as_mapper(scheduler=address, progress=True, description="conditions")(
+            run_condition, jobs)
+        failed = [p for p in parts if isinstance(p, str)]
+        if failed:
+            print(f"{len(failed)} conditions failed: {failed[0]}", file=sys.stderr)
+        parts = [p for p in parts if not isinstance(p, str)]
+    rows = [row for part in parts for row in part]
     df = pd.DataFrame(rows)
     df["pareto"] = False
     for c in df["condition"].unique():
