@@ -60,6 +60,8 @@ def main(argv=None):
                     help="frames per recording of the study to estimate")
     ap.add_argument("--cluster-workers", type=int, default=64,
                     help="single-threaded workers (cores) of the cluster to estimate")
+    ap.add_argument("--figure", default="benchmarks/out/batch_scaling.png",
+                    help="where to draw throughput against workers")
     args = ap.parse_args(argv)
     body = process_recording if args.body == "pipeline" else batch_synth.frame_stats
     with tempfile.TemporaryDirectory() as tmp:
@@ -89,6 +91,30 @@ def main(argv=None):
           f"{args.cluster_workers} workers at {per_worker:.0f} frames/s each "
           f"({per_recording_min:.1f} min per recording) and efficiency {min(eff, 1.0):.2f}: "
           f"{hours:.2f} h")
+    plot(rows, Path(args.figure), title=f"{args.recordings} recordings x {args.frames} "
+         f"frames {shape[0]}x{shape[1]} px ({args.body})")
+    print(f"figure: {args.figure}")
+
+
+def plot(rows: list[dict], path: Path, *, title: str) -> None:
+    """Throughput against workers, with the ideal linear scaling for reference."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    w = [r["workers"] for r in rows]
+    fps = [r["frames_per_s"] for r in rows]
+    fig, ax = plt.subplots(figsize=(4.5, 3.4), constrained_layout=True)
+    ax.plot(w, fps, "o-", label="measured (median)")
+    ax.plot(w, [fps[0] * k for k in w], "k--", lw=0.8, label="linear from 1 worker")
+    ax.set_xticks(w)
+    ax.set_xlabel("dask workers (1 thread each)")
+    ax.set_ylabel("throughput (frames/s)")
+    ax.set_title(title, fontsize=8)
+    ax.legend(fontsize=8)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=130)
 
 
 if __name__ == "__main__":
