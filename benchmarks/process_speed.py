@@ -1,7 +1,7 @@
 """End-to-end speed of ``process_video`` against trackpy used as a user would.
 
     /work/venv/bin/python benchmarks/process_speed.py [--frames 2000] [--repeat 3]
-        [--sizes] [--cells] [--memory] [--profile]
+        [--sizes] [--cells] [--memory] [--profile] [--tiff]
 
 Main measurement (the measurement issue's target: >= 500 frames/s and >= 10x
 trackpy): a rendered 960x88 8-bit AVI of RBCs at 30 fps / 1.39 mm/s, processed
@@ -10,7 +10,16 @@ by ``process_video`` and, in the same process, by trackpy: ``trackpy.batch``
 so that it finds the cells) on frames read with OpenCV, then
 ``NearestVelocityPredict().link_df`` (search range 1.2x the displacement per
 frame, adaptive). Prints medians over ``--repeat`` runs and
-the ratio, and the pipeline's own time per stage.
+the ratio, and the pipeline's own time per stage. Reading is compared with
+baselines in the same process: OpenCV's sequential ``VideoCapture.read`` and a
+bare PyAV decode loop, against ``Recording.iter_chunks`` in the caller's
+thread and with the reader thread (``prefetch=1``, as the pipeline runs it;
+there the caller only waits for frames, while it computes the next chunk is
+decoded). The background's sampled reads are timed as ``read(indices)`` and
+as the pipeline reads them (moved to keyframes, ``Recording.cheap_indices``).
+
+``--tiff``: the same frames as a zlib multi-page TIFF (pipeline and reading
+against ``tifffile.imread`` of every page).
 
 ``--sizes``: frames/s against frame size (up to 2048x2048, several channels);
 ``--cells``: against cells per frame; ``--memory``: peak RSS (child processes)
@@ -99,6 +108,68 @@ def time_trackpy(path: Path, *, diameter: int, minmass: float, search_range: flo
     return time.perf_counter() - t, len(f) / len(frames)
 
 
+def reading_benchmark(path: Path, n_samples: int = 64):
+    """ms per frame of the readers (medians of 3) and of the background's sampled reads."""
+    import av
+    import cv2
+
+    from rbcvision.reading import open_recording
+
+    def cv_loop():
+        cap = cv2.VideoCapture(str(path))
+        n = 0
+        while cap.read()[0]:
+            n += 1
+        cap.release()
+        return n
+
+    def av_loop():
+        with av.open(str(path)) as c:
+            return sum(1 for f in c.decode(c.streams.video[0]) if f.to_ndarray() is not None)
+
+    def tiff_all():
+        import tifffile
+
+        return len(tifffile.imread(path))
+
+    def ours(prefetch):
+        def f():
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                with open_recording(path) as rec:
+                    # the caller's 'work' here is nil: with prefetch this is the wait
+                    return sum(len(fr) for _, fr in rec.iter_chunks(256, prefetch=prefetch))
+        return f
+
+    def median_ms(fn):
+        runs = []
+        for _ in range(3):
+            t = time.perf_counter()
+            n = fn()
+            runs.append(1e3 * (time.perf_counter() - t) / n)
+        return statistics.median(runs)
+
+    video = path.suffix.lower() == ".avi"
+    base = {"OpenCV VideoCapture.read": cv_loop, "PyAV decode + to_ndarray": av_loop} \
+        if video else {"tifffile.imread (all pages)": tiff_all}
+    print(f"reading {path.name} (ms/frame, median of 3):")
+    for name, fn in {**base, "Recording.iter_chunks": ours(0),
+                     "Recording.iter_chunks(prefetch=1)": ours(1)}.items():
+        print(f"  {name:36s} {median_ms(fn):6.3f}")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        with open_recording(path) as rec:
+            idx = rec.frame_indices
+            pick = idx[np.unique(np.linspace(0, len(idx) - 1, n_samples).round().astype(int))]
+            for name, sel in [("read(samples)", pick),
+                              ("read(cheap_indices(samples))", rec.cheap_indices(pick))]:
+                t = time.perf_counter()
+                rec.read(sel)
+                dt = time.perf_counter() - t
+                print(f"  background {name:28s} {dt:6.3f} s  "
+                      f"({1e3 * dt / len(idx):.3f} ms per frame of video)")
+
+
 def pick_minmass(path: Path, diameter: int, cells_per_frame: float) -> float:
     """The largest minmass at which trackpy still finds about the true cell count."""
     import cv2
@@ -151,12 +222,31 @@ def main_benchmark(args, tmp: Path):
         if k != "total":
             print(f"  {k:12s} {v:7.3f} s  {100 * v / total:5.1f} %  "
                   f"{1e3 * v / args.frames:6.3f} ms/frame")
+    reading_benchmark(path)
+    if args.tiff:
+        tif = tmp / "bench.tif"
+        from rbcvision.reading import open_recording
+        from rbcvision.render import write_recording
+
+        with open_recording(path) as rec:
+            write_recording(np.concatenate([f for _, f in rec.iter_chunks()]), tif,
+                            um_per_px=UM_PER_PX, fps=FPS)
+        time_pipeline(tif)
+        runs = [time_pipeline(tif) for _ in range(args.repeat)]
+        dt = statistics.median(r[0] for r in runs)
+        print(f"rbcvision process_video on the zlib TIFF: {args.frames / dt:8.1f} frames/s "
+              f"({trackpy_ratio_note(t, dt)})")
+        reading_benchmark(tif)
     if args.profile:
         import cProfile
         import pstats
 
         cProfile.runctx("time_pipeline(path)", globals(), {"path": path}, str(tmp / "p.prof"))
         pstats.Stats(str(tmp / "p.prof")).sort_stats("tottime").print_stats(15)
+
+
+def trackpy_ratio_note(trackpy_s: float, ours_s: float) -> str:
+    return f"{trackpy_s / ours_s:.1f}x the trackpy run on the AVI"
 
 
 def _streaming_s(res) -> float:
@@ -215,6 +305,7 @@ def main(argv=None):
     p.add_argument("--cells", action="store_true")
     p.add_argument("--memory", action="store_true")
     p.add_argument("--profile", action="store_true")
+    p.add_argument("--tiff", action="store_true")
     p.add_argument("--skip-main", action="store_true")
     args = p.parse_args(argv)
     import trackpy

@@ -10,7 +10,9 @@ Frames are streamed in chunks sized to a fixed memory budget, so peak memory
 does not grow with the video's length (only the tables do). The flow is
 measured on the first chunks; their detections wait (with their outlines) until
 the channels are oriented, after which each chunk is reduced to table rows and
-its outlines are dropped. Everything inside is in pixels and frames;
+its outlines are dropped. A reader thread decodes the next chunk and a detector
+thread segments the previous one while the main thread computes the
+foreground (the results are those of a serial run). Everything inside is in pixels and frames;
 :class:`ProcessResult` converts to physical units with the one
 :class:`~rbcvision.calibration.Calibration`.
 """
@@ -23,6 +25,7 @@ import math
 import platform
 import time
 import warnings
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -45,6 +48,11 @@ _EMPTY_SIGMA = 7.0
 # The flow is finalised after this many frames at most, even if not every channel
 # has all its pairs, so that buffered detections stay bounded.
 _FLOW_MAX_FRAMES = 1024
+# Chunks decoded ahead by the reader thread (memory: this many chunks more).
+_PREFETCH_CHUNKS = 1
+# Segment each chunk in a thread while the next chunk's foreground is computed
+# (memory: one foreground chunk more).
+_OVERLAP_DETECT = True
 # Detections with outlines kept for the overlay.
 _OVERLAY_FRAMES = 60
 
@@ -230,7 +238,6 @@ class _Run:
 
     # --- the stages -----------------------------------------------------
     def execute(self, calibration):
-        from .background import estimate_background
         from .channel import find_channels
         from .reading import open_recording
 
@@ -244,7 +251,7 @@ class _Run:
                                                   metadata=rec.metadata_calibration)
             self.calibration = calibration
             t = self._time("open", t)
-            self.background = estimate_background(rec, params=self.config.background)
+            self.background = _estimate_background(rec, self.config.background)
             t = self._time("background", t)
             self.found_channels = find_channels(self.background, params=self.config.channel)
             self._time("channels", t)
@@ -276,32 +283,39 @@ class _Run:
         self.next_row = 0
         bar = _progress_bar(len(rec.frame_indices)) if self.progress else None
         t = time.perf_counter()
-        for start, frames in rec.iter_chunks(chunk):
-            t = self._time("read", t)
-            index = start + rec.params.step * np.arange(len(frames))
-            self.frames_read += len(frames)
-            fg = self.background.foreground(frames, start)
-            del frames
-            t = self._time("foreground", t)
-            if self.channels is None:
-                self.flow_est.add(fg, index)
-                t = self._time("flow", t)
-            keep = self._non_empty(fg)
-            self.skipped["cheap_test"] += int(len(keep) - keep.sum())
-            t = self._time("empty_test", t)
-            det = self._detect(fg if keep.all() else fg[keep], index[keep])
-            del fg
-            t = self._time("detect", t)
-            self.pending.append(det)
-            if self.channels is None and (self.flow_est.full
-                                          or self.frames_read >= _FLOW_MAX_FRAMES):
-                self._finalise_flow()
-                t = self._time("flow", t)
-            if self.channels is not None:
-                self._flush_pending()
-                t = self._time("clusters", t)
-            if bar is not None:
-                bar.update(len(index))
+        # Two threads besides this one: a reader decodes the next chunk and a
+        # detector segments the previous one while this one computes the
+        # foreground (decoding and the compiled kernels release the GIL). "read"
+        # and "detect" then time only the waits.
+        pool = ThreadPoolExecutor(1, thread_name_prefix="rbcvision-detect") \
+            if _OVERLAP_DETECT else None
+        in_flight = None
+        try:
+            for start, frames in rec.iter_chunks(chunk, prefetch=_PREFETCH_CHUNKS):
+                t = self._time("read", t)
+                index = start + rec.params.step * np.arange(len(frames))
+                self.frames_read += len(frames)
+                fg = self.background.foreground(frames, start)
+                del frames
+                t = self._time("foreground", t)
+                if self.channels is None:
+                    self.flow_est.add(fg, index)
+                    t = self._time("flow", t)
+                keep = self._non_empty(fg)
+                self.skipped["cheap_test"] += int(len(keep) - keep.sum())
+                t = self._time("empty_test", t)
+                job = self._submit_detect(pool, fg if keep.all() else fg[keep], index[keep])
+                del fg
+                if in_flight is not None:
+                    t = self._collect(in_flight, t)
+                in_flight = job
+                if bar is not None:
+                    bar.update(len(index))
+            if in_flight is not None:
+                t = self._collect(in_flight, t)
+        finally:
+            if pool is not None:
+                pool.shutdown(wait=True, cancel_futures=True)
         if bar is not None:
             bar.close()
         if self.channels is None:
@@ -346,17 +360,37 @@ class _Run:
         spread = 1.4826 * float(np.median(np.abs(sample - centre)))
         return peak > max(self.threshold, _EMPTY_SIGMA * spread)
 
-    def _detect(self, fg: np.ndarray, index: np.ndarray) -> pd.DataFrame:
+    def _submit_detect(self, pool, fg: np.ndarray, index: np.ndarray):
+        """Start detecting one chunk (in ``pool``, or now without one)."""
         detect_cells = _detect_cells_function()
+        stats: dict = {}   # per chunk: the detector thread must not share a dict
         # Rows are numbered 0.. and mapped back: skipped frames leave holes.
-        det = detect_cells(fg, 0, self.found_channels, segment=self.config.segment,
-                           measure=self.config.measure, frame_step=1,
-                           noise=self.background.noise, stats=self.detect_stats)
+        call = (detect_cells, fg, 0, self.found_channels)
+        kw = {"segment": self.config.segment, "measure": self.config.measure,
+              "frame_step": 1, "noise": self.background.noise, "stats": stats}
+        job = pool.submit(*call, **kw) if pool is not None else call[0](*call[1:], **kw)
+        return job, index, stats
+
+    def _collect(self, job, t: float) -> float:
+        """Wait for a chunk's detections, then number, buffer and flush them."""
+        result, index, stats = job
+        det = result.result() if hasattr(result, "result") else result
+        for key, v in stats.items():
+            self.detect_stats[key] = self.detect_stats.get(key, 0) + v
         if len(det):
             det["frame"] = index[det["frame"].to_numpy(np.int64)]
         det.index = pd.RangeIndex(self.next_row, self.next_row + len(det))
         self.next_row += len(det)
-        return det
+        t = self._time("detect", t)
+        self.pending.append(det)
+        if self.channels is None and (self.flow_est.full
+                                      or self.frames_read >= _FLOW_MAX_FRAMES):
+            self._finalise_flow()
+            t = self._time("flow", t)
+        if self.channels is not None:
+            self._flush_pending()
+            t = self._time("clusters", t)
+        return t
 
     def _finalise_flow(self):
         from .flow import orient_channels
@@ -506,6 +540,34 @@ class _Run:
             "config": self.config.to_dict(),
             "versions": _versions(),
         }
+
+
+def _estimate_background(rec, params):
+    """The background from the frames that ``background.estimate_background`` samples,
+    each moved to the nearest keyframe of a video (:meth:`Recording.cheap_indices`).
+
+    A video decodes a random frame from the keyframe before it: 64 samples cost
+    up to 64 groups of pictures (~3 ms per frame of a 2,000-frame FFV1 AVI),
+    keyframes one decode each. The samples stay spread across the recording
+    (each moves by less than half the gap to its neighbours), which is all the
+    temporal median and the drift windows need.
+    """
+    from .background import background_from_samples, estimate_background
+
+    if not hasattr(rec, "cheap_indices"):
+        return estimate_background(rec, params=params)
+    idx = rec.frame_indices
+    h, w = rec.shape
+    # the sample count and spacing of estimate_background
+    budget = max(1, int(params.max_sample_mb * 2**20 // (4 * h * w)))
+    n = int(min(params.n_samples, len(idx), budget))
+    pick = idx[np.unique(np.linspace(0, len(idx) - 1, n).round().astype(int))]
+    pick = rec.cheap_indices(pick)
+    samples = rec.read(pick).astype(np.float32)
+    if len(samples) < 3:
+        warnings.warn(f"background from {len(samples)} frame(s): moving cells cannot be "
+                      "told from the background; give more frames", stacklevel=3)
+    return background_from_samples(samples, pick, params=params, step=rec.params.step)
 
 
 def _detect_cells_function():

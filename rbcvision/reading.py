@@ -12,13 +12,21 @@ never held in memory. Three back ends share one interface:
 - AVI/MP4/MOV/MKV video through PyAV (FFmpeg), which keeps 16-bit grey and
   counts frames exactly where OpenCV's ``CAP_PROP_FRAME_COUNT`` only reads the
   header; a video whose end is missing is read up to the last whole frame,
-  with a warning and :attr:`Recording.truncated_at` set.
+  with a warning and :attr:`Recording.truncated_at` set. Frames are decoded
+  in order; random access seeks only when a keyframe lies between the decoder
+  and the target, and :meth:`Recording.cheap_indices` moves samples to
+  keyframes.
+
+``iter_chunks(prefetch=k)`` decodes ``k`` chunks ahead in a reader thread.
 """
 
 from __future__ import annotations
 
+import contextlib
 import logging
+import queue
 import re
+import threading
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
@@ -61,6 +69,30 @@ class ReadParams:
                 f"({self.first_frame}); leave it out to read to the end")
 
 
+@contextlib.contextmanager
+def _quiet_tifffile():
+    """Keep tifffile's log lines off the application's handlers for the block.
+
+    A filter on tifffile's logger, removed afterwards (its level and handlers
+    belong to the application and are left alone). Yields the list of the
+    dropped warnings and errors, so that the reader can say once, as a warning, what a
+    damaged file lost.
+    """
+    logger = logging.getLogger("tifffile")
+    dropped: list[str] = []
+
+    def drop(record: logging.LogRecord) -> bool:
+        if record.levelno >= logging.WARNING:
+            dropped.append(record.getMessage())
+        return False
+
+    logger.addFilter(drop)
+    try:
+        yield dropped
+    finally:
+        logger.removeFilter(drop)
+
+
 def open_recording(path, *, params: ReadParams | None = None) -> Recording:
     """Open a video, a multi-page TIFF or a folder of images for lazy reading.
 
@@ -87,9 +119,14 @@ def open_recording(path, *, params: ReadParams | None = None) -> Recording:
         raise RbcVisionError(f"no such recording: {path}; give the path of a video, "
                              "a TIFF stack or a folder of images")
     if path.is_dir():
-        rec = _FolderRecording(path, params)
+        with _quiet_tifffile():
+            rec = _FolderRecording(path, params)
     elif path.suffix.lower() in TIFF_SUFFIXES:
-        rec = _TiffRecording(path, params)
+        with _quiet_tifffile() as dropped:
+            rec = _TiffRecording(path, params)
+        if dropped:  # e.g. a cut stack: tifffile reads the pages before the damage
+            warnings.warn(f"{path}: damaged TIFF ({dropped[0].split('> ')[-1]}); reading "
+                          f"the {rec.n_frames} readable frame(s)", stacklevel=2)
     else:
         if path.stat().st_size == 0:
             raise RbcVisionError(f"{path} is empty (0 bytes); expected a video or TIFF stack")
@@ -136,6 +173,7 @@ class Recording:
         self.path = path
         self.params = params
         self._colour_warned = False
+        self._deferred: list[str] | None = None  # warnings raised while prefetching
 
     # --- frame selection -------------------------------------------------
     @property
@@ -145,13 +183,19 @@ class Recording:
         stop = self.n_frames if p.last_frame is None else min(p.last_frame, self.n_frames)
         return np.arange(p.first_frame, stop, p.step, dtype=np.int64)
 
-    def iter_chunks(self, chunk_frames: int | None = None):
+    def iter_chunks(self, chunk_frames: int | None = None, *, prefetch: int = 0):
         """Yield ``(start_index, frames)`` over the selected frames.
 
         Parameters
         ----------
         chunk_frames : int, optional
             Frames per chunk (default ``params.chunk_frames``).
+        prefetch : int
+            Chunks decoded ahead by a reader thread while the caller works on
+            the current one (0: read in the caller's thread). Decoding releases
+            the GIL, so on two cores reading costs little more than nothing;
+            memory grows by ``prefetch`` chunks. Warnings of the reader are
+            raised in the caller's thread, with the chunk they concern.
 
         Yields
         ------
@@ -161,7 +205,13 @@ class Recording:
             Native dtype, grey. With ``step > 1`` consecutive rows are ``step``
             input frames apart.
         """
-        n = chunk_frames or self.params.chunk_frames
+        chunks = self._chunks(chunk_frames or self.params.chunk_frames)
+        if prefetch <= 0:
+            yield from chunks
+            return
+        yield from self._prefetched(chunks, prefetch)
+
+    def _chunks(self, n: int):
         idx = self.frame_indices
         for a in range(0, len(idx), n):
             sel = idx[a:a + n]
@@ -171,6 +221,59 @@ class Recording:
             yield int(sel[0]), frames
             if len(frames) < len(sel):  # truncated video: stop at the damage
                 return
+
+    def _prefetched(self, chunks, depth: int):
+        """Run the ``chunks`` generator in a thread, ``depth`` chunks ahead."""
+        q: queue.Queue = queue.Queue(maxsize=depth)
+        stop = threading.Event()
+        done = object()
+
+        def put(item) -> bool:
+            while not stop.is_set():
+                try:
+                    q.put(item, timeout=0.1)
+                    return True
+                except queue.Full:
+                    continue
+            return False
+
+        def work():
+            try:
+                for item in chunks:
+                    if not put((item, self._take_deferred())):
+                        return
+                put((done, self._take_deferred()))
+            except BaseException as exc:  # re-raised in the caller's thread
+                put((exc, self._take_deferred()))
+
+        self._deferred = []
+        thread = threading.Thread(target=work, name="rbcvision-reader", daemon=True)
+        thread.start()
+        try:
+            while True:
+                item, messages = q.get()
+                for msg in messages:
+                    warnings.warn(msg, stacklevel=3)
+                if item is done:
+                    return
+                if isinstance(item, BaseException):
+                    raise item
+                yield item
+        finally:
+            stop.set()
+            thread.join()
+            self._deferred = None
+
+    def _take_deferred(self) -> list[str]:
+        got, self._deferred = self._deferred or [], []
+        return got
+
+    def _warn(self, msg: str, stacklevel: int):
+        """Warn now, or hand the message to the caller's thread when prefetching."""
+        if self._deferred is not None:
+            self._deferred.append(msg)
+        else:
+            warnings.warn(msg, stacklevel=stacklevel + 1)
 
     def read(self, indices) -> np.ndarray:
         """Frames at the given input indices, in the order given.
@@ -195,6 +298,26 @@ class Recording:
         pos = np.searchsorted(order, indices)
         return frames[pos]
 
+    def cheap_indices(self, indices) -> np.ndarray:
+        """Selected frames near ``indices`` that are cheap to read at random.
+
+        For sampling (the background): a video decodes a random frame from the
+        keyframe before it, so each index moves to the nearest selected keyframe
+        when one lies within half the gap to its neighbours and no other index
+        took it. Files read page by page (TIFF, folders) return ``indices``.
+
+        Parameters
+        ----------
+        indices : sorted sequence of int
+            Input indices among :attr:`frame_indices`.
+
+        Returns
+        -------
+        (n,) int64 ndarray
+            Sorted, unique, as many as given (duplicates in ``indices`` aside).
+        """
+        return np.unique(np.asarray(indices, dtype=np.int64))
+
     def _read_sorted(self, indices: np.ndarray) -> np.ndarray:
         raise NotImplementedError
 
@@ -208,8 +331,8 @@ class Recording:
         if c >= 3 and not (np.array_equal(rgb[..., 0], rgb[..., 1])
                            and np.array_equal(rgb[..., 0], rgb[..., 2])):
             if not self._colour_warned:
-                warnings.warn(f"{self.path}: colour frames converted to grey "
-                              "(luma 0.299 R + 0.587 G + 0.114 B)", stacklevel=3)
+                self._warn(f"{self.path}: colour frames converted to grey "
+                           "(luma 0.299 R + 0.587 G + 0.114 B)", stacklevel=3)
                 self._colour_warned = True
             grey = rgb.astype(np.float32) @ np.array([0.299, 0.587, 0.114], np.float32)
             if np.issubdtype(frames.dtype, np.integer):
@@ -291,6 +414,10 @@ class _TiffRecording(Recording):
     def _read_sorted(self, indices):
         if len(indices) == 0:
             return np.empty((0, *self.shape), self.dtype)
+        with _quiet_tifffile():
+            return self._read_pages(indices)
+
+    def _read_pages(self, indices):
         if self._mmap is not None:
             raw = self._mmap[indices]
         else:
@@ -381,7 +508,8 @@ class _FolderRecording(Recording):
         if f.suffix.lower() in TIFF_SUFFIXES:
             import tifffile
             try:
-                img = tifffile.imread(f)
+                with _quiet_tifffile():
+                    img = tifffile.imread(f)
             except Exception as exc:
                 raise RbcVisionError(f"{f} is not a readable image ({exc})") from None
         else:
@@ -474,24 +602,65 @@ class _VideoRecording(Recording):
             warnings.warn(f"{self.path}: colour video, using its luma as grey", stacklevel=4)
 
     def _count_packets(self) -> np.ndarray:
-        """Presentation times of every whole video packet, in display order."""
+        """Presentation times of every whole video packet, in display order.
+
+        Also sets ``_keys``: the display indices of the keyframes (where a seek
+        lands), so that :meth:`_decode_from` can tell decoding on from seeking.
+        """
         import av
 
-        pts = []
+        pts, key = [], []
         try:
             for packet in self._container.demux(self._stream):
                 t = packet.pts if packet.pts is not None else packet.dts
                 if packet.size and t is not None:
                     pts.append(t)
+                    key.append(packet.is_keyframe)
         except av.error.FFmpegError as exc:
             log.debug("demux stopped: %s", exc)
         self._container.seek(0, stream=self._stream) if pts else None
-        return np.unique(np.asarray(pts, dtype=np.int64))
+        pts, first = np.unique(np.asarray(pts, dtype=np.int64), return_index=True)
+        key = np.asarray(key, dtype=bool)[first] if len(key) else np.zeros(0, bool)
+        self._keys = np.flatnonzero(key) if key.any() else np.zeros(0, np.int64)
+        return pts
+
+    def cheap_indices(self, indices) -> np.ndarray:
+        want = super().cheap_indices(indices)
+        keys = np.intersect1d(self._keys, self.frame_indices)
+        if len(want) < 2 or len(keys) == 0 or len(keys) == len(self.frame_indices):
+            return want
+        reach = np.diff(want) / 2  # half the gap to each neighbour
+        reach = np.minimum(np.r_[reach[:1], reach], np.r_[reach, reach[-1:]])
+        pos = np.clip(np.searchsorted(keys, want), 1, len(keys) - 1)
+        lo, hi = keys[pos - 1], keys[pos]
+        near = np.where(np.abs(want - lo) <= np.abs(hi - want), lo, hi)
+        if len(keys) == 1:
+            near = np.full_like(want, keys[0])
+        ok = np.abs(near - want) <= reach
+        ok &= ~np.isin(near, want[~ok])        # never collide with an index kept as is
+        _, first = np.unique(near[ok], return_index=True)   # one index per keyframe
+        take = np.flatnonzero(ok)[first]
+        out = want.copy()
+        out[take] = near[take]
+        return np.unique(out) if len(np.unique(out)) == len(want) else want
 
     def _decode_from(self, index: int):
-        """Position the decoder so that the next frame yielded is ``index``."""
-        if self._pos is not None and self._pos <= index < self._pos + 64:
-            return
+        """Position the decoder so that the next frame yielded is ``index``.
+
+        Decoding on from the current position is cheaper than a seek whenever no
+        keyframe lies between it and ``index`` (a seek restarts at the keyframe
+        before ``index``): sorted reads of sampled frames then decode each
+        group of pictures at most once. Without keyframe flags, decode on for up
+        to 64 frames.
+        """
+        pos = self._pos
+        if pos is not None and pos <= index:
+            if len(self._keys):
+                k = int(self._keys[max(np.searchsorted(self._keys, index, "right") - 1, 0)])
+                if k <= pos:
+                    return
+            elif index < pos + 64:
+                return
         self._container.seek(int(self._pts[index]), stream=self._stream, backward=True)
         self._iter = self._container.decode(self._stream)
         self._pos = None
@@ -539,15 +708,22 @@ class _VideoRecording(Recording):
         if self._colour:
             rgb = frame.to_ndarray(format="rgb24")
             return self._to_grey(rgb[None])[0]
-        arr = frame.to_ndarray(format=self._fmt)
-        return arr.astype(self.dtype, copy=False)
+        if frame.format.name != self._fmt:
+            return frame.to_ndarray(format=self._fmt).astype(self.dtype, copy=False)
+        # grey already: view the plane (rows padded to line_size) instead of to_ndarray,
+        # which costs as much again as the copy
+        plane = frame.planes[0]
+        h, w = self.shape
+        item = self.dtype.itemsize
+        return np.frombuffer(plane, self.dtype.newbyteorder("<")).reshape(
+            h, plane.line_size // item)[:, :w]
 
     def _note_damage(self, index: int):
         if self.truncated_at is None or index < self.truncated_at:
             self.truncated_at = index
             if not self._opening:
-                warnings.warn(f"{self.path}: frame {index} could not be decoded; "
-                              "stopping there (truncated or damaged video)", stacklevel=4)
+                self._warn(f"{self.path}: frame {index} could not be decoded; "
+                           "stopping there (truncated or damaged video)", stacklevel=4)
         self.n_frames = min(self.n_frames, index)
 
     def close(self):

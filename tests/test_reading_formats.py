@@ -205,3 +205,114 @@ def test_params_are_validated():
         ReadParams(step=0)
     with pytest.raises(RbcVisionError, match="last_frame"):
         ReadParams(first_frame=5, last_frame=5)
+
+
+def _write_gop_video(path, frames, gop):
+    """FFV1 with a keyframe every ``gop`` frames: a random frame needs the ones before it."""
+    import av
+
+    with av.open(str(path), "w", format="avi") as c:
+        st = c.add_stream("ffv1", rate=30)
+        st.width, st.height, st.pix_fmt = W, H, "gray"
+        st.codec_context.gop_size = gop
+        for f in frames:
+            for p in st.encode(av.VideoFrame.from_ndarray(f, format="gray")):
+                c.mux(p)
+        for p in st.encode():
+            c.mux(p)
+
+
+def test_video_sparse_reads_exact_across_groups_of_pictures(tmp_path):
+    frames = _frames(np.uint8, seed=3)
+    path = tmp_path / "gop.avi"
+    _write_gop_video(path, frames, gop=6)
+    rng = np.random.default_rng(4)
+    with open_recording(path) as rec:
+        assert rec.n_frames == T
+        np.testing.assert_array_equal(rec._keys, np.arange(0, T, 6))
+        for idx in ([1, 4, 5, 11, 13, 29], [29, 0, 7, 7, 3], rng.integers(0, T, 40)):
+            np.testing.assert_array_equal(rec.read(idx), frames[np.asarray(idx)])
+        _, seq = _all(rec, 7)
+        np.testing.assert_array_equal(seq, frames)
+
+
+def test_cheap_indices_moves_samples_to_nearby_keyframes(tmp_path):
+    frames = _frames(np.uint8, seed=5)
+    path = tmp_path / "gop.avi"
+    _write_gop_video(path, frames, gop=6)
+    want = np.array([0, 7, 14, 22, 29])
+    with open_recording(path) as rec:
+        got = rec.cheap_indices(want)
+        assert len(got) == len(want) and np.all(np.diff(got) > 0)
+        np.testing.assert_array_equal(got, [0, 6, 12, 24, 29])  # 29: no keyframe near
+        # a keyframe is never taken by two samples, nor does a sample move past half a gap
+        np.testing.assert_array_equal(rec.cheap_indices([12, 13]), [12, 13])
+        np.testing.assert_array_equal(rec.read(got), frames[got])
+    tif = tmp_path / "s.tif"
+    tifffile.imwrite(tif, frames)
+    with open_recording(tif) as rec:     # page by page: every frame is cheap
+        np.testing.assert_array_equal(rec.cheap_indices(want), want)
+
+
+@pytest.mark.parametrize("suffix", ["avi", "tif"])
+def test_prefetch_gives_the_same_chunks(tmp_path, suffix):
+    frames = _frames(np.uint8, seed=6)
+    path = tmp_path / f"v.{suffix}"
+    if suffix == "avi":
+        _write_gop_video(path, frames, gop=5)
+    else:
+        tifffile.imwrite(path, frames, compression="zlib")
+    params = ReadParams(first_frame=2, last_frame=27, step=2)
+    with open_recording(path, params=params) as rec:
+        plain = list(rec.iter_chunks(4))
+        ahead = list(rec.iter_chunks(4, prefetch=2))
+    assert [s for s, _ in ahead] == [s for s, _ in plain] == [2, 10, 18, 26]
+    np.testing.assert_array_equal(np.concatenate([c for _, c in ahead]), frames[2:27:2])
+
+
+def test_prefetch_stops_its_thread_and_raises_in_the_caller(tmp_path):
+    import threading
+
+    path = tmp_path / "v.tif"
+    tifffile.imwrite(path, _frames(np.uint8))
+    with open_recording(path) as rec:
+        for _ in rec.iter_chunks(4, prefetch=1):
+            break                      # consumer stops early: the reader must end
+        assert not any(t.name == "rbcvision-reader" for t in threading.enumerate())
+
+        def damaged(indices, _read=rec._read_sorted):
+            if indices[0] >= 8:
+                raise RbcVisionError("page 8 is damaged")
+            rec._warn(f"read {indices[0]}", stacklevel=2)
+            return _read(indices)
+
+        rec._read_sorted = damaged
+        got = []
+        with pytest.warns(UserWarning) as caught, \
+                pytest.raises(RbcVisionError, match="page 8"):
+            for start, _ in rec.iter_chunks(4, prefetch=1):
+                got.append(start)
+        assert got == [0, 4]
+        assert [str(w.message) for w in caught] == ["read 0", "read 4"]
+        assert rec._deferred is None   # warnings go straight out again
+
+
+def test_tifffile_log_lines_become_one_warning_and_logger_is_restored(tmp_path, caplog):
+    import logging
+
+    full = tmp_path / "full.tif"
+    tifffile.imwrite(full, _frames(np.uint8), imagej=True)
+    data = full.read_bytes()
+    cut = tmp_path / "cut.tif"
+    cut.write_bytes(data[: len(data) // 2])
+    logger = logging.getLogger("tifffile")
+    level, filters = logger.level, list(logger.filters)
+    with caplog.at_level(logging.DEBUG), pytest.warns(UserWarning, match="damaged TIFF"), \
+            open_recording(cut) as rec:
+        assert 0 < rec.n_frames < T
+    assert not [r for r in caplog.records if r.name.startswith("tifffile")]
+    assert (logger.level, logger.filters) == (level, filters)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")   # an intact stack: no warning at all
+        with open_recording(full) as rec:
+            assert rec.n_frames == T
