@@ -210,7 +210,9 @@ def estimate_background(recording, *, params: BackgroundParams | None = None) ->
 
     Notes
     -----
-    Pass 1: per-sample gain and median. Pass 2: the median again without the
+    Samples are spread evenly over the frames (on keyframes for videos: one
+    decode each instead of a group of pictures). Pass 1: per-sample gain and
+    median. Pass 2: the median again without the
     samples that deviate by more than ``mask_sigma`` noise sigmas (dilated by
     a pixel), per time window. A pixel covered in every sample keeps the pass-1
     value.
@@ -221,6 +223,11 @@ def estimate_background(recording, *, params: BackgroundParams | None = None) ->
     budget = max(1, int(params.max_sample_mb * 2**20 // (4 * h * w)))
     n = int(min(params.n_samples, len(idx), budget))
     pick = idx[np.unique(np.linspace(0, len(idx) - 1, n).round().astype(int))]
+    # A video decodes a random frame from the keyframe before it; samples moved to
+    # the nearest keyframe (each by less than half the gap to its neighbours) stay
+    # spread across the recording, which is all the median and the drift need.
+    if hasattr(recording, "cheap_indices"):
+        pick = recording.cheap_indices(pick)
     samples = recording.read(pick).astype(np.float32)
     if len(samples) < 3:
         warnings.warn(f"background from {len(samples)} frame(s): moving cells cannot be "

@@ -238,6 +238,7 @@ class _Run:
 
     # --- the stages -----------------------------------------------------
     def execute(self, calibration):
+        from .background import estimate_background
         from .channel import find_channels
         from .reading import open_recording
 
@@ -251,7 +252,7 @@ class _Run:
                                                   metadata=rec.metadata_calibration)
             self.calibration = calibration
             t = self._time("open", t)
-            self.background = _estimate_background(rec, self.config.background)
+            self.background = estimate_background(rec, params=self.config.background)
             t = self._time("background", t)
             self.found_channels = find_channels(self.background, params=self.config.channel)
             self._time("channels", t)
@@ -540,34 +541,6 @@ class _Run:
             "config": self.config.to_dict(),
             "versions": _versions(),
         }
-
-
-def _estimate_background(rec, params):
-    """The background from the frames that ``background.estimate_background`` samples,
-    each moved to the nearest keyframe of a video (:meth:`Recording.cheap_indices`).
-
-    A video decodes a random frame from the keyframe before it: 64 samples cost
-    up to 64 groups of pictures (~3 ms per frame of a 2,000-frame FFV1 AVI),
-    keyframes one decode each. The samples stay spread across the recording
-    (each moves by less than half the gap to its neighbours), which is all the
-    temporal median and the drift windows need.
-    """
-    from .background import background_from_samples, estimate_background
-
-    if not hasattr(rec, "cheap_indices"):
-        return estimate_background(rec, params=params)
-    idx = rec.frame_indices
-    h, w = rec.shape
-    # the sample count and spacing of estimate_background
-    budget = max(1, int(params.max_sample_mb * 2**20 // (4 * h * w)))
-    n = int(min(params.n_samples, len(idx), budget))
-    pick = idx[np.unique(np.linspace(0, len(idx) - 1, n).round().astype(int))]
-    pick = rec.cheap_indices(pick)
-    samples = rec.read(pick).astype(np.float32)
-    if len(samples) < 3:
-        warnings.warn(f"background from {len(samples)} frame(s): moving cells cannot be "
-                      "told from the background; give more frames", stacklevel=3)
-    return background_from_samples(samples, pick, params=params, step=rec.params.step)
 
 
 def _detect_cells_function():

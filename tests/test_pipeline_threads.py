@@ -7,6 +7,7 @@ import numpy as np
 import pandas as pd
 
 import rbcvision.pipeline as pipeline
+from rbcvision.background import estimate_background
 from rbcvision.calibration import Calibration
 from rbcvision.config import PipelineConfig
 from rbcvision.reading import ReadParams, open_recording
@@ -65,7 +66,7 @@ def test_video_background_sampled_at_keyframes_finds_the_same_cells(tmp_path):
     # with fewer samples than frames, they sit on keyframes, still spread out
     few = replace(PipelineConfig().background, n_samples=8)
     with open_recording(avi) as rec:
-        bg = pipeline._estimate_background(rec, few)
+        bg = estimate_background(rec, params=few)
         keys = set(rec._keys.tolist())
     assert len(bg.sample_indices) == 8
     assert set(bg.sample_indices.tolist()) <= keys | {len(frames) - 1}
