@@ -52,6 +52,13 @@ class LinkParams:
     min_frames_in_view: float = 3.0
     """A channel whose cells cross the view in fewer frames than this is flagged:
     tracks are too short for reliable linking and velocities."""
+    flow_min_peak: float = 0.3
+    """A flow estimate whose correlation peak is below this is flagged as
+    unreliable (measured: >= 0.8 for every linkable scene, <= 0.03 when cells
+    move further than the view per frame and the estimate aliases)."""
+    max_single_frame_share: float = 0.5
+    """If more than this share of at least 10 tracks last one frame, the summary
+    says the cells could not be linked (displacement per frame too large)."""
 
     def __post_init__(self):
         if not isinstance(self.memory, int) or self.memory < 0:
@@ -66,6 +73,10 @@ class LinkParams:
                 f"link.flow_max_fraction must be in (0, 1), got {self.flow_max_fraction!r}")
         if self.flow_pairs < 2:
             raise RbcVisionError(f"link.flow_pairs must be >= 2, got {self.flow_pairs!r}")
+        for name in ("flow_min_peak", "max_single_frame_share"):
+            value = getattr(self, name)
+            if not 0 <= value <= 1:
+                raise RbcVisionError(f"link.{name} must lie in [0, 1], got {value!r}")
 
 
 @contextlib.contextmanager

@@ -405,7 +405,13 @@ class _Run:
                 self.notes.append(f"channel {ch.id}: no flow measured (no frame pair with "
                                   "cells); orientation as found, linking without prediction")
                 continue
-            if f.at_limit:
+            if f.peak < self.config.link.flow_min_peak:
+                self.notes.append(
+                    f"channel {ch.id}: the flow estimate is unreliable (correlation peak "
+                    f"{f.peak:.2f} < {self.config.link.flow_min_peak}): cells may move further "
+                    "than the view per frame; displacement per frame too large to link, "
+                    "velocities not trustworthy (record at a higher frame rate)")
+            elif f.at_limit:
                 self.notes.append(
                     f"channel {ch.id}: the flow peak sits at the edge of the search "
                     f"({self.config.link.flow_max_fraction:.0%} of the view per frame): cells "
@@ -467,7 +473,20 @@ class _Run:
         clusters["cluster_track"] = cluster_tracks(linked, clusters)
         self.linked, self.pairs_px, self.clusters_px = linked, pairs, clusters
         self.tracks_px = summarize_tracks(linked)
+        self._check_tracks()
         self._time("clusters", t)
+
+    def _check_tracks(self):
+        """Flag a recording whose cells could not be followed from frame to frame."""
+        tracks = self.tracks_px
+        if len(tracks) < 10:
+            return
+        single = float((tracks["n_frames"] == 1).mean())
+        if single > self.config.link.max_single_frame_share:
+            self.notes.append(
+                f"{single:.0%} of the {len(tracks)} tracks are a single frame: displacement "
+                "per frame too large to link (or cells lost between frames); velocities and "
+                "cluster tracks are not trustworthy")
 
     # --- outputs --------------------------------------------------------
     def result(self, viscosity_mPas) -> ProcessResult:

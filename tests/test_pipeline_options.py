@@ -52,3 +52,26 @@ def test_bad_arguments_refused(tmp_path):
         process_video(path, viscosity_mPas=0.0)
     with pytest.raises(RbcVisionError, match="PipelineConfig"):
         process_video(path, config={"link": {}})
+
+
+@pytest.mark.parametrize("velocity_mm_s", [5.0, 20.0])
+def test_cells_faster_than_the_view_are_flagged_not_silently_wrong(tmp_path, velocity_mm_s):
+    # 30 fps, 0.25 um/px, a 600-px view: 5 mm/s is 667 px per frame, 20 mm/s 2667 px
+    from rbcvision.synth.config import SynthConfig
+    from rbcvision.synth.experiment import run_experiment, write_experiment
+
+    cfg = SynthConfig.from_dict({
+        "recording": {"solution": "BS", "dp_mbar": 100, "velocity_mm_s": velocity_mm_s,
+                      "fps": 30.0, "frames": 45, "width_px": 600, "hematocrit_pct": 0.8,
+                      "seed": 3},
+        "train": {"shapes": "parametric"}})
+    write_experiment(run_experiment(cfg), tmp_path / "exp")
+    res = process_video(tmp_path / "exp" / "recording.tif")
+    notes = " ".join(res.summary["notes"])
+    assert "too large to link" in notes, notes
+
+
+def test_linkable_scene_has_no_linking_flag(tmp_path):
+    path, _ = clip(tmp_path, v_um_s=450.0, n_frames=40)
+    notes = " ".join(process_video(path).summary["notes"])
+    assert "too large to link" not in notes and "unreliable" not in notes
