@@ -17,7 +17,7 @@ import numpy as np
 import pandas as pd
 from numba import njit
 
-from .geometry import line_crossings, polygon_centroid
+from .geometry import line_crossings, min_distance_nb, polygon_centroid
 
 _PAIR_COLUMNS = {
     "frame": "int64", "channel": "int64", "cluster": "int64",
@@ -233,7 +233,7 @@ def _pair_kernel(xy, start, back, front, frame_of, at):
         gap[k], line[k] = _gap_on_line(sa, oa, sb, ob, at[k])
         # Two boundary points ``gap`` apart on one line bound the min distance.
         ub = gap[k] if gap[k] > 0 else np.inf
-        dist[k] = _min_distance(a, b, ub)
+        dist[k] = min_distance_nb(a, b, ub)
     return gap, line, dist
 
 
@@ -273,120 +273,6 @@ def _first_crossing(su, off, at):
 def _last_crossing(su, off, at):
     c = _crossings(su, off, at)
     return c.max() if c.shape[0] else np.nan
-
-
-@njit(cache=True)
-def _min_distance(a, b, ub):
-    """Min distance of two closed outlines, given an upper bound ``ub`` (may be inf).
-
-    Only vertices within ``ub`` of the other outline's bounding box, and edges
-    that can come within ``ub`` of the other's, can hold the minimum: culling
-    the rest makes this ~10x cheaper for cells a gap apart, and exact.
-    """
-    alo, ahi = _bbox(a)
-    blo, bhi = _bbox(b)
-    overlap = (alo[0] <= bhi[0] and blo[0] <= ahi[0] and alo[1] <= bhi[1]
-               and blo[1] <= ahi[1])
-    if overlap and _intersect(a, b):
-        return 0.0
-    return min(_vertex_edge(a, b, blo, bhi, alo, ahi, ub),
-               _vertex_edge(b, a, alo, ahi, blo, bhi, ub))
-
-
-@njit(cache=True)
-def _bbox(p):
-    lo = np.array([p[:, 0].min(), p[:, 1].min()])
-    hi = np.array([p[:, 0].max(), p[:, 1].max()])
-    return lo, hi
-
-
-@njit(cache=True)
-def _near_box(x, y, lo, hi, r):
-    return lo[0] - r <= x <= hi[0] + r and lo[1] - r <= y <= hi[1] + r
-
-
-@njit(cache=True)
-def _vertex_edge(points, poly, plo, phi, qlo, qhi, ub):
-    """Min distance from ``points`` (box qlo-qhi) to the edges of ``poly`` (box plo-phi)."""
-    m = poly.shape[0]
-    longest = 0.0
-    for j in range(m):
-        ex, ey = poly[(j + 1) % m, 0] - poly[j, 0], poly[(j + 1) % m, 1] - poly[j, 1]
-        longest = max(longest, np.sqrt(ex * ex + ey * ey))
-    cand = np.empty(points.shape[0], np.int64)
-    nc = 0
-    for i in range(points.shape[0]):
-        if _near_box(points[i, 0], points[i, 1], plo, phi, ub):
-            cand[nc] = i
-            nc += 1
-    best = np.inf
-    reach = ub + longest
-    for j in range(m):
-        x0, y0 = poly[j, 0], poly[j, 1]
-        if not _near_box(x0, y0, qlo, qhi, reach):
-            continue
-        ex, ey = poly[(j + 1) % m, 0] - x0, poly[(j + 1) % m, 1] - y0
-        len2 = max(ex * ex + ey * ey, 1e-300)
-        for c in range(nc):
-            i = cand[c]
-            px, py = points[i, 0] - x0, points[i, 1] - y0
-            t = min(max((px * ex + py * ey) / len2, 0.0), 1.0)
-            qx, qy = px - t * ex, py - t * ey
-            d = qx * qx + qy * qy
-            if d < best:
-                best = d
-    return np.sqrt(best) if np.isfinite(best) else ub
-
-
-@njit(cache=True)
-def _inside(x, y, poly):
-    # Even-odd rule, as matplotlib's Path.contains_points for a simple polygon.
-    m = poly.shape[0]
-    c = False
-    for i in range(m):
-        j = (i + 1) % m
-        yi, yj = poly[i, 1], poly[j, 1]
-        if (yi > y) != (yj > y):
-            xc = poly[i, 0] + (y - yi) * (poly[j, 0] - poly[i, 0]) / (yj - yi)
-            if x < xc:
-                c = not c
-    return c
-
-
-@njit(cache=True)
-def _side(ax, ay, ex, ey, px, py):
-    # Orientation of p about the edge a + t e; 0 within rounding of collinear.
-    c = ex * (py - ay) - ey * (px - ax)
-    tol = 1e-9 * (ex * ex + ey * ey + (px - ax) ** 2 + (py - ay) ** 2)
-    return 0.0 if abs(c) <= tol else (1.0 if c > 0 else -1.0)
-
-
-@njit(cache=True)
-def _intersect(a, b):
-    """True if the outlines cross or one holds the other.
-
-    Only proper crossings count (strict sign changes, with a rounding
-    tolerance): outlines that merely touch have a vertex-edge distance of ~0
-    anyway, and collinear edges of disjoint outlines must not count as crossing.
-    """
-    if _inside(b[0, 0], b[0, 1], a) or _inside(a[0, 0], a[0, 1], b):
-        return True
-    na, nb = a.shape[0], b.shape[0]
-    for i in range(na):
-        ax0, ay0 = a[i, 0], a[i, 1]
-        ex, ey = a[(i + 1) % na, 0] - ax0, a[(i + 1) % na, 1] - ay0
-        for j in range(nb):
-            bx0, by0 = b[j, 0], b[j, 1]
-            fx, fy = b[(j + 1) % nb, 0] - bx0, b[(j + 1) % nb, 1] - by0
-            o1 = _side(ax0, ay0, ex, ey, bx0, by0)
-            o2 = _side(ax0, ay0, ex, ey, bx0 + fx, by0 + fy)
-            if o1 * o2 >= 0:
-                continue
-            o3 = _side(bx0, by0, fx, fy, ax0, ay0)
-            o4 = _side(bx0, by0, fx, fy, ax0 + ex, ay0 + ey)
-            if o3 * o4 < 0:
-                return True
-    return False
 
 
 def axial_gap(channel, back_xy: np.ndarray, front_xy: np.ndarray, at: float):

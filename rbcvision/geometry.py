@@ -164,7 +164,7 @@ def min_distance(a: np.ndarray, b: np.ndarray, ub: float = math.inf) -> float:
     ub : float
         A known upper bound of the distance (speeds up the search; inf if unknown).
     """
-    return float(_min_distance(np.ascontiguousarray(a, dtype=np.float64),
+    return float(min_distance_nb(np.ascontiguousarray(a, dtype=np.float64),
                                np.ascontiguousarray(b, dtype=np.float64), float(ub)))
 
 
@@ -177,8 +177,8 @@ def axial_extent(su: np.ndarray) -> tuple[float, float]:
 
 
 @njit(cache=True)
-def _min_distance(a, b, ub):
-    """Min distance of two closed outlines, given an upper bound ``ub`` (may be inf).
+def min_distance_nb(a, b, ub):
+    """:func:`min_distance` for numba callers (float64 C arrays), bounded by ``ub``.
 
     Only vertices within ``ub`` of the other outline's bounding box, and edges
     that can come within ``ub`` of the other's, can hold the minimum: culling

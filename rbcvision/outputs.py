@@ -82,6 +82,28 @@ def write_json(obj, path) -> Path:
     return path
 
 
+#: Packages whose versions are written next to every output.
+VERSIONED = ("numpy", "scipy", "pandas", "opencv-python-headless", "scikit-image", "trackpy",
+             "numba", "tifffile", "av", "pyarrow")
+
+
+def versions(*extra: str) -> dict:
+    """Versions of rbcvision, Python and its packages (plus ``extra`` distributions)."""
+    import platform
+    from importlib import metadata
+
+    from . import __version__
+
+    out = {"rbcvision": __version__, "python": platform.python_version(),
+           "platform": platform.platform()}
+    for name in (*VERSIONED, *extra):
+        try:
+            out[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            out[name] = None
+    return out
+
+
 def table_path(folder, name: str, fmt: str = "parquet") -> Path:
     """Path of table ``name`` in ``folder`` for format ``fmt``."""
     _check_format(fmt)

@@ -22,7 +22,6 @@ from __future__ import annotations
 import json
 import logging
 import math
-import platform
 import time
 import warnings
 from concurrent.futures import ThreadPoolExecutor
@@ -36,6 +35,7 @@ from numba import njit
 from . import contracts
 from .calibration import Calibration
 from .errors import RbcVisionError
+from .outputs import versions
 
 log = logging.getLogger(__name__)
 
@@ -558,7 +558,7 @@ class _Run:
             "frames_per_s": self.frames_read / total if total > 0 else None,
             "notes": list(self.notes),
             "config": self.config.to_dict(),
-            "versions": _versions(),
+            "versions": versions(),
         }
 
 
@@ -735,21 +735,6 @@ def _progress_bar(total: int):
     from tqdm import tqdm
 
     return tqdm(total=total, unit="frame", desc="process", leave=False)
-
-
-def _versions() -> dict:
-    import importlib.metadata as md
-
-    from . import __version__
-
-    out = {"rbcvision": __version__, "python": platform.python_version()}
-    for dist in ("numpy", "scipy", "pandas", "opencv-python-headless", "scikit-image",
-                 "trackpy", "tifffile", "av", "pyarrow"):
-        try:
-            out[dist] = md.version(dist)
-        except md.PackageNotFoundError:
-            out[dist] = None
-    return out
 
 
 def _config_toml(config: dict) -> str:

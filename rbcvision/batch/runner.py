@@ -30,7 +30,6 @@ import datetime
 import functools
 import logging
 import math
-import platform
 import shutil
 import sys
 import time
@@ -42,7 +41,7 @@ import pandas as pd
 
 from .. import __version__
 from ..errors import RbcVisionError
-from ..outputs import write_json, write_table
+from ..outputs import versions, write_json, write_table
 from . import fingerprint as fpr
 from .tasks import SYNC, describe_client, map_tasks, open_client
 
@@ -551,26 +550,11 @@ def _finish(table, records, out: Path, started, interrupted, scheduler_info, par
         "scheduler": scheduler_info,
         "params": dataclasses.asdict(params),
         "config": config.to_dict(),
-        "versions": versions(),
+        "versions": versions("dask", "distributed"),
     }
     write_json(record, out / "batch.json")
     return BatchReport(out_dir=out, done=done, skipped=skipped, failures=failures,
                        record=record)
-
-
-def versions() -> dict:
-    """Versions of Python and of the packages a batch depends on."""
-    from importlib import metadata
-
-    out = {"rbcvision": __version__, "python": sys.version.split()[0],
-           "platform": platform.platform()}
-    for name in ("numpy", "pandas", "scipy", "scikit-image", "opencv-python-headless",
-                 "trackpy", "numba", "dask", "distributed"):
-        try:
-            out[name] = metadata.version(name)
-        except metadata.PackageNotFoundError:
-            out[name] = None
-    return out
 
 
 def _opt(value) -> float | None:
