@@ -50,9 +50,6 @@ _EMPTY_SIGMA = 7.0
 _FLOW_MAX_FRAMES = 1024
 # Chunks decoded ahead by the reader thread (memory: this many chunks more).
 _PREFETCH_CHUNKS = 1
-# Segment each chunk in a thread while the next chunk's foreground is computed
-# (memory: one foreground chunk more).
-_OVERLAP_DETECT = True
 # Detections with outlines kept for the overlay.
 _OVERLAY_FRAMES = 60
 
@@ -185,7 +182,8 @@ def _metadata_calibration(path: Path) -> Calibration | None:
 
 
 def process_video(path, *, calibration: Calibration | None = None, config=None,
-                  viscosity_mPas: float | None = None, progress: bool = False) -> ProcessResult:
+                  viscosity_mPas: float | None = None, progress: bool = False,
+                  threads: bool = True) -> ProcessResult:
     """Run every stage on one recording and return its tables.
 
     Parameters
@@ -201,6 +199,10 @@ def process_video(path, *, calibration: Calibration | None = None, config=None,
         Viscosity of the suspending medium, for the capillary number.
     progress : bool
         Show a tqdm bar over the frames (the CLI turns it on).
+    threads : bool
+        Decode and segment in two helper threads, overlapping with the rest
+        (same results, about 2x faster on two idle cores). Turn off where other
+        processes already use every core, e.g. one batch worker per core.
 
     Returns
     -------
@@ -215,7 +217,7 @@ def process_video(path, *, calibration: Calibration | None = None, config=None,
         raise RbcVisionError(f"viscosity must be a positive number of mPa s, got "
                              f"{viscosity_mPas!r}")
     path = Path(path)
-    run = _Run(path, config, progress)
+    run = _Run(path, config, progress, threads=threads)
     run.execute(calibration)
     return run.result(viscosity_mPas)
 
@@ -223,10 +225,11 @@ def process_video(path, *, calibration: Calibration | None = None, config=None,
 class _Run:
     """State of one :func:`process_video` call (stages in order, timings, notes)."""
 
-    def __init__(self, path: Path, config, progress: bool):
+    def __init__(self, path: Path, config, progress: bool, *, threads: bool = True):
         self.path = path
         self.config = config
         self.progress = progress
+        self.threads = threads
         self.timings: dict[str, float] = {}
         self.notes: list[str] = []
         self.skipped = {"empty_frames": 0, "single_cell_pairs": 0, "cheap_test": 0}
@@ -289,10 +292,11 @@ class _Run:
         # foreground (decoding and the compiled kernels release the GIL). "read"
         # and "detect" then time only the waits.
         pool = ThreadPoolExecutor(1, thread_name_prefix="rbcvision-detect") \
-            if _OVERLAP_DETECT else None
+            if self.threads else None
         in_flight = None
         try:
-            for start, frames in rec.iter_chunks(chunk, prefetch=_PREFETCH_CHUNKS):
+            prefetch = _PREFETCH_CHUNKS if self.threads else 0
+            for start, frames in rec.iter_chunks(chunk, prefetch=prefetch):
                 t = self._time("read", t)
                 index = start + rec.params.step * np.arange(len(frames))
                 self.frames_read += len(frames)

@@ -29,12 +29,9 @@ def test_threads_give_the_same_tables_as_serial(tmp_path, monkeypatch):
     path = write_recording(frames, tmp_path / "clip.tif", um_per_px=0.25, fps=30.0)
     # small chunks: several in flight, the flow finalised mid-stream
     config = PipelineConfig(read=ReadParams(chunk_frames=6))
-    monkeypatch.setattr(pipeline, "_PREFETCH_CHUNKS", 0)
-    monkeypatch.setattr(pipeline, "_OVERLAP_DETECT", False)
-    serial = pipeline.process_video(path, config=config)
-    monkeypatch.setattr(pipeline, "_PREFETCH_CHUNKS", 2)
-    monkeypatch.setattr(pipeline, "_OVERLAP_DETECT", True)
-    threaded = pipeline.process_video(path, config=config)
+    serial = pipeline.process_video(path, config=config, threads=False)
+    monkeypatch.setattr(pipeline, "_PREFETCH_CHUNKS", 2)  # two chunks decoded ahead
+    threaded = pipeline.process_video(path, config=config, threads=True)
     assert len(serial.cells) > 50
     for name in ("cells", "pairs", "clusters", "tracks"):
         pd.testing.assert_frame_equal(getattr(threaded, name), getattr(serial, name))

@@ -173,8 +173,10 @@ def process_recording(path, out_dir, *, um_per_px=None, fps=None, viscosity_mPas
     from ..pipeline import process_video, resolve_calibration
 
     calibration = resolve_calibration(path, um_per_px=um_per_px, fps=fps)
+    # one single-threaded worker per core: the pipeline's helper threads would only
+    # oversubscribe the cores (measured: 2 workers slower than 1 on 2 cores)
     result = process_video(path, calibration=calibration, config=config,
-                           viscosity_mPas=viscosity_mPas)
+                           viscosity_mPas=viscosity_mPas, threads=False)
     result.write(out_dir, fmt=fmt)
     return {"frames": int(result.summary.get("frames_read", 0))}
 
