@@ -91,8 +91,10 @@ class TrainOptions:
     """Relative spread of the cells' free velocities (cell-to-cell variability)."""
     aggregate_fraction: float | None = None
     """Fraction of cells entering in aggregates; default by solution (0, 0.3, 0.5)."""
-    shapes: typing.Literal["simulator", "parametric"] = "simulator"
-    """Outlines from the vesicle simulator, or the renderer's parametric shapes."""
+    shapes: typing.Literal["simulator", "parametric"] = "parametric"
+    """The renderer's parametric shapes, or outlines and pair law from the vesicle
+    simulator. "simulator" is experimental: until its runs are stable (pairs at
+    close range stop early), the pair law it measures is not trustworthy."""
     sim_points: int = 48
     """Points per vesicle in the simulator runs that give shapes and the pair law."""
 
