@@ -145,3 +145,27 @@ def test_many_vesicles_no_nan_no_crossing():
     assert all(np.abs(x[:, 1]).max() < 2.0 for x in sim.state.X)
     assert sim._check(sim.state.X) is None
     assert max(sim.drift()) < 1e-2
+
+
+@pytest.mark.slow  # 33 s: 4400 steps bounded by the adhesion stiffness (budget 20 s)
+def test_dex150_pair_at_contact_stays_adhered_for_two_tau():
+    # issue 4 / brief sim2: the Dex150 pair at 1 mm/s (Ca = 40.5, lambda = 5 / 1.8) used to
+    # stop with "time step fell below 1e-9" after < 1 tau. Cause: the adhesion force
+    # density varies on the scale of the contact edge (bending-adhesion length
+    # sqrt(kappa / 2W) = 0.083 R0 < node spacing 0.16 R0) and sampled at the nodes it
+    # aliased; projected from upsampled targets it does not (lj_targets). Box 8 R0 to
+    # keep the test short (the paper's 20 R0 box gives the same gap: docs/simulator.md).
+    N = 48
+    sig = 0.48 / 2 ** (1 / 6) / 3.0
+    _, b = outline.ellipse_axes(0.65)
+    X1 = outline.ellipse(N, reduced=0.65, angle_deg=90, center=(2.0, 0.0))
+    X2 = outline.ellipse(N, reduced=0.65, angle_deg=90, center=(2.0 + 2 * b + 1.1 * sig, 0.0))
+    m = Model(viscosity_ratio=5 / 1.8, vmax=40.5, eps=270.0, sig=sig, period=8.0)
+    sim = Simulation(m, [X1, X2], StepParams(dt=1e-4, tol=2e-3, lj_step_factor_implicit=2.0))
+    sim.advance(2.0)  # raises SimulationError if the run cannot continue
+    d = np.sqrt(((sim.state.X[0][:, None] - sim.state.X[1][None]) ** 2).sum(-1)).min()
+    h0 = forces.lj_line_equilibrium(sig)  # 1.063 sig
+    assert abs(d - h0) < 0.05 * h0  # measured 1.056 sig
+    # without the projection the same run drifted 5.6e-3 (and the paper's case failed)
+    da, dl = sim.drift()
+    assert da < 1e-3 and dl < 1e-5  # measured 2.1e-4, 1e-9

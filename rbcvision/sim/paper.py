@@ -30,8 +30,14 @@ COLUMNS = ("solution", "vmax_mm_s", "gap_um", "adhering", "steady", "velocity_fr
 
 
 def paper_case(solution: str, vmax_mm_s: float, *, start_gap_um: float = 0.6,
-               boxes: float = 6.0, points: int = 48, tolerance: float = 2e-3) -> SimConfig:
+               boxes: float = 6.0, points: int | None = None,
+               tolerance: float = 2e-3) -> SimConfig:
     """Config of one sweep case.
+
+    ``points``: nodes per vesicle; default 48 without adhesion and 96 with it —
+    an adhering membrane bends over sqrt(kappa / 2W) = 0.08-0.13 R0 at the edge of
+    the contact, which 48 nodes (0.16 R0 apart) cannot resolve at 10-20 mm/s
+    (docs/simulator.md).
 
     ``boxes``: the run lasts the time the centreline flow needs to cross the
     60 um box that many times (at least 0.15 s at 0.5 mm/s would be too short
@@ -39,6 +45,8 @@ def paper_case(solution: str, vmax_mm_s: float, *, start_gap_um: float = 0.6,
     """
     from .outline import ellipse_axes
 
+    if points is None:
+        points = 48 if solution == "BS" else 96
     _, b = ellipse_axes(0.65, 3.0)  # half-thickness along the flow, long axis across
     x0 = 15.0
     t_end = boxes * 60.0e-3 / vmax_mm_s

@@ -101,7 +101,12 @@ class StepParams:
     lj_step_factor_implicit: float = 1.0
     """The same bound for the semi-implicit scheme: stable beyond it, but the gap
     dynamics lose accuracy: at 5 adhering pairs broke symmetry and blew up after ~1 tau
-    (Dex70, 1 mm/s, N = 48); at 1 the same run is smooth and steady-looking at 1.5 tau."""
+    (Dex70, 1 mm/s, N = 48); at 1 the same run is smooth and steady-looking at 1.5 tau.
+    With lj_targets, Dex150 at 1 mm/s runs 2 tau at 1 and 2; at 4 the membranes touch."""
+    lj_targets: bool = True
+    """Evaluate the adhesion force on upsampled targets and project it on the N modes:
+    the contact edge bends on sqrt(kappa / 2W) (0.08 R0 for Dex150), below the node
+    spacing, and the force sampled at the nodes aliased (Dex150 runs died < 1 tau)."""
     length_relax: float = 1e-2
     """Time over which a local length error is pulled back (at least dt)."""
 
@@ -210,6 +215,15 @@ class Simulation:
                                                          src[1], w, v[0], v[1], m.eps, m.sig,
                                                          rcut)
                 self.lj_jv[i] += jv
+                if self.params.lj_targets:
+                    # the force density varies on the scale sig < node spacing: evaluate it
+                    # on upsampled targets and keep its band-limited part (an L2 projection
+                    # onto the N modes) instead of sampling it at the nodes (aliasing)
+                    nt = p * X[i].shape[0]
+                    tgt = resample(X[i].T, nt)
+                    fxu, fyu = forces.lj_force(tgt[0], tgt[1], src[0], src[1], w, v[0], v[1],
+                                               m.eps, m.sig, rcut)[:2]
+                    fx, fy = resample(np.stack([fxu, fyu]), X[i].shape[0])
                 out[i] += np.stack([fx, fy])
                 self.lj_jac[i] = jac if self.lj_jac[i] is None else self.lj_jac[i] + jac
                 # relaxation rate of a node-scale gap mode: spring constant times the
