@@ -367,7 +367,8 @@ class _Run:
 
     def _submit_detect(self, pool, fg: np.ndarray, index: np.ndarray):
         """Start detecting one chunk (in ``pool``, or now without one)."""
-        detect_cells = _detect_cells_function()
+        from .segment import detect_cells
+
         stats: dict = {}   # per chunk: the detector thread must not share a dict
         # Rows are numbered 0.. and mapped back: skipped frames leave holes.
         call = (detect_cells, fg, 0, self.found_channels)
@@ -564,19 +565,6 @@ class _Run:
             "config": self.config.to_dict(),
             "versions": versions(),
         }
-
-
-def _detect_cells_function():
-    """The image stages' ``detect_cells`` (measure.py, else segment.py)."""
-    from . import measure, segment
-
-    fn = getattr(measure, "detect_cells", None) or getattr(segment, "detect_cells", None)
-    if fn is None:
-        from .errors import NotBuiltError
-
-        raise NotBuiltError("detect_cells is not built yet (segment/measure stage); "
-                            "no output was written")
-    return fn
 
 
 def _orient_detections(det: pd.DataFrame, channels, flipped: set) -> pd.DataFrame:
