@@ -17,7 +17,7 @@ import time
 
 import numpy as np
 
-from rbcvision.stats.peaks import PEAK_KEYS, PeakFitParams, fit_peaks
+from rbcvision.stats.peaks import PEAK_KEYS, PeakFitParams, fit_peaks, sample_mixture
 
 BS50 = np.array([(7.67, 1.37, 1.52, 0.6), (11.56, 1.61, 1.64, 0.4)])
 NAMES = ["L1", "w1-", "w1+", "a1", "L2", "w2-", "w2+", "a2"]
@@ -27,18 +27,6 @@ VARIANTS = {   # PeakFitParams overrides; the first is the default and the basel
     "restarts5": {"bootstrap_start_quantiles": (0.2, 0.35, 0.5, 0.65, 0.8)},
     "from-best": {"bootstrap_restarts": False},
 }
-
-
-def draw(rng, n, peaks):
-    """n samples of a split-normal mixture (same construction as the tests)."""
-    comp = rng.choice(len(peaks), n, p=peaks[:, 3])
-    x = np.empty(n)
-    for j, (c, wm, wp, _) in enumerate(peaks):
-        idx = np.flatnonzero(comp == j)
-        left = rng.random(idx.size) < wm / (wm + wp)
-        z = np.abs(rng.normal(size=idx.size))
-        x[idx] = np.where(left, c - wm * z, c + wp * z)
-    return x
 
 
 def run_variant(name, kwargs, samples, n_bootstrap):
@@ -76,7 +64,7 @@ def main():
     ap.add_argument("--variants", default=",".join(VARIANTS))
     a = ap.parse_args()
     rng = np.random.default_rng(a.seed)
-    samples = [draw(rng, a.n, BS50) for _ in range(a.draws)]
+    samples = [sample_mixture(rng, a.n, BS50) for _ in range(a.draws)]
     fit_peaks(samples[0][:200], 2, params=PeakFitParams(n_bootstrap=2))   # numba compile
     t0 = time.perf_counter()
     medians = {v: run_variant(v, VARIANTS[v], samples, a.bootstrap)

@@ -15,6 +15,7 @@ from rbcvision.stats.peaks import (
     check_samples,
     fit_peaks,
     mixture_pdf,
+    sample_mixture,
     split_normal_pdf,
 )
 
@@ -24,18 +25,6 @@ KEYS = ("center", "w_minus", "w_plus", "weight")
 BS50 = [(7.67, 1.37, 1.52, 0.6), (11.56, 1.61, 1.64, 0.4)]
 BS20 = [(6.61, 1.64, 3.47, 1.0)]
 GRID = np.linspace(-5, 30, 3501)
-
-
-def draw(rng, n, peaks):
-    """n samples of a split-normal mixture: pick a side with P(left) = w-/(w- + w+)."""
-    comp = rng.choice(len(peaks), n, p=[p[3] for p in peaks])
-    x = np.empty(n)
-    for j, (c, wm, wp, _) in enumerate(peaks):
-        idx = np.flatnonzero(comp == j)
-        left = rng.random(idx.size) < wm / (wm + wp)
-        z = np.abs(rng.normal(size=idx.size))
-        x[idx] = np.where(left, c - wm * z, c + wp * z)
-    return x
 
 
 def as_dicts(peaks):
@@ -50,7 +39,7 @@ def l1(fit, truth):
 # Monte-Carlo draws (docs/statistics.md, "Peak-fit accuracy"): the second (40 %) peak's
 # centre and the inner widths are the least determined parameters of this model.
 def test_two_bs50_peaks_recovered_n2000():
-    x = draw(np.random.default_rng(3), 2000, BS50)
+    x = sample_mixture(np.random.default_rng(3), 2000, BS50)
     fit = fit_peaks(x, "auto", params=PeakFitParams(n_bootstrap=30, seed=1))
     assert len(fit.peaks) == 2 and fit.n == 2000
     (p1, p2), (t1, t2) = fit.peaks, BS50
@@ -69,7 +58,7 @@ def test_two_bs50_peaks_recovered_n2000():
 
 
 def test_two_bs50_peaks_forced_n1000():
-    x = draw(np.random.default_rng(5), 1000, BS50)
+    x = sample_mixture(np.random.default_rng(5), 1000, BS50)
     fit = fit_peaks(x, 2, params=PeakFitParams(n_bootstrap=0))
     assert abs(fit.peaks[0]["center"] - 7.67) < 0.6
     assert abs(fit.peaks[0]["w_minus"] - 1.37) < 0.4
@@ -77,7 +66,7 @@ def test_two_bs50_peaks_forced_n1000():
 
 
 def test_one_peak_data_chooses_one_peak():
-    x = draw(np.random.default_rng(7), 1000, BS20)
+    x = sample_mixture(np.random.default_rng(7), 1000, BS20)
     fit = fit_peaks(x, "auto", params=PeakFitParams(n_bootstrap=30))
     assert len(fit.peaks) == 1
     p = fit.peaks[0]
@@ -89,7 +78,7 @@ def test_one_peak_data_chooses_one_peak():
 
 
 def test_forced_two_peaks_and_bic_definition():
-    x = draw(np.random.default_rng(2), 800, BS50)
+    x = sample_mixture(np.random.default_rng(2), 800, BS50)
     f1 = fit_peaks(x, 1, params=PeakFitParams(n_bootstrap=0))
     f2 = fit_peaks(x, 2, params=PeakFitParams(n_bootstrap=0))
     assert len(f1.peaks) == 1 and len(f2.peaks) == 2
@@ -100,7 +89,7 @@ def test_forced_two_peaks_and_bic_definition():
 
 
 def test_bootstrap_is_seeded():
-    x = draw(np.random.default_rng(4), 400, BS50)
+    x = sample_mixture(np.random.default_rng(4), 400, BS50)
     a = fit_peaks(x, 2, params=PeakFitParams(n_bootstrap=10, seed=3))
     b = fit_peaks(x, 2, params=PeakFitParams(n_bootstrap=10, seed=3))
     c = fit_peaks(x, 2, params=PeakFitParams(n_bootstrap=10, seed=4))
@@ -121,7 +110,7 @@ def test_split_normal_integrates_to_one_and_is_continuous(c, wm, wp):
 @given(seed=st.integers(0, 2**31 - 1))
 def test_fit_is_permutation_invariant(seed):
     rng = np.random.default_rng(seed)
-    x = draw(rng, 300, BS50)
+    x = sample_mixture(rng, 300, BS50)
     p = PeakFitParams(n_bootstrap=0)
     a = fit_peaks(x, 2, params=p)
     b = fit_peaks(rng.permutation(x), 2, params=p)
@@ -143,14 +132,14 @@ def test_degenerate_input_is_a_clear_error(samples, n_peaks, match):
 
 
 def test_auto_with_few_samples_fits_one_peak():
-    x = draw(np.random.default_rng(0), 20, BS20)
+    x = sample_mixture(np.random.default_rng(0), 20, BS20)
     check_samples(x)
     assert len(fit_peaks(x, "auto", params=PeakFitParams(n_bootstrap=0)).peaks) == 1
 
 
 def _table(tmp_path, fmt):
     rng = np.random.default_rng(11)
-    hyd = draw(rng, 2000, BS50)
+    hyd = sample_mixture(rng, 2000, BS50)
     df = pd.DataFrame({"length_um": np.r_[hyd, rng.normal(4, 0.3, 300), rng.normal(20, 1, 50)],
                        "n": np.r_[np.full(2000, 2), np.full(300, 2), np.full(50, 3)],
                        "kind": ["hydrodynamic"] * 2000 + ["adhering"] * 300
@@ -220,7 +209,7 @@ def test_bootstrap_restarts_leave_the_best_estimates_basin():
     # find a better optimum in some resamples (docs/statistics.md).
     from rbcvision.stats.peaks import _bootstrap_fits, _fit
 
-    x = draw(np.random.default_rng(8), 2000, BS50)
+    x = sample_mixture(np.random.default_rng(8), 2000, BS50)
     theta, _ = _fit(x, 2, PeakFitParams())
     p = PeakFitParams(n_bootstrap=40, seed=2)
     _, ll_restart = _bootstrap_fits(x, 2, theta, p)
@@ -233,7 +222,7 @@ def test_bootstrap_restarts_leave_the_best_estimates_basin():
 def test_errors_include_the_bootstrap_bias():
     from rbcvision.stats.peaks import _bootstrap_fits, _fit, _unpack
 
-    x = draw(np.random.default_rng(6), 400, BS50)
+    x = sample_mixture(np.random.default_rng(6), 400, BS50)
     with_bias = fit_peaks(x, 2, params=PeakFitParams(n_bootstrap=12, seed=5))
     sd_only = fit_peaks(x, 2, params=PeakFitParams(n_bootstrap=12, seed=5,
                                                    se_includes_bias=False))

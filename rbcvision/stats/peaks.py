@@ -111,6 +111,35 @@ def split_normal_pdf(x, center, w_minus, w_plus):
     return np.exp(_LOG_NORM - np.log(w_minus + w_plus) - 0.5 * ((x - center) / w) ** 2)
 
 
+def sample_mixture(rng: np.random.Generator, n: int, peaks) -> np.ndarray:
+    """``n`` samples of a mixture of split normals (for truth tests and benchmarks).
+
+    Parameters
+    ----------
+    rng : Generator
+        Seeded random generator.
+    n : int
+        Number of samples.
+    peaks : sequence of (center, w_minus, w_plus, weight)
+        The components; weights sum to 1.
+
+    Notes
+    -----
+    Each sample picks a component by weight, then its side with probability
+    ``w_minus / (w_minus + w_plus)`` (the split normal's mass left of the mode),
+    then a half-normal distance scaled by that side's width.
+    """
+    peaks = np.asarray(peaks, dtype=float).reshape(-1, 4)
+    comp = rng.choice(len(peaks), n, p=peaks[:, 3])
+    x = np.empty(n)
+    for j, (c, wm, wp, _) in enumerate(peaks):
+        idx = np.flatnonzero(comp == j)
+        left = rng.random(idx.size) < wm / (wm + wp)
+        z = np.abs(rng.normal(size=idx.size))
+        x[idx] = np.where(left, c - wm * z, c + wp * z)
+    return x
+
+
 def mixture_pdf(x, peaks):
     """Density of a weighted sum of split normals; ``peaks`` as in :class:`PeakFit`."""
     x = np.asarray(x, dtype=float)

@@ -15,6 +15,7 @@ import pandas as pd
 
 from .. import contracts
 from ..outputs import write_table
+from .peaks import sample_mixture
 
 #: Frame geometry of the synthetic recordings: a horizontal channel, flow to the right.
 CHANNEL_X0_PX, CHANNEL_Y_PX, FRAME_SHAPE = 10.0, 24.0, (48, 200)
@@ -60,14 +61,6 @@ class SyntheticRecording:
     fps: float = 300.0
 
 
-def _split_normal(rng, n, peaks):
-    comp = rng.choice(len(peaks), n, p=[p[3] for p in peaks])
-    c, wm, wp = (np.array([p[i] for p in peaks])[comp] for i in range(3))
-    left = rng.random(n) < wm / (wm + wp)
-    z = np.abs(rng.normal(size=n))
-    return np.where(left, c - wm * z, c + wp * z)
-
-
 def recording_tables(rec: SyntheticRecording, *, seed: int = 0) -> dict[str, pd.DataFrame]:
     """The four public tables of one synthetic recording.
 
@@ -91,7 +84,7 @@ def recording_tables(rec: SyntheticRecording, *, seed: int = 0) -> dict[str, pd.
         elif n == 2:
             if rng.random() < rec.hydrodynamic_share:
                 kind = "hydrodynamic"
-                length = float(_split_normal(rng, 1, rec.peaks)[0])
+                length = float(sample_mixture(rng, 1, rec.peaks)[0])
                 cls = classes[rng.choice(len(classes), p=cprob / cprob.sum())]
                 gap_med = rec.gap_um[0]
             else:
