@@ -255,16 +255,21 @@ def _streaming_s(res) -> float:
     return t["total"] - sum(t.get(k, 0.0) for k in ("open", "background", "channels"))
 
 
+def _warm_median(path: Path) -> tuple[float, float]:
+    """Median wall time of 2 runs after a warm-up run, total and per-frame stages only."""
+    time_pipeline(path)
+    runs = [time_pipeline(path) for _ in range(2)]
+    return (statistics.median(r[0] for r in runs),
+            statistics.median(_streaming_s(r[1]) for r in runs))
+
+
 def sizes_benchmark(args, tmp: Path):
     print("frames/s against frame size (200 frames; channels 22 um apart):")
     for w, h, n_ch in [(960, 88, 1), (1024, 256, 3), (1024, 1024, 8), (2048, 2048, 12)]:
         n = 200 if w * h < 2**21 else 60
         path, cpf, _ = render(tmp / f"size_{w}x{h}.tif", n_frames=n, width=w, height=h,
                               n_channels=n_ch)
-        time_pipeline(path)
-        runs = [time_pipeline(path) for _ in range(2)]
-        dt = statistics.median(r[0] for r in runs)
-        stream = statistics.median(_streaming_s(r[1]) for r in runs)
+        dt, stream = _warm_median(path)
         print(f"  {w:5d}x{h:<5d} {n_ch:2d} channels {cpf:5.1f} cells/frame: {n / dt:8.1f} "
               f"frames/s  {n * w * h / dt / 1e6:7.1f} Mpx/s  (per-frame stages only: "
               f"{n / stream:8.1f} frames/s)")
@@ -275,10 +280,7 @@ def cells_benchmark(args, tmp: Path):
     for spacing in [(150.0, 250.0), (60.0, 120.0), (25.0, 60.0), (12.0, 25.0)]:
         path, cpf, _ = render(tmp / f"cells_{int(spacing[0])}.tif", n_frames=300,
                               spacing_um=spacing)
-        time_pipeline(path)
-        runs = [time_pipeline(path) for _ in range(2)]
-        dt = statistics.median(r[0] for r in runs)
-        stream = statistics.median(_streaming_s(r[1]) for r in runs)
+        dt, stream = _warm_median(path)
         print(f"  {cpf:5.1f} cells/frame: {300 / dt:8.1f} frames/s  (per-frame stages only: "
               f"{300 / stream:8.1f} frames/s)")
 
