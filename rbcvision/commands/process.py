@@ -34,13 +34,12 @@ def run(args):
         raise RbcVisionError(f"--viscosity-mpas must be a positive number, got "
                              f"{args.viscosity_mpas}")
     config = PipelineConfig.from_toml(args.config) if args.config else PipelineConfig()
-    with _quiet_loggers("tifffile"):
-        # tifffile logs its own WARNING lines before the reader's one clear error
-        calibration = resolve_calibration(video, um_per_px=args.um_per_px, fps=args.fps)
-        result = process_video(video, calibration=calibration, config=config,
-                               viscosity_mPas=args.viscosity_mpas,
-                               progress=not getattr(args, "quiet", False))
-        out = result.write(args.out, fmt=args.format, overlay=args.overlay)
+    # (tifffile's own log lines about a damaged file are filtered by the reader)
+    calibration = resolve_calibration(video, um_per_px=args.um_per_px, fps=args.fps)
+    result = process_video(video, calibration=calibration, config=config,
+                           viscosity_mPas=args.viscosity_mpas,
+                           progress=not getattr(args, "quiet", False))
+    out = result.write(args.out, fmt=args.format, overlay=args.overlay)
     s = result.summary
     for note in s["notes"]:
         log.info("note: %s", note)
@@ -51,23 +50,3 @@ def run(args):
           f"{s['n_cells']} cells, {s['n_tracks']} tracks, {s['n_clusters']} cluster "
           f"observations, {speed}; results in {out}")
     return 0
-
-
-def _quiet_loggers(*names):
-    """Raise the given loggers to ERROR for the block; restore their levels after."""
-    import contextlib
-    import logging
-
-    @contextlib.contextmanager
-    def quiet():
-        loggers = [logging.getLogger(n) for n in names]
-        levels = [lg.level for lg in loggers]
-        for lg in loggers:
-            lg.setLevel(logging.ERROR)
-        try:
-            yield
-        finally:
-            for lg, level in zip(loggers, levels, strict=True):
-                lg.setLevel(level)
-
-    return quiet()
