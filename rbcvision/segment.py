@@ -118,7 +118,11 @@ class SegmentParams:
     """Correct the facing ends of nearly touching cells for each other's blur and halo
     (the half-contrast edge of a cell moves when a neighbour is within a few px)."""
     deblend_iterations: int = 3
-    """Re-tracings of nearly touching cells (each one converges the gap further)."""
+    """Most re-tracings of nearly touching cells (each one converges the gap further)."""
+    deblend_tol_px: float = 0.02
+    """Re-tracing stops early once no outline of the chain moved an extreme point
+    (left, right, top, bottom) by more than this (px): the next one would move it
+    by ~10x less (most chains converge at the second)."""
     neighbour_gap_px: tuple[float, float] = (1.0, 10.0)
     """Apparent gaps (px) between which the correction applies; below the lower bound
     the cells touch (cut or merged outlines), above the upper one they are apart."""
@@ -128,6 +132,10 @@ class SegmentParams:
             raise RbcVisionError(f"segment.edge_level must lie in (0, 1), got {self.edge_level}")
         if self.smooth_px < 0 or self.detect_sigma <= 0:
             raise RbcVisionError("segment.smooth_px must be >= 0 and detect_sigma > 0")
+        if self.deblend_iterations < 1 or not self.deblend_tol_px >= 0:
+            raise RbcVisionError("segment.deblend_iterations must be >= 1 and "
+                                 f"deblend_tol_px >= 0, got {self.deblend_iterations} and "
+                                 f"{self.deblend_tol_px}")
 
 
 def empty_detections() -> pd.DataFrame:
@@ -199,15 +207,13 @@ def detect_cells(foreground: np.ndarray, start_index: int, channels, *,
             mask = (img > thr).view(np.uint8)
             n_lab, labels = cv2.connectedComponents(mask, connectivity=8, ltype=cv2.CV_32S)
             boxes = _label_boxes(labels, n_lab)
-            interior = _interior_contrast(img, mask, labels, n_lab, segment.core_px)
             frame = start_index + int(k) * frame_step
             b = 0
             for lab in range(1, n_lab):
                 bx, by, bw, bh, area = boxes[lab]
                 if area < segment.min_area_px:
                     continue
-                cells = seg.cells_of(img, labels, lab, (slice(by, by + bh), slice(bx, bx + bw)),
-                                     interior[lab])
+                cells = seg.cells_of(img, labels, lab, (slice(by, by + bh), slice(bx, bx + bw)))
                 if not cells:
                     continue
                 counts["blobs"] += 1
@@ -331,6 +337,7 @@ def _deblend(img, origin, chain, ch, kernel, p: SegmentParams, m: MeasureParams)
     if min(contrast) <= 0:
         return False
     weight = np.asarray(contrast, np.float32)
+    extent = _extents(local)
     for it in range(p.deblend_iterations):
         # all the chain's cells in one (H, W, n) stack: one blur call per Gaussian
         fields = blurred(np.dstack(covs), *kernel) * weight
@@ -342,7 +349,9 @@ def _deblend(img, origin, chain, ch, kernel, p: SegmentParams, m: MeasureParams)
             if traced is None:
                 return False
             new.append(traced)
-        local = new
+        local, before, extent = new, extent, _extents(new)
+        if np.abs(extent - before).max() <= p.deblend_tol_px:
+            break
         if it + 1 < p.deblend_iterations:
             covs = [coverage(o, crop.shape) for o in local]
     for c, o in zip(chain, local, strict=True):
@@ -350,6 +359,12 @@ def _deblend(img, origin, chain, ch, kernel, p: SegmentParams, m: MeasureParams)
         c.update(measure_cell(xy, ch, params=m))
         c["outline"] = xy
     return True
+
+
+def _extents(outlines) -> np.ndarray:
+    """(n, 4) smallest and largest x and y of each outline."""
+    return np.array([(o[:, 0].min(), o[:, 0].max(), o[:, 1].min(), o[:, 1].max())
+                     for o in outlines])
 
 
 @njit(cache=True, nogil=True)
@@ -394,13 +409,19 @@ def _pick_loop(starts, area, mean, near, pad):
     return best if best_d < 0.25 * math.sqrt(a0) else -1
 
 
-def _interior_contrast(img, mask, labels, n_lab, core_px):
-    """Median of each region's pixels at least ``core_px`` inside it (NaN if < 5 such)."""
+def _interior_contrast(vals, core_px):
+    """Upper median of a region's pixels at least ``core_px`` inside it (NaN if < 5).
+
+    ``vals`` is the region's crop from :func:`_region_crop` (zero outside it, padded).
+    The distance transform of the crop alone equals the whole frame's on the
+    region: the nearest pixel outside a region along any chamfer path is
+    background, never another region (8-connected regions do not touch), and the
+    padding is background as the frame border is.
+    """
     import cv2
 
-    padded = cv2.copyMakeBorder(mask, 1, 1, 1, 1, cv2.BORDER_CONSTANT, value=0)
-    dist = cv2.distanceTransform(padded, cv2.DIST_L2, 3)[1:-1, 1:-1]
-    return _core_medians(img, labels, dist, np.float32(core_px), n_lab)
+    dist = cv2.distanceTransform((vals > 0).view(np.uint8), cv2.DIST_L2, 3)
+    return _core_median(vals, dist, np.float32(core_px))
 
 
 @njit(cache=True, nogil=True)
@@ -430,31 +451,12 @@ def _label_boxes(labels, n_lab):
 
 
 @njit(cache=True, nogil=True)
-def _core_medians(img, labels, dist, core_px, n_lab):
-    """Upper median of ``img`` per label over pixels with ``dist >= core_px``."""
-    count = np.zeros(n_lab, np.int64)
-    h, w = img.shape
-    for r in range(h):
-        for c in range(w):
-            if dist[r, c] >= core_px:
-                count[labels[r, c]] += 1
-    start = np.zeros(n_lab + 1, np.int64)
-    for i in range(n_lab):
-        start[i + 1] = start[i] + count[i]
-    vals = np.empty(start[n_lab], np.float32)
-    fill = start[:-1].copy()
-    for r in range(h):
-        for c in range(w):
-            if dist[r, c] >= core_px:
-                lab = labels[r, c]
-                vals[fill[lab]] = img[r, c]
-                fill[lab] += 1
-    out = np.full(n_lab, np.nan)
-    for i in range(n_lab):
-        if count[i] >= 5:
-            v = np.sort(vals[start[i]:start[i + 1]])
-            out[i] = v[count[i] // 2]
-    return out
+def _core_median(vals, dist, core_px):
+    """Upper median of ``vals`` over pixels with ``dist >= core_px`` (NaN if < 5)."""
+    core = vals.ravel()[dist.ravel() >= core_px]
+    if len(core) < 5:
+        return np.nan
+    return np.sort(core)[len(core) // 2]
 
 
 def _region(channels, shape, margin):
@@ -507,11 +509,12 @@ class _Segmenter:
         self.contrast_seen = []  # interior contrasts of regions with a core
         self._rears = {}  # channel id -> the last free cup-shaped rear split there
 
-    def cells_of(self, img, lab_img, lab, sl, interior=math.nan):
+    def cells_of(self, img, lab_img, lab, sl):
         pad = 2
         ys, xs = sl
         hh, ww = ys.stop - ys.start, xs.stop - xs.start
         vals = _region_crop(img, lab_img, lab, ys.start, xs.start, hh, ww, pad)
+        interior = _interior_contrast(vals, self.p.core_px)
         if interior > 0:
             c = float(interior)
             self.contrast_seen.append(c)

@@ -223,6 +223,10 @@ def test_no_channel_still_detects():
 def test_params_validated():
     with pytest.raises(ValueError, match="edge_level"):
         SegmentParams(edge_level=1.5)
+    with pytest.raises(ValueError, match="deblend"):
+        SegmentParams(deblend_tol_px=-0.1)
+    with pytest.raises(ValueError, match="deblend"):
+        SegmentParams(deblend_iterations=0)
 
 
 @pytest.mark.parametrize("gap_um", [0.3, 0.7, 1.0])
@@ -244,13 +248,16 @@ def test_gap_of_nearly_touching_cells(gap_um):
 
     true = gap(*truth.outline) * 0.25
     found = {}
-    for correct in (False, True):
-        det = detect_cells(fg, 0, [ch], noise=0.03,
-                           segment=SegmentParams(correct_neighbours=correct))
+    for key, seg in {False: SegmentParams(correct_neighbours=False), True: SegmentParams(),
+                     "all": SegmentParams(deblend_tol_px=0.0)}.items():
+        det = detect_cells(fg, 0, [ch], noise=0.03, segment=seg)
         assert len(det) == 2
-        found[correct] = gap(*det.outline) * 0.25
+        found[key] = gap(*det.outline) * 0.25
     assert abs(found[True] - true) <= 0.1
     assert abs(found[True] - true) < abs(found[False] - true) or abs(found[False] - true) < 0.05
+    # stopping the re-tracing once the ends moved < deblend_tol_px (0.02 px) changes
+    # the gap by about that much at most (each re-tracing moves them ~10x less)
+    assert abs(found[True] - found["all"]) <= 2 * 0.02 * 0.25
 
 
 def test_options_split_and_subpixel():
@@ -273,7 +280,7 @@ def test_compiled_helpers_match_the_library_references():
     import cv2
 
     from rbcvision.geometry import Channel, line_crossings
-    from rbcvision.segment import _core_medians, _facing_gap, _label_boxes
+    from rbcvision.segment import _facing_gap, _interior_contrast, _label_boxes, _region_crop
 
     rng = np.random.default_rng(7)
     img = cv2.GaussianBlur(rng.random((60, 300)).astype(np.float32), (0, 0), 3.0)
@@ -283,11 +290,14 @@ def test_compiled_helpers_match_the_library_references():
     assert n_lab > 3
     boxes = _label_boxes(labels, n_lab)
     np.testing.assert_array_equal(boxes[1:], stats[1:])
+    # a region's interior median from its own crop = from the whole frame's distances
     dist = cv2.distanceTransform(np.pad(mask, 1), cv2.DIST_L2, 3)[1:-1, 1:-1]
-    med = _core_medians(img, labels, dist, np.float32(2.0), n_lab)
     for lab in range(1, n_lab):
+        x, y, w, h, _ = boxes[lab]
+        crop = _region_crop(img, labels, lab, y, x, h, w, 2)
+        med = _interior_contrast(crop, 2.0)
         v = np.sort(img[(labels == lab) & (dist >= 2.0)])
-        assert (np.isnan(med[lab]) if v.size < 5 else med[lab] == v[v.size // 2])
+        assert (np.isnan(med) if v.size < 5 else med == v[v.size // 2]), lab
     # facing gap of two ellipses along a tilted channel
     ch = Channel(origin=(0.0, 30.0), direction=(np.cos(0.05), np.sin(0.05)),
                  half_width_px=20.0, length_px=300.0, id=0)
