@@ -50,6 +50,10 @@ log = logging.getLogger(__name__)
 
 # Foreground bytes per chunk (float32); bounds memory whatever the frame size.
 _CHUNK_BYTES = 48 * 2**20
+# The frames of the last this-many chunks go in half-size chunks (in every mode, so
+# that the tables do not depend on it): both cores then run out of work within a
+# quarter chunk of each other instead of half a chunk (~0.2 s at 2.5 ms a frame).
+_TAIL_CHUNKS = 2
 # Side of the blocks averaged by the cheap empty-frame test (px), and its
 # threshold in block-noise sigmas (the max of ~10^4 noise blocks stays below 4.5).
 _EMPTY_BLOCK = 4
@@ -360,7 +364,9 @@ class _Run:
         ok = False
         try:
             prefetch = _PREFETCH_CHUNKS if self.threads else 0
-            for start, frames in rec.iter_chunks(chunk, prefetch=prefetch):
+            chunks = _split_tail(rec.iter_chunks(chunk, prefetch=prefetch),
+                                 len(rec.frame_indices), chunk, rec.params.step)
+            for start, frames in chunks:
                 t = self._time("read", t)
                 index = start + rec.params.step * np.arange(len(frames))
                 # the flow needs the foreground only until it is final (decided in order
@@ -677,6 +683,19 @@ class _Run:
             "config": self.config.to_dict(),
             "versions": versions(),
         }
+
+
+def _split_tail(chunks, n_frames: int, chunk: int, step: int):
+    """``chunks`` as read, but those within ``_TAIL_CHUNKS`` chunks of the end halved."""
+    seen = 0
+    for start, frames in chunks:
+        seen += len(frames)
+        if n_frames - seen + len(frames) > _TAIL_CHUNKS * chunk or len(frames) < 32:
+            yield start, frames
+            continue
+        half = (len(frames) + 1) // 2
+        yield start, frames[:half]
+        yield start + step * half, frames[half:]
 
 
 def _fork_unsafe() -> str | None:

@@ -279,3 +279,27 @@ def test_interrupt_ends_the_worker_process(tmp_path, monkeypatch):
     with pytest.raises(KeyboardInterrupt):
         pipeline.process_video(path, config=config, processes=True)
     assert not _children()
+
+
+@pytest.mark.parametrize("n_frames, step", [(1000, 1), (700, 3), (64, 1), (10, 1)])
+def test_tail_chunks_are_halved_and_cover_every_frame_once(n_frames, step):
+    chunk = 100
+    index = np.arange(n_frames) * step
+
+    def read():
+        for a in range(0, n_frames, chunk):
+            yield int(index[a]), index[a:a + chunk]
+
+    out = list(pipeline._split_tail(read(), n_frames, chunk, step))
+    got = np.concatenate([frames for _, frames in out])
+    np.testing.assert_array_equal(got, index)               # all frames, in order, once
+    assert all(start == frames[0] for start, frames in out)  # starts are input indices
+    sizes = [len(f) for _, f in out]
+    tail = sum(sizes[-4:]) if n_frames >= 2 * chunk else n_frames
+    if n_frames >= 2 * chunk:  # the last two chunks' frames come in halves
+        assert sizes[-4:] == [50, 50, 50, 50] and tail == 2 * chunk
+        assert set(sizes[:-4]) == {chunk}
+    elif n_frames >= 32:
+        assert len(sizes) == 2
+    else:
+        assert sizes == [n_frames]

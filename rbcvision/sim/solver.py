@@ -143,6 +143,13 @@ class StepParams:
     spacing, and the force sampled at the nodes aliased (Dex150 runs died < 1 tau)."""
     length_relax: float = 1e-2
     """Time over which a local length error is pulled back (at least dt)."""
+    correct_area: bool = False
+    """After every accepted step move each membrane along its normal by
+    ``(A0 - A) / L`` so that its enclosed area returns to the initial one (the
+    area correction of Kabacaoglu, Quaife & Biros 2018). The continuous flow keeps
+    the area exactly; the discrete steps do not, and unequal drifts of two
+    vesicles make them unequal in size and speed (docs/simulator.md, "Area
+    correction")."""
     filter_velocity: bool = True
     """Damp the top Fourier modes of every membrane velocity (``VELOCITY_FILTER_ORDER``):
     without it the grid-scale modes of the outline grow (x10 in 4 tau at Ca = 50, N = 48)
@@ -579,6 +586,8 @@ class Simulation:
                         state=d)
                 self.rejected += 1
                 dt *= 0.5
+            if P.correct_area:
+                X = [_restore_area(x, a0) for x, a0 in zip(X, self.state.area0, strict=True)]
             self.state = State(self.state.t + dt, X, S, U, self.state.s_ref,
                                self.state.area0, self.state.length0)
             self.steps += 1
@@ -708,6 +717,19 @@ def _time_error(x0: np.ndarray, x1: np.ndarray, dt: float) -> float:
     u = (x1 - x0) / dt
     first = dt * float(np.sum((u[:, 0] * g0.nx + u[:, 1] * g0.ny) * g0.weights))
     return abs(geometry(x1).area - g0.area - first)
+
+
+def _restore_area(x: np.ndarray, area0: float) -> np.ndarray:
+    """``x`` moved along its normals by ``(area0 - A) / L``: the area becomes ``area0``.
+
+    A uniform normal shift ``a`` changes the area by ``a L + pi a^2``; the second
+    term is ~1e-11 for the per-step errors of the adaptive step, so one pass is
+    enough. The perimeter changes by ``2 pi a``, which the local-length constraint
+    of the next steps pulls back.
+    """
+    g = geometry(x)
+    a = (area0 - g.area) / g.length
+    return x + a * np.stack([g.nx, g.ny], axis=1)
 
 
 def _spectral_filter(u: np.ndarray, order: int = 16) -> np.ndarray:
