@@ -11,6 +11,8 @@ the high corners always with ``fully_connected="high"``).
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numba import njit
 
@@ -265,11 +267,42 @@ def coverage(xy: np.ndarray, shape, *, supersample: int = 4) -> np.ndarray:
     import cv2
 
     ss = supersample
-    big = np.zeros((shape[0] * ss, shape[1] * ss), np.uint8)
-    pts = np.round(((xy + 0.5) * ss - 0.5) * 16).astype(np.int32)
+    out = np.zeros(shape, np.float32)
+    # only the outline's box is rasterised: with an integer factor INTER_AREA is the
+    # mean of each pixel's ss x ss block, and a shift by whole pixels moves the
+    # fixed-point polygon exactly, so the box gives the whole crop's values
+    c0, c1, r0, r1, pts = _fixed_point(xy, shape[0], shape[1], ss)
+    if c1 <= c0 or r1 <= r0:
+        return out
+    big = np.zeros(((r1 - r0) * ss, (c1 - c0) * ss), np.uint8)
     cv2.fillPoly(big, [pts], 255, lineType=cv2.LINE_8, shift=4)
-    small = cv2.resize(big, (shape[1], shape[0]), interpolation=cv2.INTER_AREA)
-    return small.astype(np.float32) * np.float32(1 / 255)
+    small = cv2.resize(big, (c1 - c0, r1 - r0), interpolation=cv2.INTER_AREA)
+    out[r0:r1, c0:c1] = small * np.float32(1 / 255)
+    return out
+
+
+@njit(cache=True, nogil=True)
+def outline_box(xy):
+    """Smallest and largest x and y of an outline: ``(x_min, x_max, y_min, y_max)``."""
+    x0, x1, y0, y1 = np.inf, -np.inf, np.inf, -np.inf
+    for i in range(len(xy)):
+        x0, x1 = min(x0, xy[i, 0]), max(x1, xy[i, 0])
+        y0, y1 = min(y0, xy[i, 1]), max(y1, xy[i, 1])
+    return x0, x1, y0, y1
+
+
+@njit(cache=True, nogil=True)
+def _fixed_point(xy, h, w, ss):
+    """The pixel box of ``xy`` in an (h, w) crop (a pixel's margin; clipped) and the
+    outline in OpenCV's 4-bit fixed point on the box's ``ss``-times finer grid."""
+    x0, x1, y0, y1 = outline_box(xy)
+    c0, r0 = max(int(math.floor(x0)) - 1, 0), max(int(math.floor(y0)) - 1, 0)
+    c1, r1 = min(int(math.ceil(x1)) + 2, w), min(int(math.ceil(y1)) + 2, h)
+    pts = np.empty((len(xy), 2), np.int32)
+    for i in range(len(xy)):
+        pts[i, 0] = np.round(((xy[i, 0] - c0 + 0.5) * ss - 0.5) * 16)
+        pts[i, 1] = np.round(((xy[i, 1] - r0 + 0.5) * ss - 0.5) * 16)
+    return c0, c1, r0, r1, pts
 
 
 def blurred(cov: np.ndarray, sigmas, weights) -> np.ndarray:
@@ -281,9 +314,11 @@ def blurred(cov: np.ndarray, sigmas, weights) -> np.ndarray:
     import cv2
 
     out = np.zeros_like(cov)
+    tmp = np.empty_like(cov)
     for sg, wt in zip(sigmas, weights, strict=True):
-        if abs(wt) > 1e-4:
-            out += np.float32(wt) * cv2.GaussianBlur(cov, (0, 0), sigmaX=float(sg),
-                                                      borderType=cv2.BORDER_CONSTANT)
+        if abs(wt) > 1e-4:   # (OpenCV's in-place scaleAdd: no numpy temporaries)
+            cv2.GaussianBlur(cov, (0, 0), sigmaX=float(sg), dst=tmp,
+                             borderType=cv2.BORDER_CONSTANT)
+            cv2.scaleAdd(tmp, float(wt), out, dst=out)
     return out
 

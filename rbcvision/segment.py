@@ -45,6 +45,7 @@ from .edges import (
     coverage,
     edge_response,
     kernel_from_response,
+    outline_box,
 )
 from .errors import RbcVisionError
 from .geometry import Channel
@@ -344,8 +345,8 @@ def _deblend(img, origin, chain, ch, kernel, p: SegmentParams, m: MeasureParams)
         total = fields.sum(axis=2) if len(covs) > 2 else fields[..., 0] + fields[..., 1]
         new = []
         for i, o in enumerate(local):
-            own = crop - (total - fields[..., i])
-            traced = _retrace(own, p.edge_level * contrast[i], o)
+            traced = _retrace_near(crop, total, fields[..., i], p.edge_level * contrast[i],
+                                   o, extent[i])
             if traced is None:
                 return False
             new.append(traced)
@@ -363,8 +364,7 @@ def _deblend(img, origin, chain, ch, kernel, p: SegmentParams, m: MeasureParams)
 
 def _extents(outlines) -> np.ndarray:
     """(n, 4) smallest and largest x and y of each outline."""
-    return np.array([(o[:, 0].min(), o[:, 0].max(), o[:, 1].min(), o[:, 1].max())
-                     for o in outlines])
+    return np.array([outline_box(o) for o in outlines])
 
 
 @njit(cache=True, nogil=True)
@@ -375,6 +375,33 @@ def _median32(vals):
     if n % 2:
         return v[n // 2]
     return (v[n // 2 - 1] + v[n // 2]) * np.float32(0.5)
+
+
+#: margin (px) of the window around an outline in which it is re-traced (the first
+#: re-tracing moves an end by ~0.3 px, rarely 2; one that reaches the margin is
+#: re-traced in the whole crop)
+_RETRACE_MARGIN = 6
+
+
+def _retrace_near(crop, total, own_field, level, near, extent):
+    """:func:`_retrace` of ``crop - (total - own_field)`` around ``near`` only.
+
+    The contours are local: in a window of ``_RETRACE_MARGIN`` px around the
+    outline's extent they are those of the whole crop, unless the new outline
+    reaches the window's edge (then the whole crop is traced).
+    """
+    h, w = crop.shape
+    m = _RETRACE_MARGIN
+    c0, r0 = max(int(extent[0]) - m, 0), max(int(extent[2]) - m, 0)
+    c1, r1 = min(int(extent[1]) + m + 2, w), min(int(extent[3]) + m + 2, h)
+    win = (slice(r0, r1), slice(c0, c1))
+    traced = _retrace(crop[win] - (total[win] - own_field[win]), level, near - (c0, r0))
+    if traced is not None:
+        x0, x1, y0, y1 = outline_box(traced)
+        if ((x0 > 1 or c0 == 0) and (y0 > 1 or r0 == 0)
+                and (x1 < c1 - c0 - 2 or c1 == w) and (y1 < r1 - r0 - 2 or r1 == h)):
+            return traced + (c0, r0)
+    return _retrace(crop - (total - own_field), level, near)
 
 
 def _retrace(img, level, near):

@@ -63,7 +63,7 @@ def test_shipped_simulator_output_is_reused_in_quick(run_module, tmp_path, monke
 
 def test_smoke_run_end_to_end(run_module, tmp_path, monkeypatch):
     # the whole chain in this process on four short BS recordings (one per position)
-    def tiny(*, quick):
+    def tiny(*, quick, **_):
         return [{"recording": {"solution": "BS", "dp_mbar": 100, "position_mm": p,
                                "frames": 60, "width_px": 600, "hematocrit_pct": 0.8,
                                "seed": 7 + j}, "train": {"shapes": "parametric"}}
@@ -81,3 +81,51 @@ def test_smoke_run_end_to_end(run_module, tmp_path, monkeypatch):
         assert (out / "figures" / f"{label}.png").is_file()
     table1 = (out / "figures" / "table1.csv").read_text().splitlines()
     assert len(table1) == 2 and table1[1].startswith("BS,100")
+
+
+def test_full_run_plan_is_what_the_docstring_says(run_module):
+    from rbcvision.synth.library import SIM_POINTS
+
+    configs = run_module.recording_configs(quick=False)
+    assert len(configs) == 40
+    doc = " ".join(run_module.__doc__.split())
+    assert f"{run_module.FULL_FRAMES} frames per recording" in doc
+    for c in configs:
+        cfg = SynthConfig.from_dict(c)
+        assert cfg.recording.frames == run_module.FULL_FRAMES
+        assert cfg.recording.hematocrit_pct == 0.6
+        assert cfg.train.shapes == "simulator" and cfg.train.sim_points == SIM_POINTS == 96
+    # one simulator condition per (solution, dp) of Table 1, shared by its four positions
+    requests = {run_module.condition_request(c) for c in configs}
+    assert len(requests) == len(TABLE1_V_MEAN_MM_S)
+    assert {(s, round(v)) for s, v, _ in requests} == {
+        (s, round(1000 * v)) for (s, _), v in TABLE1_V_MEAN_MM_S.items()}
+    sized = run_module.recording_configs(quick=False, frames=500, shapes="parametric")
+    assert {c["recording"]["frames"] for c in sized} == {500}
+    assert run_module.condition_request(sized[0]) is None
+
+
+def test_a_failed_simulator_condition_gets_parametric_cells_and_says_so(run_module, tmp_path,
+                                                                        monkeypatch):
+    from rbcvision.synth.library import parametric
+
+    def measure(request):
+        solution, v, points = request
+        if solution == "BS+Dex70":
+            raise RuntimeError("the single-cell run stopped: the velocity blew up")
+        cond = parametric(solution, v).to_dict()
+        return {"condition": {**cond, "source": "simulator", "cost_cpu_s": 3.0,
+                              "points": points}, "cached": False}
+
+    monkeypatch.setattr(run_module, "measure_condition", measure)
+    plan = [c for c in run_module.recording_configs(quick=False)
+            if c["recording"]["dp_mbar"] == 100]
+    conditions, notes = run_module.cell_conditions(plan, tmp_path, client=None)
+    assert len(conditions) == 3 and len(notes) == 3
+    by_solution = {req[0]: d for req, d in conditions.items()}
+    assert by_solution["BS+Dex70"]["source"] == "parametric"
+    assert by_solution["BS"]["source"] == by_solution["BS+Dex150"]["source"] == "simulator"
+    failed = [n for n in notes if n.startswith("BS+Dex70 ")]
+    assert len(failed) == 1 and "PARAMETRIC" in failed[0] and "blew up" in failed[0]
+    assert "one-off cost 3 s CPU" in next(n for n in notes if n.startswith("BS 1.39"))
+    assert len(list((tmp_path / "conditions").glob("*.json"))) == 3

@@ -9,7 +9,7 @@ import pytest
 from rbcvision.cli import main
 from rbcvision.errors import RbcVisionError
 from rbcvision.sim import SimConfig, build_case
-from rbcvision.sim.run import is_steady, pair_gaps
+from rbcvision.sim.run import gap_rates, is_separating, is_steady, pair_gaps
 
 
 def test_defaults_are_the_issue_s():
@@ -99,6 +99,29 @@ def test_steady_criterion():
     assert not is_steady(series(1.0 + 0.2 * t), gaps)  # 4 % over the last fifth
     assert is_steady(series(1.0 + 0.02 * t), gaps)     # 0.4 %
     assert not is_steady(series(1.0 + 0 * t), gaps.assign(gap_um=0.8 + t))
+
+
+def test_separating_criterion_tells_log_drift_from_an_approach_to_a_gap():
+    # steady shapes; gaps in um over 40 s: l log t never passes the 1 % test and is
+    # "separating"; an exponential approach to a fixed gap is not; neither is a contact
+    t = np.linspace(0, 40.0, 401)
+    ser = pd.DataFrame({"t_s": np.repeat(t, 2), "vesicle": np.tile([0, 1], t.size),
+                        "velocity_mm_s": 1.0, "length_um": 6.0, "width_um": 7.0})
+
+    def gaps(g):
+        return pd.DataFrame({"t_s": t, "pair": 0, "gap_um": g})
+
+    log_drift = gaps(10.0 + 1.0 * np.log1p(t / 2.0))
+    assert not is_steady(ser, log_drift)  # 1 log 1.25 = 0.2 um over the last fifth > 1 %
+    assert is_separating(ser, log_drift, separated_um=0.96)
+    approach = gaps(12.0 - 10.0 * np.exp(-t / 10.0))
+    assert not is_steady(ser, approach)  # still 1.9 % over the last fifth
+    assert not is_separating(ser, approach, separated_um=0.96)
+    assert not is_separating(ser, gaps(0.3 + 0.1 * np.log1p(t)), separated_um=0.96)
+    wobbly = ser.assign(width_um=7.0 + 0.5 * np.sin(np.repeat(t, 2)))
+    assert not is_separating(wobbly, log_drift, separated_um=0.96)  # shapes not steady
+    # the rate over the last fifth: d/dt log1p(t / 2) averaged over [32, 40]
+    assert gap_rates(log_drift)[0] == pytest.approx(np.log(42 / 34) / 8.0, rel=1e-3)
 
 
 def test_simulate_command_writes_the_outputs(tmp_path, capsys):

@@ -1,5 +1,7 @@
 """Cells at one flow: labels of simulated outlines, and the pair law's bins."""
 
+import math
+
 import numpy as np
 import pytest
 
@@ -65,3 +67,99 @@ def test_flat_head_holds_the_rate_below_its_peak_and_keeps_the_tail():
         s = advance(train, one, t_s=np.array([0.5]), length_um=6.0)
         g = s[0, :-1] - s[0, 1:] - 6.0
         assert (g[1] < 0.3) == closes, g
+
+
+# --- simulator-derived conditions: robustness and the cache -------------------------------
+
+
+def test_a_simulator_run_that_stops_early_is_an_error_not_a_condition(monkeypatch):
+    # from_simulator once binned whatever a blown-up run had saved into a pair law
+    import rbcvision.sim.run as sim_run
+    from rbcvision.errors import RbcVisionError
+    from rbcvision.synth import library
+
+    class Stopped:
+        summary = {"stopped": "time step fell below 1e-09 ...; the velocity blew up"}
+
+    monkeypatch.setattr(sim_run, "run_case", lambda cfg: Stopped())
+    cfg = library._sim_config("BS", 18.5, [{"y_um": 0.3}], 0.03, 48)
+    with pytest.raises(RbcVisionError, match="single-cell run at vmax = 18.5 mm/s, N = 48 "
+                                             "stopped: .*blew up"):
+        library._run(cfg, "single-cell")
+
+
+def test_cache_key_changes_with_every_input(monkeypatch):
+    import dataclasses
+
+    import rbcvision.sim as sim
+    from rbcvision.synth import library
+
+    base = library.condition_key("BS", 1390.0, points=96)
+    assert library.condition_key("BS", 1390.0, points=96) == base
+    assert library.condition_key("BS", 1390.0004, points=96) == base  # 1 nm/s rounding
+    others = {library.condition_key("BS+Dex70", 1390.0, points=96),
+              library.condition_key("BS", 1391.0, points=96),
+              library.condition_key("BS", 1390.0, points=48)}
+    # the simulator's step defaults (e.g. the velocity filter), its physics, its source
+    no_filter = dataclasses.make_dataclass(
+        "StepParams", [("filter_velocity", bool, False)], bases=(sim.StepParams,), frozen=True)
+    with monkeypatch.context() as m:
+        m.setattr(sim, "StepParams", no_filter)
+        others.add(library.condition_key("BS", 1390.0, points=96))
+    with monkeypatch.context() as m:
+        m.setitem(sim.SOLUTIONS, "BS", (1.1, 0.0))
+        others.add(library.condition_key("BS", 1390.0, points=96))
+    with monkeypatch.context() as m:
+        m.setattr(library, "_sim_source_digest", lambda: "edited")
+        others.add(library.condition_key("BS", 1390.0, points=96))
+    with monkeypatch.context() as m:
+        m.setattr(library, "RECIPE_VERSION", library.RECIPE_VERSION + 1)
+        others.add(library.condition_key("BS", 1390.0, points=96))
+    assert len(others) == 7 and base not in others
+
+
+def _same(a, b) -> bool:
+    import json
+
+    return json.dumps(a.to_dict(), sort_keys=True) == json.dumps(b.to_dict(), sort_keys=True)
+
+
+def test_cached_condition_is_reused_and_a_new_input_is_not(monkeypatch, tmp_path):
+    import dataclasses
+
+    from rbcvision.synth import library
+
+    monkeypatch.setenv("RBCVISION_CACHE", str(tmp_path))
+    stored = dataclasses.replace(library.parametric("BS", 1390.0), source="simulator",
+                                 cost_cpu_s=12.5, points=96)
+    from rbcvision.outputs import write_json
+
+    write_json(stored.to_dict(), library.cache_path("BS", 1390.0, points=96))
+    calls = []
+    monkeypatch.setattr(library, "_simulate_condition",
+                        lambda *a: calls.append(a) or stored)
+    back = library.from_simulator("BS", 1390.0, points=96)
+    assert _same(back, stored) and math.isnan(back.adhered_clearance_um)  # null -> NaN
+    assert calls == []
+    library.from_simulator("BS", 1390.0, points=64)
+    assert calls == [("BS", 1390.0, 64)]
+    assert library.cache_path("BS", 1390.0, points=64).is_file()
+
+
+def test_from_simulator_runs_to_the_end_through_the_high_flow_path(monkeypatch, tmp_path):
+    # the cheapest settings that still take every step of the recipe: 32 nodes, one
+    # pair-law run, and the relax-then-continue start (used above 2.5 mm/s) at 0.5 mm/s
+    from rbcvision.synth import library
+
+    monkeypatch.setenv("RBCVISION_CACHE", str(tmp_path))
+    monkeypatch.setattr(library, "RELAX_VMAX_MM_S", 0.5)
+    monkeypatch.setattr(library, "PAIR_START_GAPS_UM", (1.5, 4.0))
+    cond = library.from_simulator("BS", 1390.0, points=32)
+    assert cond.source == "simulator" and cond.points == 32 and cond.cost_cpu_s > 0
+    assert cond.shape in {"parachute", "bullet"}
+    assert cond.offset_um < 0.3  # a BS cell centres on the axis at this flow
+    assert 6.0 < cond.length_um < 8.5
+    assert not cond.law.adhesive
+    assert max(cond.law.rate_um_s) > 0  # 2D BS pairs separate (docs/virtual_experiment.md)
+    again = library.from_simulator("BS", 1390.0, points=32)  # from the cache now
+    assert _same(again, cond)

@@ -1,8 +1,13 @@
 """Regenerate the paper's figures and tables end to end on virtual experiments.
 
     python pipelines/paper/run.py --out DIR [--quick] [--scheduler ADDRESS]
-        [--sim-from SIMDIR | --no-sim]
+        [--sim-from SIMDIR | --no-sim] [--frames N] [--shapes simulator|parametric]
 
+0. (full run) the cells of every (solution, pressure drop) of Table 1 measured
+   with the vesicle simulator, one dask task per condition
+   (:func:`rbcvision.synth.library.from_simulator`, cached on disk; written to
+   ``DIR/conditions/``); a condition whose runs fail gets parametric cells and
+   the report says so;
 1. ``rbcvision synth``: one virtual recording per solution, pressure drop of
    Table 1 and channel position (0, 1, 2, 10 mm) -> ``DIR/recordings/``, with
    their truth, and ``DIR/manifest.csv``;
@@ -19,8 +24,12 @@
 the frames in which about 3 mm of train passes the view (100-300 frames, half
 at 0 mm, which only feeds the occurrence figure), uses parametric cells (no
 simulator runs for the cell shapes) and 150 dpi figures, so that the whole run
-fits in about five minutes on an idle 2-core machine; the full run uses 3000
-frames per recording and cells measured with the simulator.
+fits in about five minutes on an idle 2-core machine.
+
+The full run uses 3000 frames per recording (``FULL_FRAMES``; 10 s at 300 fps,
+100 s at 30 fps: 25-160 mm of train per recording, some 190-1200 cells), a
+hematocrit of 0.6 %, cells measured with the simulator at 96 nodes per vesicle,
+300 dpi figures, and the simulator's full paper sweep.
 """
 
 from __future__ import annotations
@@ -52,20 +61,30 @@ def quick_frames(v_mm_s: float, fps: float, position_mm: float) -> int:
     return frames // 2 if position_mm == 0 else frames
 
 
-def recording_configs(*, quick: bool) -> list[dict]:
-    """One synth config per (solution, pressure drop, position) of the paper."""
+#: Full run: frames per recording (see the module docstring for the choice).
+FULL_FRAMES = 3000
+
+
+def recording_configs(*, quick: bool, frames: int | None = None,
+                      shapes: str | None = None) -> list[dict]:
+    """One synth config per (solution, pressure drop, position) of the paper.
+
+    ``frames`` overrides the frames of every full-run recording (default
+    :data:`FULL_FRAMES`); ``shapes`` the cells ("simulator" in the full run,
+    "parametric" in --quick).
+    """
     from rbcvision.synth.config import TABLE1_V_MEAN_MM_S, RecordingParams
 
+    shapes = shapes or ("parametric" if quick else "simulator")
     configs = []
     for i, ((solution, dp), v) in enumerate(sorted(TABLE1_V_MEAN_MM_S.items())):
         fps = RecordingParams(solution=solution, dp_mbar=dp).frame_rate
         for j, position in enumerate(POSITIONS_MM):
-            frames = quick_frames(v, fps, position) if quick else 3000
+            n = quick_frames(v, fps, position) if quick else (frames or FULL_FRAMES)
             rec = {"solution": solution, "dp_mbar": dp, "position_mm": position,
-                   "frames": frames, "width_px": 1000,
+                   "frames": n, "width_px": 1000,
                    "hematocrit_pct": 0.8 if quick else 0.6, "seed": 1000 * i + j}
-            configs.append({"recording": rec,
-                            "train": {"shapes": "parametric" if quick else "simulator"}})
+            configs.append({"recording": rec, "train": {"shapes": shapes}})
     return configs
 
 
@@ -74,23 +93,98 @@ def name_of(cfg: dict) -> str:
     return f"{r['solution'].replace('+', '-')}_{r['dp_mbar']:g}mbar/pos{r['position_mm']:g}mm"
 
 
-def synth_one(cfg: dict, folder: str) -> dict:
-    """Render one virtual recording (a dask task)."""
+def synth_one(cfg: dict, folder: str, condition: dict | None = None) -> dict:
+    """Render one virtual recording (a dask task); ``condition``: Condition.to_dict()."""
     from rbcvision.synth.config import SynthConfig
     from rbcvision.synth.experiment import run_experiment, write_experiment
+    from rbcvision.synth.library import Condition
 
-    exp = run_experiment(SynthConfig.from_dict(cfg))
+    cond = Condition.from_dict(condition) if condition is not None else None
+    exp = run_experiment(SynthConfig.from_dict(cfg), condition=cond)
     write_experiment(exp, folder)
     return {"folder": folder, "frames": int(exp.frames.shape[0])}
 
 
-def build_recordings(out: Path, *, quick: bool, client) -> Path:
-    """Write every recording and the manifest; returns the manifest's path."""
+def condition_request(cfg: dict) -> tuple[str, float, int] | None:
+    """(solution, v_mean_um_s, sim_points) of a config with simulator cells, else None."""
+    from rbcvision.synth.config import SynthConfig
+
+    c = SynthConfig.from_dict(cfg)
+    if c.train.shapes != "simulator":
+        return None
+    return c.recording.solution, c.recording.v_mean_mm_s * 1000.0, c.train.sim_points
+
+
+def measure_condition(request: tuple[str, float, int]) -> dict:
+    """One simulator-derived condition (a dask task): its dict and whether it was cached."""
+    from rbcvision.synth.library import cache_path, from_simulator
+
+    solution, v, points = request
+    cached = cache_path(solution, v, points=points).is_file()
+    cond = from_simulator(solution, v, points=points)
+    return {"condition": cond.to_dict(), "cached": cached}
+
+
+def cell_conditions(configs: list[dict], out: Path, *, client) -> tuple[dict, list[str]]:
+    """Measure every distinct simulator condition of ``configs`` once, before rendering.
+
+    One task per (solution, velocity) instead of one per recording, so that two
+    workers never simulate the same condition. A condition whose simulator runs
+    fail gets parametric cells: the report names it and says why (not silent).
+
+    Returns
+    -------
+    conditions : dict
+        ``(solution, v_um_s, points) -> Condition.to_dict()``.
+    notes : list of str
+        Report lines: the cells of every condition and their one-off cost.
+    """
+    from rbcvision.batch import SYNC, map_tasks
+    from rbcvision.outputs import write_json
+    from rbcvision.synth.library import parametric
+
+    requests = sorted({r for r in map(condition_request, configs) if r is not None},
+                      key=lambda r: -r[1])  # the fast (costly) conditions first
+    if not requests:
+        return {}, []
+    outcomes = map_tasks(measure_condition, requests, client=client, retries=0,
+                         scheduler=None if client else SYNC, description="cell conditions")
+    conditions, lines = {}, []
+    for req, o in zip(requests, outcomes, strict=True):
+        solution, v, points = req
+        label = f"{solution} {v / 1000:g} mm/s"
+        if o.ok:
+            d = o.value["condition"]
+            law = d["law"]
+            how = ("from the cache" if o.value["cached"]
+                   else f"simulated here in {o.seconds:.0f} s wall")
+            lines.append(
+                f"{label}: simulator (N = {points}), {d['shape']}, offset "
+                f"{d['offset_um']:.2f} um, pair law up to {max(law['gap_um']):.1f} um"
+                f"{', adhesive' if law['adhesive'] else ''}; one-off cost "
+                f"{d.get('cost_cpu_s') or float('nan'):.0f} s CPU ({how})")
+        else:
+            d = parametric(solution, v).to_dict()
+            lines.append(f"{label}: PARAMETRIC cells, because the simulator failed: {o.error}")
+            print(f"warning: {label}: simulator cells failed, parametric used: {o.error}",
+                  file=sys.stderr)
+        conditions[req] = d
+        write_json(d, out / "conditions" / f"{solution.replace('+', '-')}_{v:g}um_s.json")
+    return conditions, lines
+
+
+def build_recordings(out: Path, configs: list[dict], *, client,
+                     conditions: dict | None = None) -> Path:
+    """Write every recording and the manifest; returns the manifest's path.
+
+    ``conditions``: from :func:`cell_conditions`, for configs with simulator cells.
+    """
     from rbcvision.batch import SYNC, map_tasks
 
-    configs = recording_configs(quick=quick)
+    conditions = conditions or {}
     folders = [str(out / "recordings" / name_of(c)) for c in configs]
-    todo = [(c, f) for c, f in zip(configs, folders, strict=True)
+    todo = [(c, f, conditions.get(condition_request(c)))
+            for c, f in zip(configs, folders, strict=True)
             if not (Path(f) / "recording.json").is_file()]
     # client None: --scheduler sync, everything in this process
     outcomes = map_tasks(lambda item: synth_one(*item), todo, client=client,
@@ -158,6 +252,11 @@ def main(argv=None) -> int:
     ap.add_argument("--no-sim", action="store_true", help="skip the simulator sweep")
     ap.add_argument("--sim-from", default=None,
                     help="reuse this 'rbcvision simulate --paper' output instead of running it")
+    ap.add_argument("--frames", type=int, default=None,
+                    help=f"frames per recording of the full run (default {FULL_FRAMES})")
+    ap.add_argument("--shapes", choices=("simulator", "parametric"), default=None,
+                    help="cells of the virtual experiments (default: simulator; --quick: "
+                         "parametric)")
     args = ap.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -166,14 +265,22 @@ def main(argv=None) -> int:
     from rbcvision.figures import make_figures
     from rbcvision.stats.report import write_report
 
+    if args.frames is not None and (args.quick or args.frames < 1):
+        raise SystemExit("--frames N (N >= 1) sets the full run's size; not with --quick")
+    plan = recording_configs(quick=args.quick, frames=args.frames, shapes=args.shapes)
     timings = {}
     t0 = time.perf_counter()
     c0 = _cpu_s()
+    load = _LoadSampler()
     sim, sim_source = None, "skipped (--no-sim)"
     with open_client(scheduler=args.scheduler) as client:
         timings["cluster start"] = time.perf_counter() - t0
         t1 = time.perf_counter()
-        manifest = build_recordings(out, quick=args.quick, client=client)
+        conditions, cell_notes = cell_conditions(plan, out, client=client)
+        if conditions:
+            timings["cell conditions (simulator)"] = time.perf_counter() - t1
+        t1 = time.perf_counter()
+        manifest = build_recordings(out, plan, client=client, conditions=conditions)
         timings["virtual recordings"] = time.perf_counter() - t1
         t1 = time.perf_counter()
         report = run_batch(manifest, out / "results", client=client, progress=True,
@@ -194,10 +301,15 @@ def main(argv=None) -> int:
     notes = [f"{k}: {v:.0f} s" for k, v in timings.items()]
     notes.append(f"CPU time: {_cpu_s() - c0:.0f} s (this process and its finished "
                  "workers; a wall time far above CPU time / cores means a busy machine); "
-                 f"load at the end (1 min average): {_load():.1f} on {os.cpu_count()} cores")
+                 f"load (1 min average) {load.summary()} on {os.cpu_count()} cores")
     notes.append(f"simulator output: {sim_source}")
-    notes.append("virtual experiments: " + ("quick run, parametric cells" if args.quick
-                                             else "cells measured with the simulator"))
+    shapes = plan[0]["train"]["shapes"]
+    notes.append(f"virtual experiments: {'quick' if args.quick else 'full'} run, "
+                 f"{len(plan)} recordings, {sum(c['recording']['frames'] for c in plan)} "
+                 f"frames, {shapes} cells"
+                 + (" (parametric: the renderer's shapes and an assumed pair law, "
+                    "library.parametric)" if shapes == "parametric" else ""))
+    notes += [f"cells, {line}" for line in cell_notes]
     notes += figs.notes
     path = write_report(figs.stats, out / "report.md", figures_dir=out / "figures",
                         notes=notes)
@@ -219,6 +331,31 @@ def _load() -> float:
         return os.getloadavg()[0]
     except OSError:
         return float("nan")
+
+
+class _LoadSampler:
+    """The 1-min load average sampled every ``every`` s in a daemon thread."""
+
+    def __init__(self, every: float = 15.0):
+        import threading
+
+        self.samples = [_load()]
+        self._stop = threading.Event()
+        self._every = every
+        threading.Thread(target=self._run, daemon=True).start()
+
+    def _run(self):
+        while not self._stop.wait(self._every):
+            self.samples.append(_load())
+
+    def summary(self) -> str:
+        self._stop.set()
+        self.samples.append(_load())
+        s = [x for x in self.samples if x == x]
+        if not s:
+            return "unknown"
+        return (f"{sum(s) / len(s):.1f} mean, {max(s):.1f} max over the run, "
+                f"{s[-1]:.1f} at the end")
 
 
 if __name__ == "__main__":

@@ -88,6 +88,8 @@ class RunParams:
     """Relative area error allowed per unit time tau (adaptive step)."""
     steady_min_s: float | None = None
     """Shortest run that may be called steady; default: see docs/simulator.md ("Steady")."""
+    correct_area: bool = True
+    """Restore every vesicle's initial area after each step (``StepParams.correct_area``)."""
 
 
 @dataclass(frozen=True)

@@ -26,14 +26,19 @@ log = logging.getLogger(__name__)
 
 PAPER_SOLUTIONS = ("BS", "BS+Dex70", "BS+Dex150")
 PAPER_VELOCITIES = (0.5, 1.0, 2.5, 3.5, 10.0, 20.0)
-COLUMNS = ("solution", "vmax_mm_s", "gap_um", "adhering", "steady", "velocity_front_mm_s",
-           "velocity_back_mm_s", "t_end_s", "steps", "wall_s", "cpu_s", "stopped", "start")
+COLUMNS = ("solution", "vmax_mm_s", "gap_um", "adhering", "steady", "state", "gap_rate_um_s",
+           "velocity_front_mm_s", "velocity_back_mm_s", "t_end_s", "steps", "wall_s", "cpu_s",
+           "stopped", "start")
+"""``state``: 'steady' (the 1 % test), 'separating' (a separated pair whose gap keeps
+growing like log t: no steady state but the periodic box's equal spacing, see
+:func:`rbcvision.sim.run.is_separating`), 'not steady' (reached the cap) or 'stopped';
+``gap_rate_um_s``: the gap's mean rate of change over the last fifth of the run."""
 
 
 def paper_case(solution: str, vmax_mm_s: float, *, start_gap_um: float = 0.6,
                boxes: float | None = None, points: int | None = None,
-               tolerance: float = 2e-3, start=None, t_end_tau: float = 6.0,
-               steady_min_tau: float | None = 2.0) -> SimConfig:
+               tolerance: float = 2e-3, start=None, t_end_tau: float = 40.0,
+               steady_min_tau: float | None = 2.0, save_tau: float = 0.1) -> SimConfig:
     """Config of one sweep case.
 
     ``points``: nodes per vesicle, default 96 — an adhering membrane bends over
@@ -42,9 +47,12 @@ def paper_case(solution: str, vmax_mm_s: float, *, start_gap_um: float = 0.6,
     N = 48 grew an instability and stopped (0.14 tau) where N = 96 runs at dt = 1e-2
     with drift 2e-6 (docs/simulator.md).
 
-    ``t_end_tau``: the cap of the run in ``tau = eta_out R0^3 / kappa`` (it stops
-    earlier once steady); ``boxes``, if given, replaces it by the time the
-    centreline flow needs to cross the 60 um box that many times.
+    ``t_end_tau``: a safety cap in ``tau = eta_out R0^3 / kappa``; a run stops when
+    it is steady or separating (:func:`rbcvision.sim.run.is_separating`), which every
+    case of the sweep reaches well before it (docs/simulator.md); ``boxes``, if
+    given, replaces it by the time the centreline flow needs to cross the 60 um box
+    that many times. ``save_tau``: interval of the saves (the steady test looks at
+    them every 5 saves).
 
     ``start``: initial outlines, a sequence of ``(N, 2)`` arrays in um (x along
     the flow, y from the axis), e.g. the final pair of the previous velocity
@@ -62,7 +70,7 @@ def paper_case(solution: str, vmax_mm_s: float, *, start_gap_um: float = 0.6,
     eta_out = SOLUTIONS[solution][0]
     tau_s = eta_out * 1e-3 * (3.0e-6) ** 3 / 4e-19
     t_end = t_end_tau * tau_s if boxes is None else boxes * 60.0e-3 / vmax_mm_s
-    save = t_end / 60
+    save = min(save_tau * tau_s, t_end / 20)
     if start is None:
         vesicles = [{"x_um": 15.0}, {"x_um": 15.0 + 2 * b + start_gap_um}]
     else:
@@ -105,6 +113,8 @@ def _run_one(args):
     zero_force_um = cfg.adhesion.zero_force_nm * 1e-3
     row = {"solution": solution, "vmax_mm_s": v, "gap_um": gap,
            "adhering": bool(gap < 2 * zero_force_um), "steady": s["steady"],
+           "state": s["state"],
+           "gap_rate_um_s": s["gap_rate_um_s"][0] if s["gap_rate_um_s"] else math.nan,
            "velocity_front_mm_s": max(vel), "velocity_back_mm_s": min(vel),
            "t_end_s": s["t_end_s"], "steps": s["steps"], "wall_s": s["wall_s"],
            "cpu_s": s.get("cpu_s", math.nan), "stopped": s["stopped"] or "",
@@ -197,7 +207,8 @@ def run_paper(out, *, workers: int | None = None, quick: bool = False,
         if isinstance(value, str):  # the job failed: keep its reason for each of its cases
             for v in (job[1] if continuation else (job[1],)):
                 rows.append({"solution": job[0], "vmax_mm_s": v, "gap_um": math.nan,
-                             "adhering": False, "steady": False, "stopped": value})
+                             "adhering": False, "steady": False, "state": "stopped",
+                             "stopped": value})
             continue
         for row, res in (value if continuation else [value]):
             rows.append(row)

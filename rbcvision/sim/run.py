@@ -43,7 +43,8 @@ class Case:
     def step_params(self) -> StepParams:
         r = self.config.run
         return StepParams(scheme=r.scheme, tol=r.tolerance, dt=1e-4,
-                          dt_max=min(0.05, r.save_every_s / self.scales.tau_s))
+                          dt_max=min(0.05, r.save_every_s / self.scales.tau_s),
+                          correct_area=r.correct_area)
 
 
 @dataclass
@@ -186,6 +187,51 @@ def is_steady(series: pd.DataFrame, gaps: pd.DataFrame, *, rel: float = 0.01,
     return True
 
 
+def _gap_windows(gaps: pd.DataFrame):
+    """Per pair: the gap's change over the last fifth, over the window before it
+    (``[0.64, 0.8] T`` of the run), and its mean over the last fifth (um)."""
+    out = []
+    if gaps.empty:
+        return out
+    for _, g in gaps.groupby("pair"):
+        t, v = g["t_s"].to_numpy(), g["gap_um"].to_numpy()
+        t0, T = t[0], t[-1] - t[0]
+        a, b, c = np.interp([t0 + 0.64 * T, t0 + 0.8 * T, t0 + T], t, v)
+        out.append((c - b, b - a, float(v[t >= t0 + 0.8 * T].mean())))
+    return out
+
+
+def gap_rates(gaps: pd.DataFrame) -> list[float]:
+    """Mean rate of change of every gap over the last fifth of the run (um/s)."""
+    if gaps.empty:
+        return []
+    T = gaps["t_s"].max() - gaps["t_s"].min()
+    return [float(d1 / (0.2 * T)) if T > 0 else 0.0 for d1, _, _ in _gap_windows(gaps)]
+
+
+def is_separating(series: pd.DataFrame, gaps: pd.DataFrame, *, separated_um: float,
+                  rel: float = 0.01, gap_floor_um: float = 0.5) -> bool:
+    """True when the shapes and velocities are steady but a separated pair keeps drifting
+    without slowing down faster than ``1 / t``.
+
+    The test of :func:`is_steady` looks at the change over the last fifth of the
+    run. A gap that grows like ``l log t`` (two non-adhering vesicles in the channel:
+    their repulsion falls off exponentially with the gap, docs/simulator.md "Separated
+    pairs") changes by ``l log 1.25`` over every last fifth, however long the run: it
+    never passes. The signature: the change over the last fifth is at least the change
+    over the (shorter) window ``[0.64, 0.8] T`` before it, in the same direction — a
+    drift rate falling like ``t^-p`` with ``p <= 1``; an approach to a fixed gap slows
+    down exponentially and fails this. Only pairs beyond ``separated_um`` (not
+    adhering) count; every unsteady gap must show it.
+    """
+    if gaps.empty or not is_steady(series, gaps.iloc[0:0], rel=rel):
+        return False
+    moving = [(d1, d0, m) for d1, d0, m in _gap_windows(gaps)
+              if abs(d1) > rel * max(abs(m), gap_floor_um)]
+    return bool(moving) and all(m > separated_um and d1 * d0 > 0 and abs(d1) >= abs(d0)
+                                for d1, d0, m in moving)
+
+
 def run_case(config: SimConfig | Case, *, progress=None) -> SimResult:
     """Run one case to ``t_end_s`` (or until steady) and collect outlines and summary.
 
@@ -212,6 +258,9 @@ def run_case(config: SimConfig | Case, *, progress=None) -> SimResult:
     cpu0 = time.process_time()
     stopped = None
     steady = False
+    separating_checks = 0
+    # beyond twice the Lennard-Jones zero-force distance a pair is not adhering
+    separated_um = 2 * cfg.adhesion.zero_force_nm * 1e-3
     k = 0
 
     def record():
@@ -242,15 +291,31 @@ def run_case(config: SimConfig | Case, *, progress=None) -> SimResult:
         if progress is not None:
             progress(sim.state.t * tau, cfg.run.t_end_s)
         if cfg.run.until_steady and k % 5 == 0 and sim.state.t >= _min_steady_time(case):
-            steady = is_steady(pd.DataFrame(series), pd.DataFrame(gap_rows))
+            ser_now, gaps_now = pd.DataFrame(series), pd.DataFrame(gap_rows)
+            steady = is_steady(ser_now, gaps_now)
             if steady:
                 break
+            if is_separating(ser_now, gaps_now, separated_um=separated_um):
+                separating_checks += 1
+                if separating_checks >= 2:  # twice in a row: not a passing fluctuation
+                    break
+            else:
+                separating_checks = 0
     wall = time.perf_counter() - wall0
     cpu = time.process_time() - cpu0
     ser = pd.DataFrame(series)
     gaps = pd.DataFrame(gap_rows, columns=["t_s", "pair", "gap_um"])
     if not steady:
         steady = (sim.state.t >= _min_steady_time(case)) and is_steady(ser, gaps)
+    if stopped:
+        state = "stopped"
+    elif steady:
+        state = "steady"
+    elif (sim.state.t >= _min_steady_time(case)
+          and is_separating(ser, gaps, separated_um=separated_um)):
+        state = "separating"
+    else:
+        state = "not steady"
     outlines_df = _outline_frame(rows)
     da, dl = sim.drift()
     last = ser[ser["t_s"] == ser["t_s"].max()]
@@ -261,7 +326,8 @@ def run_case(config: SimConfig | Case, *, progress=None) -> SimResult:
                      for _, r in last.iterrows()],
         "gaps_um": [float(g) for g in gaps[gaps["t_s"] == gaps["t_s"].max()]["gap_um"]]
         if not gaps.empty else [],
-        "steady": bool(steady), "stopped": stopped,
+        "steady": bool(steady), "stopped": stopped, "state": state,
+        "gap_rate_um_s": gap_rates(gaps),
         "scheme": cfg.run.scheme, "tau_s": tau, "capillary_number": case.model.vmax,
         "viscosity_ratio": case.model.viscosity_ratio, "epsilon_bar": case.model.eps,
     }

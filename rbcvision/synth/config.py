@@ -93,11 +93,12 @@ class TrainOptions:
     """Fraction of cells entering in aggregates; default by solution (0, 0.3, 0.5)."""
     shapes: typing.Literal["simulator", "parametric"] = "parametric"
     """The renderer's parametric shapes and an assumed pair law (stable gap 3 um), or
-    outlines and pair law from the vesicle simulator. "simulator" is experimental:
-    its 2D BS pairs have no stable gap (they separate; docs/virtual_experiment.md)
-    and its runs at the 1000 mbar velocities are too slow for a recording's set-up."""
-    sim_points: int = 48
-    """Points per vesicle in the simulator runs that give shapes and the pair law."""
+    outlines and pair law from the vesicle simulator (cached on disk; a one-off cost
+    per condition, docs/virtual_experiment.md). Its 2D BS pairs have no stable gap
+    (they separate), so "parametric" stays the default."""
+    sim_points: int = 96
+    """Points per vesicle in the simulator runs that give shapes and the pair law
+    (48 blows up at the 1000 mbar velocities; rbcvision.synth.library.SIM_POINTS)."""
 
 
 @dataclass(frozen=True)

@@ -53,6 +53,10 @@ class Condition:
         Axial clearance of an adhering pair (NaN when adhesion is off).
     source : str
         "simulator" or "parametric".
+    cost_cpu_s : float
+        CPU seconds the simulator runs took (NaN for parametric conditions).
+    points : int
+        Nodes per vesicle of those runs (0 for parametric conditions).
     """
 
     solution: str
@@ -64,6 +68,8 @@ class Condition:
     law: PairLaw
     adhered_clearance_um: float
     source: str
+    cost_cpu_s: float = math.nan
+    points: int = 0
 
     @property
     def outline_um(self) -> np.ndarray:
@@ -84,6 +90,9 @@ class Condition:
         law = d.pop("law")
         law = PairLaw(tuple(law["gap_um"]), tuple(law["rate_um_s"]),
                       float(law["contact_um"]), bool(law["adhesive"]))
+        for name in ("adhered_clearance_um", "cost_cpu_s"):  # JSON writes NaN as null
+            if name in d and d[name] is None:
+                d[name] = math.nan
         return cls(law=law, **{k: tuple(v) if isinstance(v, list) else v for k, v in d.items()})
 
 
@@ -116,6 +125,26 @@ def parametric(solution: str, v_mean_um_s: float) -> Condition:
 
 # --- from the simulator ---------------------------------------------------------------
 
+#: Nodes per vesicle of the simulator runs behind a condition. At 48 nodes the
+#: 1000 mbar conditions (Ca ~ 200-400) blow up within 0.1-0.3 tau whether the
+#: cell starts as an ellipse across or along the flow, or from a cell relaxed at
+#: 2.5 mm/s ("velocity blew up", grid-scale modes, even with the simulator's
+#: velocity filter); at 96 nodes (the simulator's paper sweep) they run.
+SIM_POINTS = 96
+#: Centreline velocity (mm/s) above which the single cell is first relaxed at
+#: this velocity and then continued at the target (the start-up of an ellipse
+#: meeting 10-20 mm/s needs steps of ~1e-6 tau; a relaxed cell takes ~1e-2).
+RELAX_VMAX_MM_S = 2.5
+#: Version of the recipe below; part of the cache key (bump when it changes).
+RECIPE_VERSION = 4
+#: Start gaps (um) of the two-vesicle runs that measure the pair law.
+PAIR_START_GAPS_UM = (0.3, 1.0, 2.5, 4.5, 7.0)
+#: Smallest axial clearance (um) at which the adhesion pair starts: for the
+#: parachutes of the paper's dextran conditions the membranes are then ~0.47 um
+#: apart, in the Lennard-Jones well (zero force at 0.48 um, cut-off 1.1 um);
+#: at 0.3 um (0.24 apart, in the repulsive core) the Dex150 pair blew up at once.
+ADHESION_START_UM = 0.65
+
 
 def cache_dir() -> Path:
     """Where simulator-derived conditions are kept (``$RBCVISION_CACHE`` or ~/.cache)."""
@@ -123,24 +152,69 @@ def cache_dir() -> Path:
     return Path(root) / "synth"
 
 
-def from_simulator(solution: str, v_mean_um_s: float, *, points: int = 48,
+def condition_key(solution: str, v_mean_um_s: float, *, points: int = SIM_POINTS) -> str:
+    """Cache key of a simulator-derived condition: a digest of everything it depends on.
+
+    The request (solution, velocity rounded to 1 nm/s, nodes), the recipe
+    (:data:`RECIPE_VERSION`, :data:`RELAX_VMAX_MM_S`, :data:`PAIR_START_GAPS_UM`),
+    the simulator's physical constants for the solution and its time-stepping
+    defaults (:class:`rbcvision.sim.StepParams`, e.g. ``filter_velocity``), and
+    the source of :mod:`rbcvision.sim`, so an entry computed by another version
+    of the simulator is never reused.
+    """
+    from ..sim import SOLUTIONS, StepParams
+
+    inputs = {"solution": solution, "v_mean_um_s": round(float(v_mean_um_s), 3),
+              "points": int(points), "recipe": RECIPE_VERSION, "relax_vmax": RELAX_VMAX_MM_S,
+              "pair_gaps": PAIR_START_GAPS_UM, "adhesion_start": ADHESION_START_UM,
+              "physics": SOLUTIONS.get(solution),
+              "step": asdict(StepParams()), "sim_source": _sim_source_digest()}
+    return hashlib.sha256(json.dumps(inputs, sort_keys=True, default=str).encode()).hexdigest()
+
+
+def cache_path(solution: str, v_mean_um_s: float, *, points: int = SIM_POINTS) -> Path:
+    """The cache file of a simulator-derived condition (it may not exist yet)."""
+    return cache_dir() / f"{condition_key(solution, v_mean_um_s, points=points)[:20]}.json"
+
+
+def _sim_source_digest() -> str:
+    sim = Path(__file__).resolve().parents[1] / "sim"
+    h = hashlib.sha256()
+    for f in sorted(sim.glob("*.py")):
+        h.update(f.name.encode())
+        h.update(f.read_bytes())
+    return h.hexdigest()
+
+
+def from_simulator(solution: str, v_mean_um_s: float, *, points: int = SIM_POINTS,
                    cache: bool = True) -> Condition:
-    """Measure a condition with the vesicle simulator (cached by its inputs).
+    """Measure a condition with the vesicle simulator (cached on disk by its inputs).
 
     Runs (channel 12 um, period 60 um, R0 = 3 um, reduced area 0.65, the paper's
-    viscosities and adhesion energies):
+    viscosities and adhesion energies, ``points`` nodes per vesicle):
 
-    1. one vesicle released slightly off the axis until steady: its outline,
-       span-wise position, and the ratio of its velocity to the centreline
-       velocity, used to set the centreline velocity that gives ``v_mean_um_s``;
+    1. one vesicle released slightly off the axis until steady (above
+       :data:`RELAX_VMAX_MM_S` first relaxed at that velocity, then continued):
+       its outline, span-wise position, and the ratio of its velocity to the
+       centreline velocity, used to set the centreline velocity that gives
+       ``v_mean_um_s``;
     2. two copies of that outline without adhesion from several initial gaps
        (:func:`simulated_pair_law`): every saved ``(gap, d gap / dt)`` is binned
        into the pair law;
-    3. with adhesion on: two copies of the outline released 0.3 um apart; the
-       pair adheres when its gap stays below twice the zero-force distance.
+    3. with adhesion on (dextran): two copies of the outline, the back one
+       nested :data:`ADHESION_START_UM` behind the front one (:func:`nested_pair`), run until
+       steady; the pair adheres when its surface gap stays below twice the
+       zero-force distance.
+
+    One-off cost at 96 nodes: see docs/virtual_experiment.md (``cost_cpu_s`` of
+    the returned condition, NaN when read from the cache of an older version).
+
+    Raises
+    ------
+    RbcVisionError
+        If any of the runs stops early (the message of the simulator is kept).
     """
-    key = hashlib.sha256(json.dumps([solution, round(v_mean_um_s, 3), points, 2]).encode())
-    path = cache_dir() / f"{key.hexdigest()[:16]}.json"
+    path = cache_path(solution, v_mean_um_s, points=points)
     if cache and path.is_file():
         return Condition.from_dict(json.loads(path.read_text()))
     cond = _simulate_condition(solution, v_mean_um_s, points)
@@ -152,13 +226,13 @@ def from_simulator(solution: str, v_mean_um_s: float, *, points: int = 48,
 
 
 def _sim_config(solution, vmax_mm_s, vesicles, t_end_s, points, *, adhesion=True,
-                period_um=60.0):
+                period_um=60.0, until_steady=False):
     from ..sim.config import SimConfig
 
     data = {"solution": solution, "channel": {"vmax_mm_s": vmax_mm_s, "period_um": period_um},
             "vesicle": vesicles,
             "run": {"t_end_s": t_end_s, "points_per_vesicle": points,
-                    "save_every_s": t_end_s / 60}}
+                    "save_every_s": t_end_s / 60, "until_steady": until_steady}}
     if not adhesion:
         data["adhesion"] = {"epsilon_uJ_m2": 0.0}
         data.pop("solution")
@@ -168,18 +242,57 @@ def _sim_config(solution, vmax_mm_s, vesicles, t_end_s, points, *, adhesion=True
     return SimConfig.from_dict(data)
 
 
-def _simulate_condition(solution: str, v_mean_um_s: float, points: int) -> Condition:
+def _run(cfg, what: str):
+    """``run_case`` that raises when the run could not reach its end."""
     from ..sim.run import run_case
 
+    res = run_case(cfg)
+    if res.summary["stopped"]:
+        raise RbcVisionError(
+            f"simulator-derived cells: the {what} run at vmax = {cfg.channel.vmax_mm_s:.3g} "
+            f"mm/s, N = {cfg.run.points_per_vesicle} stopped: {res.summary['stopped']}; "
+            "use train.shapes = 'parametric' or more train.sim_points")
+    return res
+
+
+def _final_outline(res, vesicle: int = 0) -> np.ndarray:
+    df = res.outlines
+    last = df[(df["t_s"] == df["t_s"].max()) & (df["vesicle"] == vesicle)]
+    return last.sort_values("node")[["x_um", "y_um"]].to_numpy(float)
+
+
+def relaxed_single(solution: str, vmax_mm_s: float, *, t_end_s: float,
+                   points: int = SIM_POINTS):
+    """One vesicle released 0.3 um off the axis and run at ``vmax_mm_s`` for ``t_end_s``.
+
+    Above :data:`RELAX_VMAX_MM_S` it is first relaxed at that velocity (for as
+    long as 40 channel widths of travel take there) and continued from that
+    outline: released as an ellipse into 10-20 mm/s the run blows up at 48 nodes
+    and needs steps of ~1e-6 tau at 96.
+    """
+    start = [{"y_um": 0.3}]
+    if vmax_mm_s > RELAX_VMAX_MM_S:
+        t_relax = 40 * 12.0 / (RELAX_VMAX_MM_S * 1000 * 0.85)
+        pre = _run(_sim_config(solution, RELAX_VMAX_MM_S, start, t_relax, points),
+                   "single-cell relaxation")
+        xy = _final_outline(pre)
+        xy = xy - (xy[:, 0].mean(), 0.0)
+        start = [{"outline_x_um": tuple(xy[:, 0]), "outline_y_um": tuple(xy[:, 1])}]
+    return _run(_sim_config(solution, vmax_mm_s, start, t_end_s, points), "single-cell")
+
+
+def _simulate_condition(solution: str, v_mean_um_s: float, points: int) -> Condition:
+    import time
+
+    cpu0 = time.process_time()
     # 1. single vesicle; the cell moves at ~0.8-0.9 of the centreline in 2D
     vmax = v_mean_um_s / 1000 / 0.85
     tau_flow = 12.0 / (v_mean_um_s)  # one channel width of travel, s
-    single = run_case(_sim_config(solution, vmax, [{"y_um": 0.3}], 40 * tau_flow, points))
+    single = relaxed_single(solution, vmax, t_end_s=40 * tau_flow, points=points)
     ser = single.series
     ratio = float(ser["velocity_mm_s"].iloc[-5:].mean()) / vmax
     vmax = v_mean_um_s / 1000 / ratio
-    last = single.outlines[single.outlines["t_s"] == single.outlines["t_s"].max()]
-    xy = last[["x_um", "y_um"]].to_numpy(float)
+    xy = _final_outline(single)
     from ..geometry import polygon_centroid
 
     cx, cy = polygon_centroid(xy)
@@ -188,18 +301,45 @@ def _simulate_condition(solution: str, v_mean_um_s: float, points: int) -> Condi
     shape = _label(xy)
     # 2. pair law from several starting gaps
     law = simulated_pair_law(solution, vmax, outline_um=xy, t_end_s=60 * tau_flow,
-                             points=points)
+                             points=points, start_gaps_um=PAIR_START_GAPS_UM)
     # 3. adhesion
     clearance = math.nan
     if solution != "BS":
-        res = run_case(_sim_config(solution, vmax, train_of(xy, [0.3]), 40 * tau_flow,
-                                   points))
-        gap = float(res.summary["gaps_um"][0])
+        res = _run(_sim_config(solution, vmax, nested_pair(xy, ADHESION_START_UM, cy),
+                               40 * tau_flow, points, until_steady=True), "adhering-pair")
+        gap = _final_surface_gap(res)
         if gap < ADHERING_GAP_UM:
             clearance = gap
             law = PairLaw(law.gap_um, law.rate_um_s, law.contact_um, adhesive=True)
     return Condition(solution, float(v_mean_um_s), tuple(xy[:, 0]), tuple(xy[:, 1]), shape,
-                     offset, law, clearance, "simulator")
+                     offset, law, clearance, "simulator",
+                     cost_cpu_s=time.process_time() - cpu0, points=points)
+
+
+def nested_pair(outline_um: np.ndarray, clearance_um: float, offset_um: float = 0.0
+                ) -> list[dict]:
+    """Simulator vesicles: two copies of a centred outline, the back one nested.
+
+    The back copy sits ``clearance_um`` (smallest axial clearance,
+    :func:`rbcvision.render.shapes.place_cluster`) behind the front one, so a
+    parachute's nose enters its leader's rear cup. Placed by the axial extents
+    instead (:func:`train_of`), the nose of the back cell stops at the rim of the
+    cup, the facing membranes are more than the adhesion's 1.1 um reach apart,
+    and a dextran pair that adheres in the paper's sweep separates.
+    """
+    from ..render.shapes import place_cluster
+
+    front, back = place_cluster([outline_um, outline_um], [clearance_um],
+                                offsets_um=[offset_um, offset_um])
+    return [{"outline_x_um": tuple(xy[:, 0]), "outline_y_um": tuple(xy[:, 1])}
+            for xy in (front, back)]
+
+
+def _final_surface_gap(res) -> float:
+    """Smallest distance between the two vesicles' last outlines (um)."""
+    from ..geometry import min_distance
+
+    return min_distance(_final_outline(res, 0), _final_outline(res, 1))
 
 
 def _gap_rates(res, *, skip: float = 0.2) -> np.ndarray:
@@ -233,8 +373,8 @@ def _bin_law(samples: np.ndarray, *, adhesive: bool) -> PairLaw:
 
 
 def simulated_pair_law(solution: str, vmax_mm_s: float, *, outline_um: np.ndarray,
-                       start_gaps_um=(0.3, 1.0, 2.5, 4.5, 7.0), t_end_s: float,
-                       points: int = 48, period_um: float = 60.0,
+                       start_gaps_um=PAIR_START_GAPS_UM, t_end_s: float,
+                       points: int = SIM_POINTS, period_um: float = 60.0,
                        skip: float = 0.05, flat: bool = True) -> PairLaw:
     """The pair law of two identical vesicles measured with the simulator.
 
@@ -266,13 +406,11 @@ def simulated_pair_law(solution: str, vmax_mm_s: float, *, outline_um: np.ndarra
     flat : bool
         Apply :func:`flat_head` (see there; benchmarks/synth_train_error.py).
     """
-    from ..sim.run import run_case
-
     samples = []
     for g0 in start_gaps_um:
         cfg = _sim_config(solution, vmax_mm_s, train_of(outline_um, [g0]), t_end_s, points,
                           adhesion=False, period_um=period_um)
-        samples.append(_gap_rates(run_case(cfg), skip=skip))
+        samples.append(_gap_rates(_run(cfg, f"pair-law (start gap {g0:g} um)"), skip=skip))
     law = _bin_law(np.concatenate(samples), adhesive=False)
     return flat_head(law) if flat else law
 
