@@ -503,13 +503,15 @@ def _region(channels, shape, margin):
 
 
 def _smooth(fg, sigma):
-    out = np.array(fg, np.float32, copy=True)
-    if sigma <= 0 or out.size == 0:
-        return out
+    """``fg`` (a crop of the chunk: rows strided) blurred frame by frame, a new array."""
+    if sigma <= 0 or fg.size == 0 or fg.dtype != np.float32:
+        out = np.array(fg, np.float32, copy=True)
+        return out if sigma <= 0 or out.size == 0 else _smooth(out, sigma)
     import cv2
 
-    for k in range(len(out)):
-        cv2.GaussianBlur(out[k], (0, 0), sigmaX=sigma, sigmaY=sigma, dst=out[k],
+    out = np.empty(fg.shape, np.float32)
+    for k in range(len(out)):  # OpenCV reads the strided crop: no copy first
+        cv2.GaussianBlur(fg[k], (0, 0), sigmaX=sigma, sigmaY=sigma, dst=out[k],
                          borderType=cv2.BORDER_REPLICATE)
     return out
 
@@ -651,7 +653,7 @@ class _Segmenter:
 
     def _split(self, vals, xy, level, ch: Channel, origin):
         """Split an outline at the narrowings of its width profile along ``ch``."""
-        su, ou = ch.to_axis(xy[:, 0], xy[:, 1])
+        su, ou = _to_axis(xy, *ch.origin, *ch.direction)
         h, w = self.shape
         border = _ends_on_border(xy, su, h, w) if _on_border(xy, w, h) else (False, False)
         cuts = _notches(su, ou, self.p.notch_depth, self.p.min_piece_widths, border,
@@ -711,6 +713,18 @@ class _Segmenter:
             if outs:
                 pieces.append(max(outs, key=lambda o: len(o)) + origin)
         return pieces if len(pieces) > 1 else [xy]
+
+
+@njit(cache=True, nogil=True)
+def _to_axis(xy, ox, oy, dx, dy):
+    """:meth:`Channel.to_axis` of an outline in one compiled pass (no temporaries)."""
+    s = np.empty(len(xy))
+    o = np.empty(len(xy))
+    for i in range(len(xy)):
+        px, py = xy[i, 0] - ox, xy[i, 1] - oy
+        s[i] = px * dx + py * dy
+        o[i] = px * dy - py * dx
+    return s, o
 
 
 def _ramp(dist_s, po, offs, depth):

@@ -114,6 +114,8 @@ def test_separating_criterion_tells_log_drift_from_an_approach_to_a_gap():
     log_drift = gaps(10.0 + 1.0 * np.log1p(t / 2.0))
     assert not is_steady(ser, log_drift)  # 1 log 1.25 = 0.2 um over the last fifth > 1 %
     assert is_separating(ser, log_drift, separated_um=0.96)
+    slow = gaps(10.0 + 0.3 * np.log1p(t / 2.0))  # 0.5 % over the last fifth: passes
+    assert is_steady(ser, slow) and is_separating(ser, slow, separated_um=0.96)
     approach = gaps(12.0 - 10.0 * np.exp(-t / 10.0))
     assert not is_steady(ser, approach)  # still 1.9 % over the last fifth
     assert not is_separating(ser, approach, separated_um=0.96)

@@ -210,24 +210,27 @@ def gap_rates(gaps: pd.DataFrame) -> list[float]:
 
 
 def is_separating(series: pd.DataFrame, gaps: pd.DataFrame, *, separated_um: float,
-                  rel: float = 0.01, gap_floor_um: float = 0.5) -> bool:
+                  rel: float = 0.01, drift: float = 1e-3, gap_floor_um: float = 0.5) -> bool:
     """True when the shapes and velocities are steady but a separated pair keeps drifting
-    without slowing down faster than ``1 / t``.
+    without slowing down faster than ``1 / t``: it has no steady state to reach.
 
-    The test of :func:`is_steady` looks at the change over the last fifth of the
-    run. A gap that grows like ``l log t`` (two non-adhering vesicles in the channel:
-    their repulsion falls off exponentially with the gap, docs/simulator.md "Separated
-    pairs") changes by ``l log 1.25`` over every last fifth, however long the run: it
-    never passes. The signature: the change over the last fifth is at least the change
-    over the (shorter) window ``[0.64, 0.8] T`` before it, in the same direction — a
-    drift rate falling like ``t^-p`` with ``p <= 1``; an approach to a fixed gap slows
-    down exponentially and fails this. Only pairs beyond ``separated_um`` (not
-    adhering) count; every unsteady gap must show it.
+    Two non-adhering vesicles in the channel repel each other with a relative velocity
+    that falls off exponentially with the gap (e-fold every ~1 um, converged in N and
+    dt: docs/simulator.md "Separated pairs"), so the gap grows like ``l log t`` and
+    changes by up to ``l log 1.25`` over every last fifth of a run, however long: a
+    short run passes the 1 % test of :func:`is_steady`, a long one fails it, and the
+    only stationary state is the periodic box's equal spacing. The signature: the gap
+    changes over the last fifth by more than ``drift`` (relative) and by at least as
+    much as over the (shorter) window ``[0.64, 0.8] T`` before it, in the same
+    direction — a drift rate falling like ``t^-p`` with ``p <= 1``; an approach to a
+    fixed gap slows down exponentially and fails this. Only pairs beyond
+    ``separated_um`` (not adhering) count; every drifting gap must show it. ``rel``:
+    the tolerance of the shapes and velocities (as in :func:`is_steady`).
     """
     if gaps.empty or not is_steady(series, gaps.iloc[0:0], rel=rel):
         return False
     moving = [(d1, d0, m) for d1, d0, m in _gap_windows(gaps)
-              if abs(d1) > rel * max(abs(m), gap_floor_um)]
+              if abs(d1) > drift * max(abs(m), gap_floor_um)]
     return bool(moving) and all(m > separated_um and d1 * d0 > 0 and abs(d1) >= abs(d0)
                                 for d1, d0, m in moving)
 
@@ -292,30 +295,24 @@ def run_case(config: SimConfig | Case, *, progress=None) -> SimResult:
             progress(sim.state.t * tau, cfg.run.t_end_s)
         if cfg.run.until_steady and k % 5 == 0 and sim.state.t >= _min_steady_time(case):
             ser_now, gaps_now = pd.DataFrame(series), pd.DataFrame(gap_rows)
-            steady = is_steady(ser_now, gaps_now)
-            if steady:
-                break
             if is_separating(ser_now, gaps_now, separated_um=separated_um):
                 separating_checks += 1
                 if separating_checks >= 2:  # twice in a row: not a passing fluctuation
                     break
-            else:
-                separating_checks = 0
+                continue
+            separating_checks = 0
+            steady = is_steady(ser_now, gaps_now)
+            if steady:
+                break
     wall = time.perf_counter() - wall0
     cpu = time.process_time() - cpu0
     ser = pd.DataFrame(series)
     gaps = pd.DataFrame(gap_rows, columns=["t_s", "pair", "gap_um"])
-    if not steady:
-        steady = (sim.state.t >= _min_steady_time(case)) and is_steady(ser, gaps)
-    if stopped:
-        state = "stopped"
-    elif steady:
-        state = "steady"
-    elif (sim.state.t >= _min_steady_time(case)
-          and is_separating(ser, gaps, separated_um=separated_um)):
-        state = "separating"
-    else:
-        state = "not steady"
+    late = sim.state.t >= _min_steady_time(case)
+    separating = late and is_separating(ser, gaps, separated_um=separated_um)
+    steady = late and not separating and is_steady(ser, gaps)
+    state = ("stopped" if stopped else "separating" if separating else
+             "steady" if steady else "not steady")
     outlines_df = _outline_frame(rows)
     da, dl = sim.drift()
     last = ser[ser["t_s"] == ser["t_s"].max()]
