@@ -78,10 +78,10 @@ def sweep(name, model, X0, t, dts_imp, h_ref):
     print(f"{'scheme':>14} {'dt':>9} {'steps':>6} {'cpu_s':>8} {'error':>9} "
           f"{'area_drift':>10} {'perim_drift':>11}")
     dt_lim = explicit_limit(X0, lam)
-    rows = {"explicit": [], "semi-implicit": []}
+    rows = {"explicit": [], "semi-implicit": [], "sbdf2": []}
     # 2, 1.41, 1, 0.5, 0.25 x the estimated limit: the largest stable step to within 1.41
     sweeps = (("explicit", [dt_lim * f for f in (2.0, math.sqrt(2.0), 1.0, 0.5, 0.25)]),
-              ("semi-implicit", dts_imp))
+              ("semi-implicit", dts_imp), ("sbdf2", dts_imp))
     for scheme, dts in sweeps:
         for dt in dts:
             X, steps, cpu, (da, dl) = run(model, X0, t, fixed(scheme, dt))
@@ -92,18 +92,17 @@ def sweep(name, model, X0, t, dts_imp, h_ref):
             err_txt = f"{e:9.2e}" if stable else "unstable "
             print(f"{scheme:>14} {dt:9.2e} {steps:6d} {cpu:8.3f} {err_txt} {da:10.2e} {dl:11.2e}",
                   flush=True)
-    speedups = equal_error(rows)
-    return speedups
+    return {scheme: equal_error(rows, scheme) for scheme in ("semi-implicit", "sbdf2")}
 
 
-def equal_error(rows):
-    """Print and return the speed-up at equal error for every semi-implicit run."""
+def equal_error(rows, scheme="semi-implicit"):
+    """Print and return the speed-up at equal error for every run of ``scheme``."""
     ex = sorted(rows["explicit"], key=lambda r: r[1])  # by CPU, cheapest first
     out = []
     if not ex:
         print("  no stable explicit run")
         return out
-    for dt, cpu, e in rows["semi-implicit"]:
+    for dt, cpu, e in rows[scheme]:
         ok = [r for r in ex if r[2] <= e]
         if ok:
             cpu_ex, note = ok[0][1], f"explicit dt {ok[0][0]:.1e} (error {ok[0][2]:.1e})"
@@ -112,7 +111,7 @@ def equal_error(rows):
             cpu_ex = best[1] * best[2] / e  # first order: CPU ~ 1 / error
             note = f"extrapolated from explicit dt {best[0]:.1e} (error {best[2]:.1e})"
         out.append(cpu_ex / cpu)
-        print(f"  semi-implicit dt {dt:.1e}, error {e:.1e}: {cpu:.3f} s vs explicit "
+        print(f"  {scheme} dt {dt:.1e}, error {e:.1e}: {cpu:.3f} s vs explicit "
               f"{cpu_ex:.3f} s, {note} -> speed-up {cpu_ex / cpu:.1f}x")
     return out
 
@@ -145,10 +144,11 @@ def main():
         res[f"channel N={nc}"] = sweep(
             "channel, 0.5 mm/s (Ca = 11.25), lambda = 5", Model(viscosity_ratio=5.0, vmax=11.25),
             Xc, t / 2, [2e-2, 1e-2, 5e-3, 2.5e-3, 1.25e-3], h_ref=2e-4 if args.quick else 1e-4)
-    print("\nsummary (speed-up at equal error, semi-implicit vs explicit, target >= 10x):")
-    for k, v in res.items():
-        if v:
-            print(f"  {k:14s}: {min(v):.1f}x to {max(v):.1f}x over the semi-implicit runs")
+    print("\nsummary (speed-up at equal error against explicit Euler, target >= 10x):")
+    for k, by_scheme in res.items():
+        for scheme, v in by_scheme.items():
+            if v:
+                print(f"  {k:14s} {scheme:>13s}: {min(v):.1f}x to {max(v):.1f}x")
     if not args.quick:
         for lam in (1.0, 5.0):
             relaxation_bound(lam)

@@ -31,6 +31,9 @@ log = logging.getLogger(__name__)
 _MAD = 1.4826  # MAD to standard deviation for Gaussian noise
 
 
+#: pixels per frame sampled for the per-frame gain (see Background)
+_GAIN_SAMPLES = 4096
+
 @dataclass(frozen=True)
 class BackgroundParams:
     """Parameters of this stage; every field is a TOML key of its table."""
@@ -94,8 +97,11 @@ class Background:
         self.cell_size_px = float(cell_size_px)
         self.sample_indices = (np.zeros(0, np.int64) if sample_indices is None
                                else np.asarray(sample_indices, np.int64))
-        # every 7th pixel is plenty for a median gain and 7x cheaper than all
-        self._gain_sel = np.arange(0, self.image.size, 7)
+        # A median gain from ~4096 pixels spread over the frame (every 7th at least)
+        # is within ~2 % of a noise sigma of the median of all (1.25 sigma / sqrt(n)),
+        # and its cost no longer grows with the frame (a 2048 x 2048 frame had 600k).
+        self._gain_sel = np.arange(0, self.image.size,
+                                   max(7, self.image.size // _GAIN_SAMPLES))
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -126,7 +132,7 @@ class Background:
         return np.tensordot(w, self._windows, axes=1).astype(np.float32)
 
     def foreground(self, frames: np.ndarray, start_index: int, *,
-                   indices=None) -> np.ndarray:
+                   indices=None, rows: tuple[int, int] | None = None) -> np.ndarray:
         """Cell signal of a chunk of frames in contrast units.
 
         Parameters
@@ -137,6 +143,9 @@ class Background:
             Input index of ``frames[0]``; rows are ``step`` input frames apart.
         indices : (n,) ints, optional
             Input index of every row (overrides ``start_index`` and the step).
+        rows : (first, stop), optional
+            Compute only these image rows (the channels' band); the others are 0.
+            The per-frame gain still comes from the whole frame.
 
         Returns
         -------
@@ -157,20 +166,26 @@ class Background:
         hi = np.minimum(lo + 1, len(self._centres) - 1)
         frac = w[np.arange(n), hi] if len(self._centres) > 1 else np.zeros(n)
         flat = np.ascontiguousarray(frames).reshape(n, -1)
+        h, w = self.image.shape
+        r0, r1 = (0, h) if rows is None else (max(int(rows[0]), 0), min(int(rows[1]), h))
         out = _contrast(flat, self._inv.reshape(len(self._inv), -1), lo, hi,
-                        frac.astype(np.float32), self._gain_sel, self.per_frame_gain)
+                        frac.astype(np.float32), self._gain_sel, self.per_frame_gain,
+                        r0 * w, max(r1, r0) * w)
         return out.reshape(frames.shape)
 
 
 @njit(cache=True)
-def _contrast(frames, inv, lo, hi, frac, gain_sel, per_frame_gain):
+def _contrast(frames, inv, lo, hi, frac, gain_sel, per_frame_gain, p0, p1):
     """``1 - frame / (gain * background)`` per frame, in one pass (any input dtype).
 
     ``inv`` holds ``1 / background`` of each time window (n_windows, P); frame ``k``
-    uses windows ``lo[k]``, ``hi[k]`` mixed by ``frac[k]``.
+    uses windows ``lo[k]``, ``hi[k]`` mixed by ``frac[k]``. Only pixels ``p0:p1``
+    (flat) are computed, the others are 0.
     """
     n, p = frames.shape
     out = np.empty((n, p), np.float32)
+    out[:, :p0] = 0.0
+    out[:, p1:] = 0.0
     sample = np.empty(len(gain_sel), np.float32)
     for k in range(n):
         a, b, t = lo[k], hi[k], frac[k]
@@ -186,11 +201,11 @@ def _contrast(frames, inv, lo, hi, frac, gain_sel, per_frame_gain):
                 gain = np.float32(1.0)
         g = np.float32(1.0) / gain
         if mix:
-            for j in range(p):
+            for j in range(p0, p1):
                 v = (1 - t) * inv[a, j] + t * inv[b, j]
                 out[k, j] = 1.0 - np.float32(frames[k, j]) * v * g
         else:
-            for j in range(p):
+            for j in range(p0, p1):
                 out[k, j] = 1.0 - np.float32(frames[k, j]) * inv[a, j] * g
     return out
 

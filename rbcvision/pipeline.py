@@ -418,6 +418,10 @@ class _Run:
             y1, x1 = max(bx[1] for bx in boxes), max(bx[3] for bx in boxes)
         ny, nx = max((y1 - y0) // b, 1), max((x1 - x0) // b, 1)
         self.empty_box = (y0, min(y0 + ny * b, h), x0, min(x0 + nx * b, w))
+        from .segment import detection_rows
+
+        r0, r1 = detection_rows(self.found_channels, shape, self.config.segment)
+        self.fg_rows = (min(r0, self.empty_box[0]), max(r1, self.empty_box[1]))
         self.threshold = float(getattr(self.config.segment, "min_contrast", 0.02))
 
     def _non_empty(self, fg: np.ndarray) -> np.ndarray:
@@ -466,7 +470,9 @@ class _Run:
         from .segment import detect_cells
 
         t0 = time.perf_counter()
-        fg = self.background.foreground(frames, int(index[0]))
+        # Once the flow is final only the band of rows the detection reads is needed.
+        fg = self.background.foreground(frames, int(index[0]),
+                                        rows=None if keep_fg else self.fg_rows)
         t1 = time.perf_counter()
         keep = self._non_empty(fg)
         t2 = time.perf_counter()

@@ -495,6 +495,14 @@ def _core_median(vals, dist, core_px):
     return np.partition(core, n // 2)[n // 2]   # (a selection, not a sort: 2x faster)
 
 
+def detection_rows(channels, shape, params: SegmentParams | None = None) -> tuple[int, int]:
+    """Image rows ``(first, stop)`` that :func:`detect_cells` reads for these channels
+    (all rows without a channel): the foreground outside them is never looked at."""
+    p = params or SegmentParams()
+    y0, y1, _, _ = _region(list(channels or []), shape, p.channel_margin_px)[0]
+    return (y0, y1) if channels else (0, shape[0])
+
+
 def _region(channels, shape, margin):
     """Bounding box (y0, y1, x0, x1) of the channels and a mask of their inside."""
     h, w = shape

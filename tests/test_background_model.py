@@ -99,3 +99,21 @@ def test_step_and_at(tmp_path):
     _check(fg, masks[0:30:3], 0.25, 0.02)
     ratio = bg.at(59) / bg.at(0)
     assert np.median(ratio) == pytest.approx(1.5, rel=0.1)
+
+
+@pytest.mark.parametrize("per_frame_gain", [True, False])
+def test_foreground_of_a_band_of_rows(tmp_path, per_frame_gain):
+    # the band is the whole computation's rows, bit for bit (the gain still comes
+    # from the whole frame), and zero elsewhere
+    frames, _ = _scene(40, drift=0.4, seed=5)
+    path = tmp_path / "s.tif"
+    tifffile.imwrite(path, frames)
+    with open_recording(path) as rec:
+        bg = estimate_background(rec, params=BackgroundParams(n_windows=3,
+                                                              per_frame_gain=per_frame_gain))
+        start, chunk = next(rec.iter_chunks(40))
+    full = bg.foreground(chunk, start)
+    band = bg.foreground(chunk, start, rows=(15, 45))
+    np.testing.assert_array_equal(band[:, 15:45], full[:, 15:45])
+    assert not band[:, :15].any() and not band[:, 45:].any()
+    np.testing.assert_array_equal(bg.foreground(chunk, start, rows=(-5, H + 5)), full)

@@ -215,3 +215,36 @@ def test_joint_pair_solve_takes_five_times_the_adhesion_step_and_keeps_the_gap()
     assert abs(d - h0) < 0.05 * h0
     assert sim.steps < 1200  # 5 / rate; 1 / rate took 3072
     assert max(sim.drift()) < 1e-3  # measured 5.3e-4
+
+
+def test_sbdf2_is_second_order_and_more_accurate_than_backward_euler():
+    # relaxation at rest (N = 32, 0.2 tau) against an SBDF2 run at a 16x smaller step
+    X = outline.ellipse(32, reduced=0.65, angle_deg=0)
+    m = Model(**FREE)
+
+    def run(scheme, dt):
+        sim = Simulation(m, [X], StepParams(scheme=scheme, dt=dt, adaptive=False))
+        sim.advance(0.2)
+        return sim.state.X[0]
+
+    ref = run("sbdf2", 3.125e-4)
+    e = {dt: np.abs(run("sbdf2", dt) - ref).max() for dt in (5e-3, 2.5e-3)}
+    assert e[5e-3] / e[2.5e-3] > 3.0  # measured 3.8 (first order: 2)
+    assert e[5e-3] < np.abs(run("semi-implicit", 5e-3) - ref).max() / 5  # 6e-5 vs 8e-4
+    with pytest.raises(ValueError, match="fixed steps"):
+        Simulation(m, [X], StepParams(scheme="sbdf2"))
+
+
+def test_area_correction_restores_the_area_of_every_step():
+    # one vesicle entering the channel at Ca = 11.25: the adaptive step drifts ~1e-4 in
+    # 0.2 tau; the correction keeps the area to round-off and barely moves the perimeter
+    X = outline.ellipse(32, reduced=0.65, angle_deg=90, center=(5.0, 0.0))
+    m = Model(viscosity_ratio=5.0, vmax=11.25)
+    drift = {}
+    for on in (False, True):
+        sim = Simulation(m, [X], StepParams(dt=1e-3, tol=1e-3, correct_area=on))
+        sim.advance(0.2)
+        drift[on] = sim.drift()
+    assert drift[False][0] > 1e-4  # measured 1.7e-4
+    assert drift[True][0] < 1e-10  # measured 1e-12
+    assert drift[True][1] < 1.5 * drift[False][1]  # perimeter: 2.1e-5 vs 1.9e-5

@@ -185,10 +185,13 @@ class Simulation:
         self.model = model
         self.params = params or StepParams()
         _validate_outlines(model, outlines)
-        if self.params.scheme not in ("semi-implicit", "explicit"):
-            raise ValueError(f"scheme must be 'semi-implicit' or 'explicit', got "
+        if self.params.scheme not in ("semi-implicit", "explicit", "sbdf2"):
+            raise ValueError(f"scheme must be 'semi-implicit', 'explicit' or 'sbdf2', got "
                              f"{self.params.scheme!r}")
-        self.theta = 1.0 if self.params.scheme == "semi-implicit" else 0.0
+        if self.params.scheme == "sbdf2" and self.params.adaptive:
+            raise ValueError("scheme 'sbdf2' runs at fixed steps: pass adaptive=False")
+        self.theta = 0.0 if self.params.scheme == "explicit" else 1.0
+        self._prev: tuple[State, float] | None = None  # sbdf2: the state before, its step
         self.lam = float(model.viscosity_ratio)
         self.k = 2 * math.pi / model.period if model.period else 0.0
         self.walls = None
@@ -434,9 +437,17 @@ class Simulation:
         return State(state.t, X, state.sigma, state.u, state.s_ref, state.area0,
                      state.length0)
 
-    def _solve(self, state: State, dt: float, *, move: bool = True):
-        """One step from ``state``: new positions, tensions and velocities."""
+    def _solve(self, state: State, dt: float, *, move: bool = True, base=None,
+               h: float | None = None):
+        """One step from ``state``: new positions, tensions and velocities.
+
+        ``base``, ``h``: the new positions are ``base + h u`` with the implicit forces
+        at them (default ``state.X`` and ``dt``: backward Euler in the membrane force);
+        SBDF2 passes ``(4 X^n - X^{n-1}) / 3`` and ``2 dt / 3`` with ``state`` at the
+        extrapolated ``2 X^n - X^{n-1}``.
+        """
         lam, theta = self.lam, self.theta
+        h = dt if h is None else h
         given = state
         state = self._folded(state)
         G = [geometry(x) for x in state.X]
@@ -456,7 +467,7 @@ class Simulation:
             if lam != 1.0:
                 A11 -= (1 - lam) * D
             if theta:
-                A11 += (theta * dt) * SB
+                A11 += (theta * h) * SB
                 jac = self.lj_jac[i] if self.model.eps else None
                 if jac is not None:
                     # adhesion stiffness implicit in the vesicle's own motion (the partner
@@ -467,22 +478,27 @@ class Simulation:
                     J[idx, n + idx] = jac[:, 1]
                     J[n + idx, idx] = jac[:, 1]
                     J[n + idx, n + idx] = jac[:, 2]
-                    A11 -= (theta * dt) * (S @ J)
+                    A11 -= (theta * h) * (S @ J)
                     # partner motion: f(X + dt u, Y + dt v) ~ f + dt (J u + K v), K v in the
                     # joint solve (lj_joint) or lagged, K v ~ -J v^n (lj_jv, zero if joint)
-                    ext[i] = ext[i] - (theta * dt) * (S @ self.lj_jv[i].T.ravel()).reshape(2, n)
+                    ext[i] = ext[i] - (theta * h) * (S @ self.lj_jv[i].T.ravel()).reshape(2, n)
                     for (a, j), K in self.lj_cross.items():
                         if a == i:
-                            C = (theta * dt) * (S @ K)
+                            C = (theta * h) * (S @ K)
                             prev = self._couple.get((i, j))
                             self._couple[(i, j)] = C if prev is None else prev + C
             A = np.block([[A11, -S @ T], [Div, np.zeros((n, n))]])
             Xv = np.concatenate([g.x, g.y])
+            if base is not None:  # folded into the first box by the same whole periods
+                shift = given.X[i][0, 0] - state.X[i][0, 0]
+                Xv = np.concatenate([base[i][:, 0] - shift, base[i][:, 1]])
             rhs1 = ext[i].ravel() + S @ flj[i].ravel() - SB @ Xv
             # pull each element back to its reference length over a few steps, at a
             # rate that does not grow without bound as dt -> 0 (keeps the error O(dt))
-            relax = max(dt, self.params.length_relax)
-            rhs2 = (state.s_ref[i] - g.speed) / (relax * g.speed)
+            relax = max(h, self.params.length_relax)
+            # SBDF2: the new element lengths are those of base + h u
+            speed = g.speed if base is None else geometry(base[i]).speed
+            rhs2 = (state.s_ref[i] - speed) / (relax * g.speed)
             systems.append((A, np.concatenate([rhs1, rhs2])))
         sols = _solve_coupled(systems, self._couple)
         for i, (g, sol) in enumerate(zip(G, sols, strict=True)):
@@ -493,7 +509,8 @@ class Simulation:
                 u = _spectral_filter(u, VELOCITY_FILTER_ORDER)
             newU.append(u)
             newS.append(sol[2 * n:])
-            newX.append(given.X[i] + dt * u if move else given.X[i])
+            start = given.X[i] if base is None else base[i]
+            newX.append(start + h * u if move else given.X[i])
         return newX, newS, newU
 
     # ------------------------------------------------------------------ stepping
@@ -562,7 +579,7 @@ class Simulation:
                     raise SimulationError(
                         f"{cause} at t = {self.state.t:.6g} tau: {_state_text(d)}",
                         t=self.state.t, cause=cause, state=d)
-                X, S, U = self._solve(self.state, dt)
+                X, S, U = self._step(dt)
                 reason = self._check(X)
                 err = 0.0
                 if reason is None:
@@ -588,6 +605,8 @@ class Simulation:
                 dt *= 0.5
             if P.correct_area:
                 X = [_restore_area(x, a0) for x, a0 in zip(X, self.state.area0, strict=True)]
+            if P.scheme == "sbdf2":
+                self._prev = (self.state, dt)
             self.state = State(self.state.t + dt, X, S, U, self.state.s_ref,
                                self.state.area0, self.state.length0)
             self.steps += 1
@@ -597,6 +616,27 @@ class Simulation:
                 self.dt = max(min(self.dt * 2.0, dt * min(2.0, max(0.3, grow))), dt * 0.3)
 
     _last_reason = ""
+
+    def _step(self, dt: float):
+        """New positions, tensions, velocities after ``dt`` (not yet accepted).
+
+        SBDF2 (``scheme = 'sbdf2'``, Veerapaneni et al. 2009): ``(3 X^{n+1} - 4 X^n +
+        X^{n-1}) / (2 dt) = u`` with bending and tension implicit at ``X^{n+1}`` and
+        everything else (geometry, operators, walls, other vesicles) at the
+        extrapolation ``2 X^n - X^{n-1}``; its first step, and any step whose size
+        differs from the one before, is the first-order one.
+        """
+        st = self.state
+        if self.params.scheme != "sbdf2" or self._prev is None or not math.isclose(
+                self._prev[1], dt, rel_tol=1e-9):
+            return self._solve(st, dt)
+        old = self._prev[0]
+        ext = State(st.t, [2 * a - b for a, b in zip(st.X, old.X, strict=True)],
+                    [2 * a - b for a, b in zip(st.sigma, old.sigma, strict=True)],
+                    [2 * a - b for a, b in zip(st.u, old.u, strict=True)],
+                    st.s_ref, st.area0, st.length0)
+        base = [(4 * a - b) / 3 for a, b in zip(st.X, old.X, strict=True)]
+        return self._solve(ext, dt, base=base, h=2 * dt / 3)
 
     # ---------------------------------------------------------------- diagnostics
     def diagnostics(self) -> dict:
