@@ -168,38 +168,161 @@ def link_tracks(detections: pd.DataFrame, channels, flow, *, params: LinkParams 
     -----
     Cells outside every channel (a wide chamber) are linked in ``(x, y)`` with
     the same predictor and ``free_search_fraction`` of the median cell size.
+    The same as :class:`TrackLinker` fed the whole table at once.
     """
-    import trackpy
-
     out = detections.copy()
-    out["particle"] = np.full(len(out), -1, np.int64)
-    out["velocity"] = np.full(len(out), np.nan)
     if len(out) == 0:
+        out["particle"] = np.full(0, -1, np.int64)
+        out["velocity"] = np.full(0, np.nan)
         return out
-    next_id = 0
-    ids = {c.id for c in channels}
-    ids_out = np.full(len(out), -1, np.int64)
-    channel = out["channel"].to_numpy(np.int64)
-    with _quiet_trackpy():
+    order = np.argsort(out["frame"].to_numpy(np.int64), kind="stable")
+    linker = TrackLinker(channels, flow, params=params, reference=detections)
+    linker.add(out.iloc[order])
+    particle = np.empty(len(out), np.int64)
+    particle[order] = linker.particles()
+    return with_tracks(out, particle, channels)
+
+
+def with_tracks(cells: pd.DataFrame, particle: np.ndarray, channels) -> pd.DataFrame:
+    """``cells`` (modified) with ``particle`` and the tracks' ``velocity`` columns."""
+    cells["particle"] = np.asarray(particle, np.int64)
+    inside = cells["channel"].isin({c.id for c in channels}).to_numpy()
+    cells["velocity"] = (np.where(inside, track_velocity(cells), np.nan) if len(cells)
+                         else np.full(0, np.nan))
+    return cells
+
+
+class TrackLinker:
+    """Link detections into tracks chunk by chunk, as they are found.
+
+    Each channel is linked with its own trackpy ``Linker`` in de-flowed
+    coordinates (cells outside every channel in ``x, y``), one frame after the
+    other, so that a long recording is linked while it is still being read;
+    track pieces are stitched when :meth:`particles` is called. Fed the whole
+    table at once it is :func:`link_tracks`.
+
+    Parameters
+    ----------
+    channels, flow, params
+        As for :func:`link_tracks`.
+    reference : DataFrame
+        Detections whose median cell sizes set each channel's search ranges
+        (the pipeline: those seen before the flow was final); a channel without
+        reference rows takes its first chunk's.
+    """
+
+    def __init__(self, channels, flow, *, params: LinkParams = LinkParams(),
+                 reference: pd.DataFrame | None = None):
+        import trackpy
+
+        self.trackpy = trackpy
+        self.params = params
+        self.flow = flow or {}
+        self.ids = {c.id for c in channels}
+        self.reference = reference
+        self._channels: dict[int, _ChannelLinker] = {}
+        self._rows: list[tuple[int, np.ndarray]] = []   # (channel, positions) per add
+        self._n = 0
+
+    def add(self, detections: pd.DataFrame) -> None:
+        """Link the next detections: whole frames, after every frame added before."""
+        channel = detections["channel"].to_numpy(np.int64)
         for ch_id in np.unique(channel):
-            rows = np.flatnonzero(channel == ch_id)     # positions: any index works
-            sub = out.iloc[rows]
-            if ch_id in ids:
-                f = flow.get(ch_id) if flow else None
-                v = f.displacement_px if (f is not None and f.measured) else 0.0
-                sigma = f.uncertainty_px if (f is not None and f.measured) else math.nan
-                particle = _link_channel(trackpy, sub, v, sigma, params)
-            else:
-                particle = _link_free(trackpy, sub, params)
+            rows = np.flatnonzero(channel == ch_id)
+            sub = detections.iloc[rows]
+            linker = self._channels.get(int(ch_id))
+            if linker is None:
+                linker = self._channels[int(ch_id)] = self._new(int(ch_id), sub)
+            with _quiet_trackpy():
+                linker.add(sub)
+            self._rows.append((int(ch_id), rows + self._n))
+        self._n += len(detections)
+
+    def particles(self) -> np.ndarray:
+        """Track id (int64, unique across channels, -1 unlinked) of every row added."""
+        out = np.full(self._n, -1, np.int64)
+        next_id = 0
+        for ch_id in sorted(self._channels):
+            rows = np.concatenate([r for c, r in self._rows if c == ch_id])
+            particle = self._channels[ch_id].particles()
             ok = particle >= 0
             uniq, local = np.unique(particle[ok], return_inverse=True)
             particle[ok] = local + next_id
             next_id += len(uniq)
-            ids_out[rows] = particle
-    out["particle"] = ids_out
-    inside = out["channel"].isin(ids).to_numpy()
-    out["velocity"] = np.where(inside, track_velocity(out), np.nan)
-    return out
+            out[rows] = particle
+        return out
+
+    def _new(self, ch_id: int, first: pd.DataFrame) -> _ChannelLinker:
+        ref = self.reference
+        sub = ref[ref["channel"] == ch_id] if ref is not None else first
+        sub = sub if len(sub) else first
+        p = self.params
+        if ch_id in self.ids:
+            f = self.flow.get(ch_id)
+            v = f.displacement_px if (f is not None and f.measured) else 0.0
+            sigma = f.uncertainty_px if (f is not None and f.measured) else math.nan
+            r_s, r_o = search_ranges(sub, sigma, p)
+            length = r_s / p.search_fraction
+            return _ChannelLinker(self.trackpy, (r_s, r_o), p, 2.0 * length, v=v,
+                                  stitch=(p.stitch_fraction * length, r_o))
+        size = _free_size(sub)
+        return _ChannelLinker(self.trackpy, p.free_search_fraction * size, p, 2.0 * size)
+
+
+class _ChannelLinker:
+    """One channel's trackpy ``Linker``, fed frame by frame (``v`` set: de-flowed
+    ``s, offset`` and stitched; else ``x, y``)."""
+
+    def __init__(self, trackpy, search_range, params: LinkParams, neighbour_px: float, *,
+                 v: float | None = None, stitch=None):
+        ndim = 2
+        smallest = float(np.min(search_range))
+        self.linker = trackpy.linking.Linker(
+            search_range, memory=params.memory,
+            predictor=_TrackVelocityPredictor(ndim, neighbour_px),
+            adaptive_stop=0.1 * smallest, adaptive_step=0.9)
+        self.v, self.stitch, self.memory = v, stitch, params.memory
+        self.last_t = None
+        self.parts: list[dict] = []
+
+    def add(self, sub: pd.DataFrame) -> None:
+        frame = sub["frame"].to_numpy(np.int64)
+        if self.v is None:
+            pos = np.c_[sub["x"].to_numpy(float), sub["y"].to_numpy(float)]
+        else:
+            s = sub["s"].to_numpy(float)
+            pos = np.c_[s - self.v * frame, sub["offset"].to_numpy(float)]
+        good = np.isfinite(pos).all(axis=1)
+        particle = np.full(len(sub), -1, np.int64)
+        where = np.flatnonzero(good)
+        if len(where):
+            fr = frame[where]
+            cuts = np.flatnonzero(np.diff(fr)) + 1
+            for idx in np.split(where, cuts):
+                self._level(int(frame[idx[0]]), pos[idx])
+                particle[idx] = self.linker.particle_ids
+        part = {"frame": frame, "particle": particle}
+        if self.v is not None:
+            part.update(s=sub["s"].to_numpy(float), offset=sub["offset"].to_numpy(float))
+        self.parts.append(part)
+
+    def _level(self, t: int, coords: np.ndarray) -> None:
+        if self.last_t is None:
+            self.linker.init_level(coords, t)
+        else:
+            if t <= self.last_t:
+                raise RbcVisionError(f"TrackLinker.add needs whole frames after the last "
+                                     f"one added: got frame {t} after frame {self.last_t}")
+            for gap in range(self.last_t + 1, t):   # frames without cells count for memory
+                self.linker.next_level(np.empty((0, coords.shape[1])), gap)
+            self.linker.next_level(coords, t)
+        self.last_t = t
+
+    def particles(self) -> np.ndarray:
+        f = pd.DataFrame({k: np.concatenate([p[k] for p in self.parts]) for k in self.parts[0]})
+        if self.v is None:
+            return f["particle"].to_numpy(np.int64).copy()
+        return _stitch(f, self.v, *self.stitch, self.memory)
 
 
 def search_ranges(sub: pd.DataFrame, sigma: float, params: LinkParams) -> tuple[float, float]:
@@ -217,26 +340,6 @@ def search_ranges(sub: pd.DataFrame, sigma: float, params: LinkParams) -> tuple[
     return max(r_s, 1.0), max(params.offset_search_fraction * width, 1.0)
 
 
-def _link_channel(trackpy, sub, v, sigma, params):
-    r_s, r_o = search_ranges(sub, sigma, params)
-    f = pd.DataFrame({"frame": sub["frame"].to_numpy(np.int64),
-                      "sd": sub["s"].to_numpy(float) - v * sub["frame"].to_numpy(float),
-                      "offset": sub["offset"].to_numpy(float)})
-    length = r_s / params.search_fraction
-    particle = _run_trackpy(trackpy, f, ["sd", "offset"], (r_s, r_o), params, 2.0 * length)
-    f["s"] = sub["s"].to_numpy(float)
-    f["particle"] = particle
-    return _stitch(f, v, params.stitch_fraction * length, r_o, params.memory)
-
-
-def _link_free(trackpy, sub, params):
-    size = _free_size(sub)
-    f = pd.DataFrame({"frame": sub["frame"].to_numpy(np.int64),
-                      "x": sub["x"].to_numpy(float), "y": sub["y"].to_numpy(float)})
-    return _run_trackpy(trackpy, f, ["x", "y"], params.free_search_fraction * size, params,
-                        2.0 * size)
-
-
 def _free_size(sub) -> float:
     """Median cell size (px) outside channels: the larger extent, else sqrt(area)."""
     ext = np.fmax(sub["length"].to_numpy(float), sub["width"].to_numpy(float)) \
@@ -246,22 +349,6 @@ def _free_size(sub) -> float:
         area = float(np.nanmedian(sub["area"])) if "area" in sub else math.nan
         size = math.sqrt(area) if math.isfinite(area) and area > 0 else 5.0
     return size
-
-
-def _run_trackpy(trackpy, f, pos_columns, search_range, params, neighbour_px):
-    f = f.reset_index(drop=True)
-    good = np.isfinite(f[pos_columns].to_numpy()).all(axis=1)
-    particle = np.full(len(f), -1, np.int64)
-    if not good.any():
-        return particle
-    fg = f[good].reset_index(drop=True)
-    smallest = float(np.min(search_range))
-    linked = trackpy.link(fg, search_range, pos_columns=pos_columns, memory=params.memory,
-                          predictor=_TrackVelocityPredictor(len(pos_columns), neighbour_px),
-                          adaptive_stop=0.1 * smallest, adaptive_step=0.9)
-    # trackpy.link sorts by frame (stably) and keeps the index: map back by it.
-    particle[np.flatnonzero(good)[linked.index.to_numpy()]] = linked["particle"].to_numpy()
-    return particle
 
 
 def _stitch(f: pd.DataFrame, v0: float, r_s: float, r_o: float, memory: int) -> np.ndarray:

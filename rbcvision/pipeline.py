@@ -336,6 +336,7 @@ class _Run:
         self.work_s: dict[str, float] = {}   # per-chunk work, on whichever thread
         self.channels = None            # oriented, once the flow is final
         self.pending: list[pd.DataFrame] = []
+        self.linker = None             # TrackLinker, from the first flush on
         self.parts: dict[str, list] = {"cells": [], "pairs": [], "clusters": []}
         self.overlay_parts: list[pd.DataFrame] = []
         self.frames_read = 0
@@ -555,9 +556,16 @@ class _Run:
         self.flow_est = None
 
     def _flush_pending(self):
-        """Orient, cluster and shrink the buffered detections (drop outlines)."""
+        """Orient, cluster, link and shrink the buffered detections (drop outlines)."""
         from .clusters import find_clusters
+        from .link import TrackLinker
 
+        if self.linker is None and self.pending:
+            # the search ranges come from the cells seen until the flow was final
+            ref = _concat([d[["channel", "x", "y", "length", "width", "area"]]
+                           for d in self.pending])
+            self.linker = TrackLinker(self.channels, self.flow, params=self.config.link,
+                                      reference=ref)
         for det in self.pending:
             det = _orient_detections(det, self.channels, self.flipped)
             det["edge"] = _touches_border(det, self.shape)
@@ -574,7 +582,10 @@ class _Run:
             else:
                 cells = det.assign(cluster=-1, cluster_n=-1)
                 pairs = clusters = None
-            self.parts["cells"].append(cells.drop(columns=["outline"], errors="ignore"))
+            cells = cells.drop(columns=["outline"], errors="ignore")
+            # linked now, while the worker detects the next chunks (frames in order)
+            self.linker.add(cells)
+            self.parts["cells"].append(cells)
             if pairs is not None:
                 self.parts["pairs"].append(pairs)
                 self.parts["clusters"].append(clusters)
@@ -582,14 +593,17 @@ class _Run:
 
     def _link_and_cluster(self):
         from .clusters import cluster_tracks, empty_clusters, empty_pairs
-        from .link import link_tracks, summarize_tracks
+        from .link import link_tracks, summarize_tracks, with_tracks
 
         t = time.perf_counter()
         cells = _concat(self.parts["cells"])
         if not self.channels:
             self.notes.append("no single-file channel found (wide chamber?): cells detected "
                               "and linked in image coordinates; cluster stage skipped")
-        linked = link_tracks(cells, self.channels, self.flow, params=self.config.link)
+        if self.linker is None:
+            linked = link_tracks(cells, self.channels, self.flow, params=self.config.link)
+        else:
+            linked = with_tracks(cells, self.linker.particles(), self.channels)
         t = self._time("link", t)
         pairs = _concat(self.parts["pairs"]) if self.parts["pairs"] else empty_pairs()
         clusters = (_concat(self.parts["clusters"]) if self.parts["clusters"]

@@ -7,7 +7,7 @@ import pytest
 from rbcvision.errors import RbcVisionError
 from rbcvision.flow import ChannelFlow
 from rbcvision.geometry import horizontal_channel
-from rbcvision.link import LinkParams, link_tracks, summarize_tracks, track_velocity
+from rbcvision.link import LinkParams, TrackLinker, link_tracks, summarize_tracks, track_velocity
 
 
 def passing_groups(rng, *, n_frames, v, spread, length, view, noise=0.15, drop=0.0):
@@ -141,3 +141,21 @@ def test_params_refuse_nonsense():
         LinkParams(search_fraction=0)
     with pytest.raises(RbcVisionError):
         LinkParams(flow_max_fraction=1.2)
+
+
+def test_linking_chunk_by_chunk_gives_the_whole_tables_tracks():
+    # the pipeline links each chunk as it is collected, with the search ranges set
+    # from the cells seen so far; frames without cells in a chunk count for memory
+    rng = np.random.default_rng(9)
+    det = passing_groups(rng, n_frames=400, drop=0.01, spread=0.04, **SCENES["30fps_0.9mm_s"])
+    ch = horizontal_channel(0, 44.0, 20.0, 800)
+    flow = {0: ChannelFlow(0, 101.0, 2.0, 100, 0.9)}
+    whole = link_tracks(det, [ch], flow)
+    frame = det["frame"].to_numpy()
+    cuts = [0, *np.searchsorted(frame, np.arange(37, 400, 53)), len(det)]
+    linker = TrackLinker([ch], flow, reference=det[frame < 150])
+    for a, b in zip(cuts[:-1], cuts[1:], strict=True):
+        linker.add(det.iloc[a:b])
+    np.testing.assert_array_equal(linker.particles(), whole["particle"].to_numpy())
+    with pytest.raises(RbcVisionError, match="whole frames"):
+        linker.add(det.iloc[cuts[-2]:])     # frames already linked
