@@ -1,4 +1,4 @@
-"""Error against CPU time for the explicit (paper) and semi-implicit schemes.
+"""Error against CPU time for the explicit (paper), semi-implicit and SBDF2 schemes.
 
 Two problems at the default resolution (N = 64; 32 with ``--quick``): relaxation
 at rest (free space, reduced area 0.65, lambda = 1) and a low-flow channel run
@@ -17,6 +17,8 @@ semi-implicit CPU time. Explicit runs at their stability limit are already more
 accurate than most semi-implicit runs, so at those errors the explicit cost is
 that of its largest stable step: the limit, not accuracy, sets it. When no
 explicit run is as accurate, its cost is extrapolated as first order (marked).
+The same for the second-order SBDF2 scheme (``scheme="sbdf2"``, fixed steps,
+Veerapaneni et al. 2009) at the semi-implicit steps.
 The issue's relaxation bound (area and perimeter within 1e-5 over 2 tau) is
 checked at the end (skipped with ``--quick``).
 

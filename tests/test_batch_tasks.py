@@ -167,3 +167,55 @@ def test_open_client_from_a_scheduler_file(tmp_path):
                       scheduler_kwargs={"scheduler_file": str(sched)}), \
             open_client(str(sched)) as c:
         assert [o.value for o in map_tasks(square_or_fail, [4], client=c)] == [16]
+
+
+def test_a_result_lost_with_its_worker_is_waited_for_not_failed(monkeypatch):
+    # distributed reports a finished task, then its worker dies before the result
+    # is fetched: the future turns "lost" and the scheduler computes it again
+    import distributed
+
+    from rbcvision.batch import tasks
+
+    class FakeFuture:
+        def __init__(self, key, states):
+            self.key, self.states = key, list(states)
+
+        @property
+        def status(self):
+            return self.states[0]
+
+        def result(self):
+            return (self.key, 0.1, "w")
+
+        def release(self):
+            pass
+
+    class FakeCompleted:   # yields each future when "done"; add() queues it again
+        def __init__(self, futures):
+            self.queue = list(futures)
+
+        def __iter__(self):
+            while self.queue:
+                f = self.queue.pop(0)
+                yield f
+                if len(f.states) > 1:
+                    f.states.pop(0)   # later: computed again
+
+        def add(self, f):
+            self.queue.append(f)
+
+    class FakeClient:
+        def __init__(self, plan):
+            self.plan = plan
+
+        def submit(self, call, fn, item, *, key, retries, pure):
+            return FakeFuture(item, self.plan[item])
+
+        def cancel(self, futures):
+            pass
+
+    monkeypatch.setattr(distributed, "as_completed", FakeCompleted)
+    plan = {"a": ["finished"], "b": ["lost", "finished"], "c": ["lost"] * 10}
+    out = {o.item: o for o in tasks._run_dask(FakeClient(plan), None, list(plan), 0)}
+    assert out["a"].ok and out["b"].ok and out["b"].value == "b"
+    assert not out["c"].ok and out["c"].error == "task lost"   # gives up after a few

@@ -262,6 +262,10 @@ def _run_sync(fn, items, retries) -> Iterator[TaskOutcome]:
             yield TaskOutcome(i, item, error=error)
 
 
+#: times a finished task whose result was lost with its worker is waited for again
+_MAX_REQUEUE = 5
+
+
 def _run_dask(client, fn, items, retries) -> Iterator[TaskOutcome]:
     from distributed import as_completed
 
@@ -270,10 +274,18 @@ def _run_dask(client, fn, items, retries) -> Iterator[TaskOutcome]:
                              retries=retries, pure=False) for i, item in enumerate(items)]
     index = {f.key: i for i, f in enumerate(futures)}
     seen: set[int] = set()
+    requeued: dict[int, int] = {}
+    done = as_completed(futures)
     try:
-        for future in as_completed(futures):
+        for future in done:
             i = index[future.key]
             if i in seen:  # reported again after its worker died holding the result
+                continue
+            if future.status in ("lost", "pending") and requeued.get(i, 0) < _MAX_REQUEUE:
+                # finished, but its worker died (killed by another task, say) before the
+                # result reached us: the scheduler computes it again, so wait for that
+                requeued[i] = requeued.get(i, 0) + 1
+                done.add(future)
                 continue
             seen.add(i)
             if future.status == "finished":
