@@ -118,14 +118,16 @@ def equal_error(rows, scheme="semi-implicit"):
     return out
 
 
-def relaxation_bound(lam, n=32):
+def relaxation_bound(lam, n=32, correct_area=False):
     X0 = outline.ellipse(n, reduced=0.65, angle_deg=0)
-    sim = Simulation(Model(viscosity_ratio=lam, **FREE), [X0], StepParams(dt=1e-3, tol=3e-6))
+    sim = Simulation(Model(viscosity_ratio=lam, **FREE), [X0],
+                     StepParams(dt=1e-3, tol=3e-6, correct_area=correct_area))
     c0 = time.process_time()
     sim.advance(2.0)
     cpu = time.process_time() - c0
     da, dl = sim.drift()
-    print(f"relaxation over 2 tau, lambda = {lam:g}, N = {n}: area drift {da:.2e}, perimeter "
+    print(f"relaxation over 2 tau, lambda = {lam:g}, N = {n}, area correction "
+          f"{'on' if correct_area else 'off'}: area drift {da:.2e}, perimeter "
           f"drift {dl:.2e} ({sim.steps} steps, {cpu:.1f} s CPU) -> "
           f"{'OK' if max(da, dl) <= 1e-5 else 'ABOVE 1e-5'}", flush=True)
 
@@ -154,6 +156,7 @@ def main():
     if not args.quick:
         for lam in (1.0, 5.0):
             relaxation_bound(lam)
+        relaxation_bound(1.0, correct_area=True)  # run_case's default
     print(f"total CPU {time.process_time() - c0:.0f} s")
 
 

@@ -54,6 +54,11 @@ _CHUNK_BYTES = 48 * 2**20
 # that the tables do not depend on it): both cores then run out of work within a
 # quarter chunk of each other instead of half a chunk (~0.2 s at 2.5 ms a frame).
 _TAIL_CHUNKS = 2
+# Auto mode computes chunks in parallel only if at least this much of a core was
+# idle while the background was estimated (on one core): on a machine that other
+# sessions keep busy, a second process or thread only splits our share of the CPU
+# (measured: 110 frames/s in process mode against 177 serial at a load of 6).
+_MIN_IDLE_CORES = 0.5
 # Side of the blocks averaged by the cheap empty-frame test (px), and its
 # threshold in block-noise sigmas (the max of ~10^4 noise blocks stays below 4.5).
 _EMPTY_BLOCK = 4
@@ -247,8 +252,12 @@ def process_video(path, *, calibration: Calibration | None = None, config=None,
         With ``threads``, compute chunks also in a second, forked worker
         process (the detection holds the GIL, so threads cannot share it out);
         same results. ``None`` (default): when there are two cores, at least
-        ``_PROCESS_MIN_FRAMES`` frames and no other thread in this process
-        (forking then is safe). ``True``: whenever possible, with a warning
+        ``_PROCESS_MIN_FRAMES`` frames, no other thread in this process
+        (forking then is safe) and the other core was idle while the
+        background was estimated; with the machine busy (other sessions'
+        jobs: Linux shares the CPU per session, so a second process of ours
+        only splits our share) the chunks are computed serially instead,
+        which is then faster (summary ``parallel``). ``True``: whenever possible, with a warning
         where it is not (no 'fork' on the platform, other threads running, a
         daemonic process), falling back to threads. ``False``: threads only.
         Ignored without ``threads`` (batch workers must never fork).
@@ -309,10 +318,12 @@ class _Run:
                                                   metadata=rec.metadata_calibration)
             self.calibration = calibration
             t = self._time("open", t)
+            probe = _CpuProbe()   # how busy the machine is while we use one core
             self.background = estimate_background(rec, params=self.config.background)
             t = self._time("background", t)
             self.found_channels = find_channels(self.background, params=self.config.channel)
             self._time("channels", t)
+            self.idle_cores = probe.idle_cores()
             self._stream(rec)
             self.truncated_at = rec.truncated_at
         if self.truncated_at is not None:
@@ -348,6 +359,11 @@ class _Run:
         # kernels, so starting costs ~15 ms and nothing is pickled but the chunks.
         worker = (self._start_worker(len(rec.frame_indices), chunk * h * w * 8)
                   if self.threads else None)
+        if worker is None and self.threads and self.processes is None and self._busy():
+            self.threads = False   # neither a process nor threads would get a core
+        self.parallel = {"mode": "process" if worker is not None else
+                         "threads" if self.threads else "serial",
+                         "idle_cores": getattr(self, "idle_cores", None)}
         t = self._time("process_start", t) if worker is not None else t
         bar = _progress_bar(len(rec.frame_indices)) if self.progress else None
         # With threads: a reader thread decodes ahead, and a pool of _WORKERS
@@ -438,7 +454,7 @@ class _Run:
         """The forked chunk worker if process mode applies and it starts, else None."""
         want = self.processes
         if want is False or (want is None and (n_frames < _PROCESS_MIN_FRAMES
-                                               or _WORKERS < 2)):
+                                               or _WORKERS < 2 or self._busy())):
             return None
         why = _fork_unsafe()
         if why is None:
@@ -452,6 +468,11 @@ class _Run:
         else:
             log.info("no worker process: %s", why)
         return None
+
+    def _busy(self) -> bool:
+        """Less than ``_MIN_IDLE_CORES`` core was idle while the background was estimated."""
+        idle = getattr(self, "idle_cores", None)
+        return idle is not None and _WORKERS >= 2 and idle < _MIN_IDLE_CORES
 
     def _submit_chunk(self, pool, frames: np.ndarray, index: np.ndarray, *, keep_fg: bool,
                       worker=None):
@@ -698,11 +719,36 @@ class _Run:
             "flow": {str(k): f.to_dict() for k, f in self.flow.items()},
             "timings_s": dict(self.timings, total=total),
             "chunk_work_s": dict(getattr(self, "work_s", {})),
+            "parallel": dict(getattr(self, "parallel", {})),
             "frames_per_s": self.frames_read / total if total > 0 else None,
             "notes": list(self.notes),
             "config": self.config.to_dict(),
             "versions": versions(),
         }
+
+
+class _CpuProbe:
+    """Idle CPU of the whole machine over a stretch of time (Linux ``/proc/stat``)."""
+
+    def __init__(self):
+        self.t0, self.idle0 = time.perf_counter(), _idle_jiffies()
+
+    def idle_cores(self) -> float | None:
+        """Cores idle on average since the probe started (None: unknown or too short)."""
+        idle1, dt = _idle_jiffies(), time.perf_counter() - self.t0
+        if idle1 is None or self.idle0 is None or dt < 0.05:
+            return None
+        return (idle1 - self.idle0) / (os.sysconf("SC_CLK_TCK") * dt)
+
+
+def _idle_jiffies() -> int | None:
+    """Idle + I/O-wait clock ticks of all CPUs since boot (None off Linux)."""
+    try:
+        with open("/proc/stat") as f:
+            fields = f.readline().split()
+        return int(fields[4]) + int(fields[5])
+    except (OSError, ValueError, IndexError):
+        return None
 
 
 def _split_tail(chunks, n_frames: int, chunk: int, step: int):

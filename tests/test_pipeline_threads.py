@@ -3,6 +3,7 @@ keyframe sampling change nothing but the time."""
 
 import os
 import threading
+import time
 import warnings
 from dataclasses import replace
 
@@ -200,7 +201,18 @@ def test_process_switch_auto_true_false(tmp_path, monkeypatch):
     assert not used(threads=False, processes=True)   # batch workers never fork
     assert used(processes=True)
     monkeypatch.setattr(pipeline, "_PROCESS_MIN_FRAMES", 20)
-    assert used()                          # auto: enough frames
+    monkeypatch.setattr(pipeline._CpuProbe, "idle_cores", lambda self: 1.0)
+    assert used()                          # auto: enough frames, the other core idle
+    # auto on a machine that other jobs keep busy: serial (a second process or thread
+    # would only split this session's share of the CPU), same tables
+    monkeypatch.setattr(pipeline._CpuProbe, "idle_cores", lambda self: 0.2)
+    busy = pipeline.process_video(path, config=config)
+    assert busy.summary["parallel"] == {"mode": "serial", "idle_cores": 0.2}
+    serial = pipeline.process_video(path, config=config, threads=False)
+    pd.testing.assert_frame_equal(busy.cells, serial.cells, check_exact=True)
+    assert used(processes=True)            # an explicit choice is kept
+    assert pipeline.process_video(path, config=config, processes=False).summary[
+        "parallel"]["mode"] == "threads"
     with pytest.raises(RbcVisionError, match="processes must be"):
         pipeline.process_video(path, processes="yes")
 
@@ -220,6 +232,7 @@ def test_process_falls_back_to_threads_with_one_warning(tmp_path, monkeypatch):
     assert sum("processes=True" in str(w.message) for w in rec) == 1
     pd.testing.assert_frame_equal(got.cells, want.cells, check_exact=True)
     monkeypatch.setattr(pipeline, "_PROCESS_MIN_FRAMES", 20)
+    monkeypatch.setattr(pipeline._CpuProbe, "idle_cores", lambda self: 1.0)
     with warnings.catch_warnings():
         warnings.simplefilter("error")     # auto mode falls back silently
         pipeline.process_video(path, config=config)
@@ -303,3 +316,14 @@ def test_tail_chunks_are_halved_and_cover_every_frame_once(n_frames, step):
         assert len(sizes) == 2
     else:
         assert sizes == [n_frames]
+
+
+def test_cpu_probe_counts_idle_cores():
+    probe = pipeline._CpuProbe()
+    t = time.perf_counter()
+    while time.perf_counter() - t < 0.3:   # keep one core busy
+        pass
+    idle = probe.idle_cores()
+    if idle is None:
+        pytest.skip("no /proc/stat here")
+    assert 0.0 <= idle <= pipeline._WORKERS - 0.5   # this loop held about one core

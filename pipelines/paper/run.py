@@ -30,6 +30,19 @@ The full run uses 3000 frames per recording (``FULL_FRAMES``; 10 s at 300 fps,
 100 s at 30 fps: 25-160 mm of train per recording, some 190-1200 cells), a
 hematocrit of 0.6 %, cells measured with the simulator at 96 nodes per vesicle,
 300 dpi figures, and the simulator's full paper sweep.
+
+Why 3000 frames: ``pipelines/paper/convergence.py DIR`` re-derives the
+statistics from the first N frames of a full run's results. On the run of
+2026-12-13 the mean velocities (Table 1) are within 1 % of the 3000-frame value
+from 750 frames on and the median n = 2 lengths within 0.04 um, but the
+double-peak fits (Table 3) need the clusters: 47-165 hydrodynamic n = 2
+clusters per condition at 3000 frames against 20-130 at 1500 and 11-80 at 750,
+and a second peak is found in 4 of the 10 conditions at 750 frames, 8 at 1500
+and 9 at 3000. Fewer frames would drop peaks of Table 3; the second peaks
+still move between 1500 and 3000 frames (BS 50 mbar: 10.2 -> 6.8 um), so more
+frames would still help them. The run took about 50 minutes on the shared
+2-core machine (most of it the one-off simulator cells and the simulator
+sweep; ``report.md`` states its time).
 """
 
 from __future__ import annotations

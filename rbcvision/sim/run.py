@@ -4,8 +4,10 @@ Outputs of :func:`write_outputs` (one folder, written atomically):
 
 - ``summary.json``: ``steps``, ``wall_s``, ``t_end_s``, ``area_drift``,
   ``perimeter_drift`` (max relative), ``vesicles`` (per vesicle ``x_um, y_um,
-  velocity_mm_s, length_um``), ``gaps_um``, ``steady``, and ``stopped`` (the
-  message of a run that could not continue, else null);
+  velocity_mm_s, length_um``), ``gaps_um``, ``steady``, ``stopped`` (the
+  message of a run that could not continue, else null), ``state`` ("steady",
+  "separating", "not steady" or "stopped") and ``gap_rate_um_s`` (per pair, over
+  the last fifth);
 - ``outlines.parquet``: ``t_s, vesicle, node, x_um, y_um`` (y from the channel axis,
   x unwrapped: the periodic box does not fold it back);
 - ``final_shapes.png`` and the resolved ``config.toml``.
@@ -236,7 +238,8 @@ def is_separating(series: pd.DataFrame, gaps: pd.DataFrame, *, separated_um: flo
 
 
 def run_case(config: SimConfig | Case, *, progress=None) -> SimResult:
-    """Run one case to ``t_end_s`` (or until steady) and collect outlines and summary.
+    """Run one case to ``t_end_s`` (with ``until_steady``: until steady or separating)
+    and collect outlines and summary.
 
     Parameters
     ----------
