@@ -326,4 +326,4 @@ def test_cpu_probe_counts_idle_cores():
     idle = probe.idle_cores()
     if idle is None:
         pytest.skip("no /proc/stat here")
-    assert 0.0 <= idle <= pipeline._WORKERS - 0.5   # this loop held about one core
+    assert 0.0 <= idle <= os.cpu_count() - 0.5   # this loop held about one of them

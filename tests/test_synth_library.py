@@ -148,12 +148,12 @@ def test_cached_condition_is_reused_and_a_new_input_is_not(monkeypatch, tmp_path
 
 def test_from_simulator_runs_to_the_end_through_the_high_flow_path(monkeypatch, tmp_path):
     # the cheapest settings that still take every step of the recipe: 32 nodes, one
-    # pair-law run, and the relax-then-continue start (used above 2.5 mm/s) at 0.5 mm/s
+    # pair-law run, and the relax-then-continue start (used above 2.5 mm/s) at 1 mm/s
     from rbcvision.synth import library
 
     monkeypatch.setenv("RBCVISION_CACHE", str(tmp_path))
-    monkeypatch.setattr(library, "RELAX_VMAX_MM_S", 0.5)
-    monkeypatch.setattr(library, "PAIR_START_GAPS_UM", (1.5, 4.0))
+    monkeypatch.setattr(library, "RELAX_VMAX_MM_S", 1.0)
+    monkeypatch.setattr(library, "PAIR_START_GAPS_UM", (1.5,))
     cond = library.from_simulator("BS", 1390.0, points=32)
     assert cond.source == "simulator" and cond.points == 32 and cond.cost_cpu_s > 0
     assert cond.shape in {"parachute", "bullet"}
