@@ -40,9 +40,11 @@ clusters per condition at 3000 frames against 20-130 at 1500 and 11-80 at 750,
 and a second peak is found in 4 of the 10 conditions at 750 frames, 8 at 1500
 and 9 at 3000. Fewer frames would drop peaks of Table 3; the second peaks
 still move between 1500 and 3000 frames (BS 50 mbar: 10.2 -> 6.8 um), so more
-frames would still help them. The run took about 50 minutes on the shared
-2-core machine (most of it the one-off simulator cells and the simulator
-sweep; ``report.md`` states its time).
+frames would still help them. That run took 40 min wall, 37 min CPU, on the
+2-core machine shared with other jobs (1-min load 5.3 on average): 12 min of
+it the one-off simulator cells (8 of the 10 conditions computed then), 9 min
+rendering, 9 min the pipeline on the 120000 frames, 9 min the simulator
+sweep, 1 min figures; ``report.md`` states the time of each run.
 """
 
 from __future__ import annotations

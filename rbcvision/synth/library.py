@@ -4,7 +4,7 @@ A :class:`Condition` holds, for one solution and mean cell velocity, the
 steady outline of a cell, its span-wise position, the law by which two
 neighbours approach or separate (:class:`~rbcvision.synth.train.PairLaw`) and
 whether adhering pairs hold together. :func:`from_simulator` measures all of
-it with the bundled vesicle simulator (the default, cached on disk);
+it with the bundled vesicle simulator (cached on disk);
 :func:`parametric` is a fast stand-in built from the renderer's parametric
 shapes and numbers quoted in the paper, for tests and quick looks.
 """
@@ -202,12 +202,12 @@ def from_simulator(solution: str, v_mean_um_s: float, *, points: int = SIM_POINT
        (:func:`simulated_pair_law`): every saved ``(gap, d gap / dt)`` is binned
        into the pair law;
     3. with adhesion on (dextran): two copies of the outline, the back one
-       nested :data:`ADHESION_START_UM` behind the front one (:func:`nested_pair`), run until
-       steady; the pair adheres when its surface gap stays below twice the
-       zero-force distance.
+       nested :data:`ADHESION_START_UM` behind the front one
+       (:func:`nested_pair`), run until steady; the pair adheres when its
+       surface gap stays below twice the zero-force distance.
 
-    One-off cost at 96 nodes: see docs/virtual_experiment.md (``cost_cpu_s`` of
-    the returned condition, NaN when read from the cache of an older version).
+    One-off cost at 96 nodes: 19-212 CPU s per condition of Table 1
+    (docs/virtual_experiment.md); kept in ``cost_cpu_s`` of the condition.
 
     Raises
     ------
