@@ -236,3 +236,20 @@ def test_class_share_under_each_peak():
     assert out.loc[(1, "PP"), "peak_count"] == 3
     assert out.loc[(2, "PS"), "percent"] == pytest.approx(200 / 3)
     assert out.loc[(2, "SS"), "count"] == 1
+
+
+def test_a_rouleau_sliding_into_view_gets_its_full_length():
+    # one followed cluster seen as 2, 7, 12 cells (two frames each) and a pair seen as
+    # 2 cells in 3 frames and 1 in 1: the modal n (ties: larger) and its frames' length
+    n = np.array([2, 2, 7, 7, 12, 12, 2, 2, 2, 1])
+    length = np.array([7.0, 7.2, 40.0, 41.0, 70.0, 71.0, 8.0, 8.2, 8.4, 0.0])
+    clusters = pd.DataFrame({
+        "frame": np.r_[0:6, 0:4], "channel": 0, "cluster": np.r_[np.zeros(6), np.ones(4)],
+        "cluster_track": np.r_[np.zeros(6), np.ones(4)].astype(int), "n": n,
+        "kind": "hydrodynamic", "length_um": length, "mean_offset_um": 0.0,
+        "key": "a", "solution": "BS", "dp_mbar": 100.0, "position_mm": 10.0,
+        "viscosity_mPas": np.nan})
+    once = passing_clusters(clusters).set_index("cluster_track")
+    assert once.loc[0, "n"] == 12 and once.loc[0, "length_um"] == 70.5
+    assert once.loc[1, "n"] == 2 and once.loc[1, "length_um"] == 8.2
+    assert list(once["n_frames"]) == [6, 4]

@@ -96,8 +96,12 @@ def passing_clusters(clusters: pd.DataFrame, *, per_frame: bool = False) -> pd.D
     """One row per passing cluster (or per cluster per frame with ``per_frame``).
 
     A cluster followed across frames (``cluster_track >= 0``) is counted once: its
-    ``n`` and ``kind`` are the most frequent over its frames, its ``length_um`` and
-    ``mean_offset_um`` the medians (``pair_class``, when present, the most frequent).
+    ``n`` is the most frequent over its frames (ties: the larger, which is what a
+    cluster entering or leaving the view shows in full), its ``length_um`` and
+    ``mean_offset_um`` the medians over the frames with that ``n``, and its ``kind``
+    (and ``pair_class``, when present) the most frequent there. A long rouleau
+    sliding into view, seen as 2, 7, 12, ... cells, so gets the length of its
+    largest count, not the median of all of them.
     ``frame`` and ``cluster`` name the frame whose length is nearest that median
     (a representative snapshot for the montages).
     Rows with ``cluster_track == -1`` (not followed) count once per frame.
@@ -128,10 +132,15 @@ def passing_clusters(clusters: pd.DataFrame, *, per_frame: bool = False) -> pd.D
     if tracked.empty:
         return single.reset_index(drop=True)
     by = ["key", "channel", "cluster_track"]
+    n_frames = tracked.groupby(by, sort=False, dropna=False)["frame"].size()
+    modal_n = group_mode(tracked, by, "n", largest=True)
+    tracked = tracked[tracked["n"].to_numpy()
+                      == modal_n.reindex(pd.MultiIndex.from_frame(tracked[by])).to_numpy()]
     g = tracked.groupby(by, sort=False, dropna=False)
-    agg = g.agg(length_um=("length_um", "median"),
-                mean_offset_um=("mean_offset_um", "median"), n_frames=("frame", "size"))
-    for col in ("n", "kind", *(c for c in MODE_COLUMNS if c in tracked)):
+    agg = g.agg(length_um=("length_um", "median"), mean_offset_um=("mean_offset_um", "median"))
+    agg["n_frames"] = n_frames
+    agg["n"] = modal_n
+    for col in ("kind", *(c for c in MODE_COLUMNS if c in tracked)):
         agg[col] = group_mode(tracked, by, col)
     meta = g[[c for c in META if c != "key"]].first()
     # representative frame: length nearest the median
@@ -144,11 +153,15 @@ def passing_clusters(clusters: pd.DataFrame, *, per_frame: bool = False) -> pd.D
     return out
 
 
-def group_mode(df: pd.DataFrame, by: list, col: str) -> pd.Series:
-    """Most frequent value of ``col`` per group of ``by`` (ties: the smallest value).
+def group_mode(df: pd.DataFrame, by: list, col: str, *, largest: bool = False) -> pd.Series:
+    """Most frequent value of ``col`` per group of ``by`` (ties: the smallest value,
+    or the largest with ``largest``).
 
     Vectorised (one groupby of counts) rather than a Python call per group.
     """
     counts = df.groupby([*by, col], sort=True, dropna=False).size().rename("_count")
-    counts = counts.reset_index().sort_values("_count", ascending=False, kind="stable")
+    counts = counts.reset_index()
+    if largest:
+        counts = counts.iloc[::-1]
+    counts = counts.sort_values("_count", ascending=False, kind="stable")
     return counts.drop_duplicates(by).set_index(by)[col]
