@@ -68,7 +68,7 @@ def test_batch_equals_sequential_process(tmp_path, client):
             pd.testing.assert_frame_equal(got[name], want[name], check_exact=True)
         a = json.loads((tmp_path / "batch" / key / "summary.json").read_text())
         b = json.loads((seq / "summary.json").read_text())
-        for k in ("timings_s", "chunk_work_s", "frames_per_s", "versions"):
+        for k in ("timings_s", "chunk_work_s", "parallel", "frames_per_s", "versions"):
             a.pop(k), b.pop(k)
         assert a == b
         assert sorted(p.name for p in (tmp_path / "batch" / key).iterdir()) == \
