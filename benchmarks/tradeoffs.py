@@ -48,6 +48,9 @@ CONDITIONS = {
     "0.5 um/px": {"um_per_px": 0.5, "width_px": 500, "height_px": 48},
     "noise x3": {"optics": {"noise": 0.024}},
     "300 fps, 15.75 mm/s": {"dp_mbar": 1000, "fps": 300.0},
+    # crowded: long adhering rouleaux fill much of the view (cells cover a pixel in
+    # many of the background's samples)
+    "crowded: Dex150, 10 mm": {"solution": "BS+Dex150", "position_mm": 10.0},
 }
 
 ERRORS = ("centroid_err_um", "length_err_um", "gap_err_um", "offset_err_um",
