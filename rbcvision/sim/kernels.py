@@ -188,10 +188,7 @@ def dl_apply(tx, ty, sx, sy, nx, ny, qx, qy, w, k):
                 p = _periodic_trig(ry, ts[i] * sc[j] - tc[i] * ss[j], tc[i] * sc[j] + ts[i] * ss[j],
                                    tsh[i] * sch[j] - tch[i] * ssh[j],
                                    tch[i] * sch[j] - tsh[i] * ssh[j], k)
-                kxx = -INV4PI * (p[3] * nx[j] + p[4] * ny[j])
-                kxy = -INV4PI * (p[5] * nx[j] + p[6] * ny[j])
-                kyx = -INV4PI * (p[7] * nx[j] + p[8] * ny[j])
-                kyy = -INV4PI * (p[9] * nx[j] + p[10] * ny[j])
+                kxx, kxy, kyx, kyy = _dl_periodic_block(p, nx[j], ny[j])
             else:
                 kxx, kxy, kyx, kyy = _dl_block(tx[i] - sx[j], ry, nx[j], ny[j], 0.0)
             ax += kxx * gx[j] + kxy * gy[j]
@@ -199,6 +196,14 @@ def dl_apply(tx, ty, sx, sy, nx, ny, qx, qy, w, k):
         ux[i] = ax
         uy[i] = ay
     return ux, uy
+
+
+@njit(cache=True)
+def _dl_periodic_block(p, nx, ny):
+    """Periodic double-layer 2x2 block from :func:`_periodic_trig`'s terms and the
+    source normal (shared by :func:`dl_apply` and :func:`dl_matrix`)."""
+    return (-INV4PI * (p[3] * nx + p[4] * ny), -INV4PI * (p[5] * nx + p[6] * ny),
+            -INV4PI * (p[7] * nx + p[8] * ny), -INV4PI * (p[9] * nx + p[10] * ny))
 
 
 @njit(cache=True)
@@ -218,10 +223,7 @@ def dl_matrix(tx, ty, sx, sy, nx, ny, w, k):
                                    tc[i] * sc[j] + ts[i] * ss[j],
                                    tsh[i] * sch[j] - tch[i] * ssh[j],
                                    tch[i] * sch[j] - tsh[i] * ssh[j], k)
-                kxx = -INV4PI * (p[3] * nx[j] + p[4] * ny[j])
-                kxy = -INV4PI * (p[5] * nx[j] + p[6] * ny[j])
-                kyx = -INV4PI * (p[7] * nx[j] + p[8] * ny[j])
-                kyy = -INV4PI * (p[9] * nx[j] + p[10] * ny[j])
+                kxx, kxy, kyx, kyy = _dl_periodic_block(p, nx[j], ny[j])
             else:
                 kxx, kxy, kyx, kyy = _dl_block(tx[i] - sx[j], ty[i] - sy[j], nx[j], ny[j], k)
             M[i, j] = kxx * w[j]
