@@ -42,6 +42,15 @@ def _write_indexed(path, index_frames, palette_rgb):
             out.mux(p)
 
 
+def _assert_reads_exactly(path, frames):
+    """Every frame, and sparse reads in any order, exactly as written; no warning."""
+    meta, got, sparse, caught = _read_all(path)
+    assert meta == (T, (H, W), np.uint8, 8)
+    np.testing.assert_array_equal(got, frames)
+    np.testing.assert_array_equal(sparse, frames[[25, 2, 9, 2]])
+    assert caught == []
+
+
 def _read_all(path):
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
@@ -59,11 +68,7 @@ def test_grey_uncompressed_avi_is_exact(tmp_path):
     for f in frames:
         w.write(f)
     w.release()
-    meta, got, sparse, caught = _read_all(path)
-    assert meta == (T, (H, W), np.uint8, 8)
-    np.testing.assert_array_equal(got, frames)
-    np.testing.assert_array_equal(sparse, frames[[25, 2, 9, 2]])
-    assert caught == []
+    _assert_reads_exactly(path, frames)
 
 
 def test_grey_palette_avi_is_exact_after_seeks(tmp_path):
@@ -72,11 +77,7 @@ def test_grey_palette_avi_is_exact_after_seeks(tmp_path):
     frames = _frames(1)
     path = tmp_path / "pal.avi"
     _write_indexed(path, frames, np.repeat(np.arange(256, dtype=np.uint8)[:, None], 3, 1))
-    meta, got, sparse, caught = _read_all(path)
-    assert meta == (T, (H, W), np.uint8, 8)
-    np.testing.assert_array_equal(got, frames)
-    np.testing.assert_array_equal(sparse, frames[[25, 2, 9, 2]])
-    assert caught == []
+    _assert_reads_exactly(path, frames)
 
 
 def test_inverted_grey_palette_maps_indices_to_grey(tmp_path):
