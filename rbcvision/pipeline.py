@@ -293,6 +293,8 @@ class _Run:
         self.progress = progress
         self.threads = threads
         self.processes = processes
+        self.idle_cores: float | None = None   # from the CPU probe (None: unknown)
+        self.parallel: dict = {}               # how the chunks were computed
         self.timings: dict[str, float] = {}
         self.notes: list[str] = []
         self.skipped = {"empty_frames": 0, "single_cell_pairs": 0, "cheap_test": 0}
@@ -363,7 +365,7 @@ class _Run:
             self.threads = False   # neither a process nor threads would get a core
         self.parallel = {"mode": "process" if worker is not None else
                          "threads" if self.threads else "serial",
-                         "idle_cores": getattr(self, "idle_cores", None)}
+                         "idle_cores": self.idle_cores}
         t = self._time("process_start", t) if worker is not None else t
         bar = _progress_bar(len(rec.frame_indices)) if self.progress else None
         # With threads: a reader thread decodes ahead, and a pool of _WORKERS
@@ -471,7 +473,7 @@ class _Run:
 
     def _busy(self) -> bool:
         """Less than ``_MIN_IDLE_CORES`` core was idle while the background was estimated."""
-        idle = getattr(self, "idle_cores", None)
+        idle = self.idle_cores
         return idle is not None and _WORKERS >= 2 and idle < _MIN_IDLE_CORES
 
     def _submit_chunk(self, pool, frames: np.ndarray, index: np.ndarray, *, keep_fg: bool,
@@ -719,7 +721,7 @@ class _Run:
             "flow": {str(k): f.to_dict() for k, f in self.flow.items()},
             "timings_s": dict(self.timings, total=total),
             "chunk_work_s": dict(getattr(self, "work_s", {})),
-            "parallel": dict(getattr(self, "parallel", {})),
+            "parallel": dict(self.parallel),
             "frames_per_s": self.frames_read / total if total > 0 else None,
             "notes": list(self.notes),
             "config": self.config.to_dict(),
