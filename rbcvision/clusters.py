@@ -23,7 +23,7 @@ _PAIR_COLUMNS = {
     "frame": "int64", "channel": "int64", "cluster": "int64",
     "front_particle": "int64", "back_particle": "int64",
     "center_distance_px": "float64", "gap_px": "float64", "min_gap_px": "float64",
-    "adhering": "bool", "line_offset_px": "float64",
+    "adhering": "bool", "adhering_gap_px": "float64", "line_offset_px": "float64",
     "front_index": "int64", "back_index": "int64",
 }
 _CLUSTER_COLUMNS = {
@@ -45,6 +45,13 @@ class ClusterParams:
     adhering_gap_fraction: float = 0.0625
     """Without a spatial calibration the threshold is this fraction of the pair's
     mean cell length (0.5 um of an 8 um cell), since no pixel size may be assumed."""
+    adhesion_frames: int = 5
+    """Once linked, a pair is called adhering on the median of its gap over this many
+    of its consecutive observations (centred; 1: each frame alone). A pair's state
+    holds over a few frames, its measured gap does not: between touching cells
+    cut apart it scatters by ~0.1 um from frame to frame (slippers at 0.3 um/px),
+    which near the threshold flips the call; the median of a steadily opening or
+    closing gap is its middle value, so a change of state stays in place."""
 
     def __post_init__(self):
         from .errors import RbcVisionError
@@ -53,6 +60,9 @@ class ClusterParams:
             value = getattr(self, name)
             if not np.isfinite(value) or value <= 0:
                 raise RbcVisionError(f"clusters.{name} must be a positive number, got {value!r}")
+        if int(self.adhesion_frames) != self.adhesion_frames or self.adhesion_frames < 1:
+            raise RbcVisionError("clusters.adhesion_frames must be a whole number >= 1, got "
+                                 f"{self.adhesion_frames!r}")
 
 
 def empty_pairs() -> pd.DataFrame:
@@ -205,7 +215,7 @@ def _measure_pairs(cells, back, front, s, offset, length, channel, frame, partic
         "frame": frame[back], "channel": channel[back], "cluster": cluster[back],
         "front_particle": particle[front], "back_particle": particle[back],
         "center_distance_px": s[front] - s[back], "gap_px": gap, "min_gap_px": min_gap,
-        "adhering": gap < threshold, "line_offset_px": line,
+        "adhering": gap < threshold, "adhering_gap_px": threshold, "line_offset_px": line,
         "front_index": index[front], "back_index": index[back],
     })
     return pairs.astype(_PAIR_COLUMNS)
@@ -323,9 +333,7 @@ def _cluster_table(order, run, pair_run, frame, channel, cluster, s, offset, par
     so = s[order]
     adh = (np.bincount(pair_run, pairs["adhering"].to_numpy(float), minlength=len(starts))
            if len(pairs) else np.zeros(len(starts)))
-    kind = np.where(n == 1, "single", "hydrodynamic").astype(object)
-    kind[(n > 1) & (adh == n - 1)] = "adhering"
-    kind[(n > 1) & (adh > 0) & (adh < n - 1)] = "mixed"
+    kind = _kinds(n, adh)
     table = pd.DataFrame({
         "frame": frame[order][starts], "channel": channel[order][starts],
         "cluster": cluster[order][starts],
@@ -334,6 +342,53 @@ def _cluster_table(order, run, pair_run, frame, channel, cluster, s, offset, par
         "mean_offset_px": np.add.reduceat(offset[order], starts) / n,
     })
     return table.astype(_CLUSTER_COLUMNS)
+
+
+def _kinds(n: np.ndarray, adh: np.ndarray) -> np.ndarray:
+    """Cluster kinds from the numbers of cells ``n`` and of adhering pairs ``adh``."""
+    kind = np.where(n == 1, "single", "hydrodynamic").astype(object)
+    kind[(n > 1) & (adh == n - 1)] = "adhering"
+    kind[(n > 1) & (adh > 0) & (adh < n - 1)] = "mixed"
+    return kind
+
+
+def pool_adhesion(pairs: pd.DataFrame, clusters: pd.DataFrame, frames: int) -> None:
+    """Call linked pairs adhering on their gap pooled over time; update cluster kinds.
+
+    Parameters
+    ----------
+    pairs : DataFrame
+        From :func:`find_clusters` over the whole recording, with ``front_particle``
+        and ``back_particle`` set by linking. Rows with an unlinked cell (-1) keep
+        their frame's call.
+    clusters : DataFrame
+        The matching cluster table; its ``kind`` is recomputed in place.
+    frames : int
+        Consecutive observations of one pair (same two particles) whose median gap
+        is compared with the pair's threshold (:attr:`ClusterParams.adhesion_frames`).
+    """
+    if frames <= 1 or len(pairs) == 0:
+        return
+    linked = (pairs["front_particle"] >= 0) & (pairs["back_particle"] >= 0)
+    if not linked.any():
+        return
+    # by row position (the table's index need not be unique), in frame order
+    sub = pd.DataFrame({c: pairs[c].to_numpy() for c in
+                        ("frame", "front_particle", "back_particle", "gap_px")})[linked.to_numpy()]
+    sub = sub.sort_values("frame", kind="stable")
+    pooled = (sub.groupby(["front_particle", "back_particle"], sort=False)["gap_px"]
+              .rolling(frames, center=True, min_periods=1).median()
+              .reset_index(level=[0, 1], drop=True))
+    adhering = pairs["adhering"].to_numpy(bool).copy()
+    rows = pooled.index.to_numpy()
+    adhering[rows] = pooled.to_numpy() < pairs["adhering_gap_px"].to_numpy()[rows]
+    pairs["adhering"] = adhering
+    if len(clusters) == 0:
+        return
+    key = ["frame", "channel", "cluster"]
+    adh = pairs.groupby(key)["adhering"].sum()
+    count = adh.reindex(pd.MultiIndex.from_frame(clusters[key])).fillna(0).to_numpy()
+    clusters["kind"] = pd.array(_kinds(clusters["n"].to_numpy(), count), dtype="string")
 
 
 def cluster_tracks(cells: pd.DataFrame, clusters: pd.DataFrame) -> np.ndarray:

@@ -621,7 +621,7 @@ class _Run:
         self.pending = []
 
     def _link_and_cluster(self):
-        from .clusters import cluster_tracks, empty_clusters, empty_pairs
+        from .clusters import cluster_tracks, empty_clusters, empty_pairs, pool_adhesion
         from .link import link_tracks, summarize_tracks, with_tracks
 
         t = time.perf_counter()
@@ -646,6 +646,7 @@ class _Run:
             particle = linked["particle"]
             pairs["front_particle"] = particle.reindex(pairs["front_index"]).to_numpy()
             pairs["back_particle"] = particle.reindex(pairs["back_index"]).to_numpy()
+            pool_adhesion(pairs, clusters, self.config.clusters.adhesion_frames)
         clusters["cluster_track"] = cluster_tracks(linked, clusters)
         self.linked, self.pairs_px, self.clusters_px = linked, pairs, clusters
         self.tracks_px = summarize_tracks(linked)

@@ -84,7 +84,8 @@ class SegmentParams:
     min_area_px: float = 40.0
     """Smaller outlines are noise or dust."""
     min_area_fraction: float = 0.25
-    """Outlines of one region smaller than this fraction of its largest are dropped."""
+    """Outlines of one region smaller than this fraction of its largest cell (a piece,
+    once touching cells are split) are dropped."""
     fill_rings: bool = True
     """Outline ring-shaped cells (real bright field: dark rim, pale centre) whole, not
     just the dark crescent of their rim (the ``ring_*`` and ``crescent_*`` keys)."""
@@ -290,6 +291,8 @@ def _correct_close_pairs(rows, work, origin, channels, p: SegmentParams, m: Meas
     chains = [(k, by_id[cid], chain) for (k, cid), cells in groups.items()
               for chain in _close_chains(cells, by_id[cid], p.neighbour_gap_px
                                          if p.correct_neighbours else (np.inf, np.inf))]
+    if not (p.fit_alone and p.fit_outlines) and all(len(c[2]) == 1 for c in chains):
+        return 0, 0  # no close cells in this chunk: no kernel to measure
     kernel = _chunk_kernel(work, origin, chains, p, m)
     if kernel is None:
         return 0, 0
@@ -829,12 +832,8 @@ class _Segmenter:
             else:  # a rim pale below the threshold: only its crescent shows
                 outlines = [self._unwrap(o) for o in outlines]
                 areas = [_area(o) for o in outlines]
-        if len(outlines) > 1:  # specks beside a cell (a ring cell's dark spot) are not cells
-            big = max(areas)
-            outlines = [o for o, a in zip(outlines, areas, strict=True)
-                        if a >= self.p.min_area_fraction * big]
-        cells = []
         h, w = self.shape
+        found = []
         for xy in outlines:
             # a cell cut by the border ends at the image edge, not in the zero padding
             xy = _shift_clip(xy, ox, oy, w, h)
@@ -843,6 +842,16 @@ class _Segmenter:
             pieces, tilted = [xy], False
             if self.p.split and ch is not None:
                 pieces, tilted = self._split(vals, xy, level, ch, (ox, oy))
+            found.append((ch, pieces, tilted))
+        if len(found) > 1:
+            # specks beside a cell (a ring cell's dark spot) are not cells; "small"
+            # is against the largest cell, not the largest outline: a cell that only
+            # touches a rouleau at the detection threshold is a quarter of its area
+            big = max(_area(q) for _, pieces, _ in found for q in pieces)
+            found = [f for f, a in zip(found, areas, strict=True)
+                     if a >= self.p.min_area_fraction * big]
+        cells = []
+        for ch, pieces, tilted in found:
             for piece in pieces:
                 m = measure_cell(piece, ch, params=self.m)
                 m["channel"] = -1 if ch is None else ch.id
@@ -948,11 +957,19 @@ class _Segmenter:
         # behind keeps narrowing past the corners of the cell ahead)
         reach = self.p.corner_search_widths * float(np.ptp(ou))
         skew = self.p.corner_max_skew
+        # a fitted junction leaves the cell ahead at least a piece's length before
+        # the next cut (or the outline's end): the leader's nose can match a rear
+        _, wid = _width_profile(su, ou)
+        min_piece = self.p.min_piece_widths * float(wid.max()) if len(wid) else 0.0
         if rear_low:
-            junctions = [_junction(su, ou, c, rear, reach, cuts[0], skew) for c in cuts]
+            ahead = [*cuts[1:], float(su.max())]
+            junctions = [_junction(su, ou, c, rear, reach, cuts[0], skew, a - min_piece)
+                         for c, a in zip(cuts, ahead, strict=True)]
             bound = [c + np.interp(po, offs, depth) for c, offs, depth in junctions]
         else:
-            junctions = [_junction(-su, ou, -c, rear, reach, -cuts[-1], skew) for c in cuts]
+            ahead = [-float(su.min()), *(-c for c in cuts[:-1])]
+            junctions = [_junction(-su, ou, -c, rear, reach, -cuts[-1], skew, a - min_piece)
+                         for c, a in zip(cuts, ahead, strict=True)]
             bound = [-c - np.interp(po, offs, depth) for c, offs, depth in junctions]
         # Where the contact line is tilted (lopsided cups: slippers) each piece fades
         # out across a junction over 2 px (distance normal to the curve): a linear
@@ -1235,10 +1252,10 @@ def _rear_crossings(su, ou, levels, limit):
     return out
 
 
-def _junction(su, ou, cut, profile, reach, end_cut, max_skew):
+def _junction(su, ou, cut, profile, reach, end_cut, max_skew, limit=np.inf):
     """The junction curve near the width minimum ``cut``: ``(c, offsets, depth)``,
     the curve being ``s = c + interp(offset, offsets, depth)`` (``su`` grows
-    downstream of the rear end here).
+    downstream of the rear end here), nowhere beyond ``limit``.
 
     A symmetric cup (parachutes) is the free rear placed at the corners of the cell
     ahead (:func:`_corner_cut`). A lopsided one (slippers) is the rear of the cell
@@ -1253,11 +1270,11 @@ def _junction(su, ou, cut, profile, reach, end_cut, max_skew):
         return _corner_cut(su, ou, cut, profile, reach, end_cut, max_skew), offs, depth
     # the cell ahead starts beyond the last cell's own rear (its leading corner)
     after = corners + float(depth.max()) + 1.0
-    fit = _fit_rear(su, ou, cut, after, offs[1:-1], depth[1:-1])
+    fit = _fit_rear(su, ou, cut, after, offs[1:-1], depth[1:-1], limit=limit)
     return (cut, offs, depth) if fit is None else fit
 
 
-def _fit_rear(su, ou, cut, after, t_off, t_dep, *, tol=0.5, step=0.25):
+def _fit_rear(su, ou, cut, after, t_off, t_dep, *, limit=np.inf, tol=0.5, step=0.25):
     """Placement ``(c, offsets, depth)`` of a lopsided rear template (``t_off``
     ascending, ``t_dep`` recess behind the trailing corner) on the part of the
     union outline near ``cut`` that is the rear of the cell ahead; None if
@@ -1267,10 +1284,12 @@ def _fit_rear(su, ou, cut, after, t_off, t_dep, *, tol=0.5, step=0.25):
     curve through it; the votes are binned (``step`` px, smoothed over ``tol``)
     per mirror and offset shift (1-px steps): the best peak wins. ``c`` lies
     beyond ``after`` (the last cell's rear: its own free rear matches too), at
-    most half a template span behind ``cut`` and one ahead of it.
+    most half a template span behind ``cut`` and one ahead of it, with the whole
+    curve behind ``limit``.
     """
     span = float(t_off[-1] - t_off[0])
-    lo_c, hi_c = max(cut - 0.5 * span, after), cut + span
+    lo_c = max(cut - 0.5 * span, after)
+    hi_c = min(cut + span, limit - float(t_dep.max()))
     win = (su > lo_c - 1.0) & (su < hi_c + float(t_dep.max()) + 1.0)
     s_v = np.ascontiguousarray(su[win], dtype=np.float64)
     o_v = np.ascontiguousarray(ou[win], dtype=np.float64)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 from scipy.optimize import linear_sum_assignment
@@ -312,3 +314,25 @@ def test_compiled_helpers_match_the_library_references():
     assert abs(got - want) < 1e-9 and 4.0 < got < 8.0
     assert _facing_gap(back, ahead, *ch.origin, *ch.direction, 50.0) == np.inf
 
+
+
+@pytest.mark.parametrize("gap_um", [0.12, 0.15])
+def test_cell_touching_a_rouleau_only_at_the_threshold_is_kept(gap_um):
+    # A slipper rouleau of four (0.05 um gaps) whose leader at the other wall has its
+    # rear 0.12-0.15 um from the rouleau's front: one region at the detection threshold,
+    # two outlines at half contrast; the leader's is a quarter of the rouleau's, which
+    # once made it a "speck" (dropped: the cluster came out one cell short).
+    um = 0.35
+    sl = default_shape("slipper").outline()
+    outlines = place_cluster([sl * [1, -1], sl, sl, sl, sl], (gap_um, 0.05, 0.05, 0.05),
+                             offsets_um=(-1.45, 1.45, 1.45, 1.45, 1.45), nest_um=2.0)
+    frame, truth, ch = render_single_frame(outlines, shape=(63, 300), um_per_px=um, seed=1)
+    empty, _, _ = render_single_frame([], shape=(63, 300), um_per_px=um, seed=2)
+    bg = background_from_samples(np.stack([empty] * 3 + [frame]), np.arange(4))
+    det = detect_cells(bg.foreground(frame[None], 0), 0, [ch], noise=bg.noise)
+    assert det["blob"].nunique() == 1  # one region: the case this test is about
+    pairs, missed, extra = _match(truth.assign(frame=0), det, frame.shape)
+    assert missed == 0 and extra == 0
+    # the leader itself: where the truth has it (one frame: no optics kernel to deblend)
+    t, d = max(pairs, key=lambda p: p[0]["y"])
+    assert math.hypot(d["x"] - t["x"], d["y"] - t["y"]) * um <= 0.2

@@ -170,7 +170,8 @@ def _to_um(df: pd.DataFrame, cal: Calibration, names) -> pd.DataFrame:
 
 
 def _pairs(p: pd.DataFrame, cal: Calibration) -> pd.DataFrame:
-    p = _to_um(p, cal, ("center_distance", "gap", "min_gap"))
+    # the adhesion threshold per pair is the pipeline's working column, not truth
+    p = _to_um(p.drop(columns=["adhering_gap_px"]), cal, ("center_distance", "gap", "min_gap"))
     return contracts.conform(p, "pairs", strict=False)
 
 
