@@ -10,13 +10,20 @@ virtual experiment with known truth is rendered (``rbcvision.synth``,
 parametric cells so that the benchmark does not wait for the simulator); each
 pipeline setting that trades speed for accuracy (background frames sampled,
 sub-pixel refinement, the outline fit, splitting of touching cells, frame skipping) processes
-it. Prints a table of frames/s (median of ``--repeat`` rounds in which every
-setting runs once, interleaved, so that the shared machine's load hits all
-settings alike) against every
-error of ``rbcvision validate`` and, per condition, which settings lie on the
-Pareto front of (frames/s, centroid error, length error, gap error), counting
-differences only beyond the measurement's noise (:func:`pareto`); draws the
-fronts to ``OUT/tradeoffs.png``. The defaults must sit on the front.
+it. Prints a table of frames/s against every error and accuracy of ``rbcvision
+validate`` and, per condition, which settings lie on the Pareto front of
+(frames/s, centroid, length and gap errors, recall, precision, cluster size,
+adhering and linking accuracies), counting differences only beyond the
+measurement's noise (:func:`pareto`); draws the fronts to ``OUT/tradeoffs.png``.
+The defaults must sit on the front.
+
+Frames/s is per CPU second of a serial run (one thread, ``process_time``): the
+machine is shared, and wall time on it moves with other jobs by more than the
+settings differ, CPU time much less; the median of ``--repeat`` rounds in which
+every setting runs once, interleaved, so that a change of load hits all settings
+alike. Fixed costs per recording (background, channels, the optics' kernel per
+chunk) weigh more on a short clip than on a user's recording: use ``--frames``
+>= 150.
 """
 
 from __future__ import annotations
@@ -65,86 +72,90 @@ ERRORS = ("centroid_err_um", "length_err_um", "gap_err_um", "offset_err_um",
 #: errors (um) that two settings must differ by to count as different: the spread of the
 #: errors between scenes of one condition (seeds) is 0.001-0.003 um
 ERROR_RESOLUTION_UM = 0.002
+#: accuracies (fractions of cells or pairs) likewise: one cell in 500
+ACCURACY_RESOLUTION = 0.002
 #: smallest relative speed difference counted, whatever the rounds' spread
 MIN_SPEED_RESOLUTION = 0.05
+#: errors of the front (lower is better) ...
+FRONT_ERRORS = ("centroid_err_um", "length_err_um", "gap_err_um")
+#: ... and accuracies (higher is better): a fast setting that loses cells, joins
+#: clusters or calls adhering pairs hydrodynamic is not "better"
+FRONT_ACCURACIES = ("recall", "precision", "cluster_n_acc", "adhering_acc", "link_acc")
 
 
-def pareto(df: pd.DataFrame, cols=("centroid_err_um", "length_err_um", "gap_err_um"), *,
-           error_resolution=ERROR_RESOLUTION_UM):
+def losses(df: pd.DataFrame) -> np.ndarray:
+    """Per row, the front's errors then ``1 - accuracy`` (missing: worst)."""
+    err = df[list(FRONT_ERRORS)].to_numpy(float)
+    acc = 1 - df[list(FRONT_ACCURACIES)].to_numpy(float)
+    return np.nan_to_num(np.c_[err, acc], nan=np.inf)
+
+
+def pareto(df: pd.DataFrame, *, resolution=None) -> np.ndarray:
     """Boolean mask of rows that no other row beats, beyond the measurement's noise.
 
-    Row ``j`` beats row ``i`` when it is no slower and no worse on any error, and
-    better on one: faster by more than the timing noise of the two (their rounds'
-    relative half-range, ``speed_noise``, at least ``MIN_SPEED_RESOLUTION``) or with an
-    error lower by more than ``error_resolution`` (um; one value, or one per error of
-    ``cols``: :func:`error_resolution`). Within the noise two settings tie:
-    a setting doing the same work with the same errors (``no shape labels`` against
-    the default) is not "better" because its rounds happened to run faster. Missed
-    and false detections count as errors too (``1 - recall``, ``1 - precision``,
-    compared exactly), so a fast setting that loses cells is not "better".
+    Row ``j`` beats row ``i`` when it is no slower and no worse on any of the
+    front's errors and accuracies (:func:`losses`), and better on one: faster by
+    more than the timing noise of the two (their rounds' relative half-range,
+    ``speed_noise``, at least ``MIN_SPEED_RESOLUTION``) or more accurate by more
+    than ``resolution`` (one value per loss: :func:`loss_resolution`). Within the
+    noise two settings tie: a setting doing the same work with the same errors
+    (``no shape labels`` against the default) is not "better" because its rounds
+    happened to run faster.
     """
     speed = df["frames_per_s"].to_numpy()
     noise = (df["speed_noise"].to_numpy() if "speed_noise" in df
              else np.zeros(len(df)))
     noise = np.maximum(noise, MIN_SPEED_RESOLUTION)
-    err = df[list(cols)].fillna(np.inf).to_numpy()
-    error_resolution = np.broadcast_to(np.asarray(error_resolution, float), (len(cols),))
-    miss = np.c_[1 - df["recall"].to_numpy(), 1 - df["precision"].to_numpy()]
+    loss = losses(df)
+    res = loss_resolution(None) if resolution is None else np.asarray(resolution, float)
     front = np.ones(len(df), bool)
     for i in range(len(df)):
         tol = np.maximum(noise, noise[i])
         faster = speed > speed[i] * (1 + tol)
         no_slower = speed >= speed[i] * (1 - tol)
-        no_worse = (np.all(err <= err[i] + error_resolution, axis=1)
-                    & np.all(miss <= miss[i], axis=1))
-        more_accurate = (np.any(err < err[i] - error_resolution, axis=1)
-                         | np.any(miss < miss[i], axis=1))
+        no_worse = np.all(loss <= loss[i] + res, axis=1)
+        more_accurate = np.any(loss < loss[i] - res, axis=1)
         front[i] = not np.any(no_slower & no_worse & (faster | more_accurate))
     return front
 
 
-def error_resolution(per_scene: pd.DataFrame,
-                     cols=("centroid_err_um", "length_err_um", "gap_err_um")) -> np.ndarray:
-    """Per error of ``cols``: how much a setting's error moves between the scenes
+def loss_resolution(per_scene: pd.DataFrame | None) -> np.ndarray:
+    """Per loss of :func:`losses`: how much a setting's value moves between the scenes
     (seeds) of one condition — the median over settings of the seeds' spread (std) —
-    at least ``ERROR_RESOLUTION_UM``; that floor alone with one seed."""
-    out = np.full(len(cols), ERROR_RESOLUTION_UM)
-    if per_scene["seed"].nunique() < 2:
+    at least ``ERROR_RESOLUTION_UM`` (errors) or ``ACCURACY_RESOLUTION``
+    (accuracies); the floors alone with one seed or none."""
+    cols = (*FRONT_ERRORS, *FRONT_ACCURACIES)
+    out = np.array([ERROR_RESOLUTION_UM] * len(FRONT_ERRORS)
+                   + [ACCURACY_RESOLUTION] * len(FRONT_ACCURACIES))
+    if per_scene is None or per_scene["seed"].nunique() < 2:
         return out
     for j, c in enumerate(cols):
         sd = per_scene.groupby("setting")[c].std()
         if sd.notna().any():
-            out[j] = max(ERROR_RESOLUTION_UM, float(sd.median()))
+            out[j] = max(out[j], float(sd.median()))
     return out
 
 
-def joint_front(df: pd.DataFrame, per_scene: pd.DataFrame,
-                cols=("centroid_err_um", "length_err_um", "gap_err_um")) -> list[str]:
+def joint_front(df: pd.DataFrame, per_scene: pd.DataFrame) -> list[str]:
     """Settings that no other beats over all conditions at once (one default serves
-    every recording): ``j`` beats ``i`` when it is no worse in any condition (errors
-    within that condition's :func:`error_resolution`, recall and precision exactly)
-    and faster, by the geometric mean of its speed ratios beyond the timing noise
+    every recording): ``j`` beats ``i`` when it is no worse in any condition (each
+    loss within that condition's :func:`loss_resolution`) and faster, by the
+    geometric mean of its speed ratios beyond the timing noise
     (``MIN_SPEED_RESOLUTION``), or more accurate somewhere."""
     settings = list(dict.fromkeys(df["setting"]))
     conds = list(dict.fromkeys(df["condition"]))
-    res = {c: error_resolution(per_scene[per_scene["condition"] == c], cols) for c in conds}
-    by = {(r["condition"], r["setting"]): r for _, r in df.iterrows()}
+    res = {c: loss_resolution(per_scene[per_scene["condition"] == c]) for c in conds}
+    loss = {c: dict(zip(df[df["condition"] == c]["setting"], losses(df[df["condition"] == c]),
+                        strict=True)) for c in conds}
+    speed = {(r["condition"], r["setting"]): r["frames_per_s"] for _, r in df.iterrows()}
 
     def beats(j, i):
-        no_worse, better, log_ratio = True, False, []
-        for c in conds:
-            a, b = by[(c, j)], by[(c, i)]
-            ea = np.array([a[k] for k in cols], float)
-            eb = np.array([b[k] for k in cols], float)
-            ea, eb = np.nan_to_num(ea, nan=np.inf), np.nan_to_num(eb, nan=np.inf)
-            miss_a = np.array([1 - a["recall"], 1 - a["precision"]])
-            miss_b = np.array([1 - b["recall"], 1 - b["precision"]])
-            no_worse &= bool(np.all(ea <= eb + res[c]) and np.all(miss_a <= miss_b))
-            better |= bool(np.any(ea < eb - res[c]) or np.any(miss_a < miss_b))
-            log_ratio.append(math.log(a["frames_per_s"] / b["frames_per_s"]))
-        speed = math.exp(float(np.mean(log_ratio)))
-        return no_worse and speed >= 1 - MIN_SPEED_RESOLUTION and (
-            better or speed > 1 + MIN_SPEED_RESOLUTION)
+        no_worse = all(np.all(loss[c][j] <= loss[c][i] + res[c]) for c in conds)
+        better = any(np.any(loss[c][j] < loss[c][i] - res[c]) for c in conds)
+        ratio = math.exp(float(np.mean([math.log(speed[(c, j)] / speed[(c, i)])
+                                        for c in conds])))
+        return no_worse and ratio >= 1 - MIN_SPEED_RESOLUTION and (
+            better or ratio > 1 + MIN_SPEED_RESOLUTION)
 
     return [i for i in settings if not any(beats(j, i) for j in settings if j != i)]
 
@@ -171,7 +182,7 @@ def plot(df: pd.DataFrame, path: Path) -> None:
         ax.xaxis.set_major_locator(FixedLocator([10, 20, 50, 100, 200, 500]))
         ax.xaxis.set_major_formatter(ScalarFormatter())
         ax.xaxis.set_minor_formatter(NullFormatter())
-        ax.set_xlabel("frames per second (median)")
+        ax.set_xlabel("frames per CPU second (serial, median)")
         ax.set_ylabel(err.replace("_err_um", " error (µm, median)"))
     axes[0].legend(fontsize=7)
     fig.suptitle("rbcvision: run time against error per recording condition "
@@ -206,8 +217,8 @@ def run_condition(job) -> list[dict]:
 
 
 def interleaved_speed(folder: Path, repeat: int, settings) -> dict[str, tuple[float, float]]:
-    """Median frames/s of every setting over ``repeat`` interleaved rounds, and the
-    rounds' relative half-range (the timing noise)."""
+    """Median frames per CPU second (serial runs) of every setting over ``repeat``
+    interleaved rounds, and the rounds' relative half-range (the timing noise)."""
     import time
     import warnings
 
@@ -219,12 +230,13 @@ def interleaved_speed(folder: Path, repeat: int, settings) -> dict[str, tuple[fl
     frames = {}
     for _ in range(repeat):
         for k, cfg in configs.items():
-            t0 = time.perf_counter()
+            t0 = time.process_time()
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
-                result = process_video(folder / "recording.tif", config=cfg)
-            times[k].append(time.perf_counter() - t0)
-            frames[k] = result.summary["frames_read"]
+                result = process_video(folder / "recording.tif", config=cfg, threads=False)
+            times[k].append(time.process_time() - t0)
+            # frames of the recording covered (``every 2nd frame`` reads half of them)
+            frames[k] = result.summary["frames_in_input"]
     return {k: (frames[k] / float(np.median(t)), 0.5 * float(np.ptp(t)) / float(np.median(t)))
             for k, t in times.items()}
 
@@ -288,9 +300,10 @@ def main(argv=None) -> int:
     df["pareto"] = False
     for c in df["condition"].unique():
         sel = df["condition"] == c
-        res = error_resolution(per_seed[per_seed["condition"] == c])
-        df.loc[sel, "pareto"] = pareto(df[sel], error_resolution=res)
-        print(f"{c}: errors resolved to " + ", ".join(f"{r:.4f}" for r in res) + " um")
+        res = loss_resolution(per_seed[per_seed["condition"] == c])
+        df.loc[sel, "pareto"] = pareto(df[sel], resolution=res)
+        print(f"{c}: errors resolved to " + ", ".join(f"{r:.4f}" for r in res[:3])
+              + " um, accuracies to " + ", ".join(f"{r:.4f}" for r in res[3:]))
     cols = ["condition", "setting", "frames_per_s", "precision", "recall", *ERRORS,
             "cluster_n_acc", "link_acc", "adhering_acc", "pareto"]
     table = df[[c for c in cols if c in df]]
