@@ -201,10 +201,10 @@ def rouleau_train(rng, *, n_frames, fps, velocity_um_s, view_um, n_cells=4, nest
 
 def test_rendered_rouleaux_of_four_keep_their_ids(tmp_path):
     # The whole pipeline on rendered frames: rouleaux of 4 crossing a 250-um view
-    # at 101 px per frame (0.76 mm/s, 30 fps, 0.25 um/px) enter and leave it cut,
-    # and about a fifth of their detections are 3+ px off (splits inside nested
-    # rouleaux). link_acc measured (seeds 0-3): 0.948 / 0.966 / 0.990 / 0.975 with
-    # the linker before these fixes, 1.0 on each with them.
+    # at 101 px per frame (0.76 mm/s, 30 fps, 0.25 um/px) enter and leave it cut
+    # (3 % of the detections: the visible part's centroid is 3+ px from the whole
+    # cell's; 0.1 % of the others). link_acc measured (seeds 0-3): 0.948 / 0.966 /
+    # 0.990 / 0.975 with the linker before these fixes, 1.0 on each with them.
     um, fps, n = 0.25, 30.0, 60
     rng = np.random.default_rng(0)
     groups = rouleau_train(rng, n_frames=n, fps=fps, velocity_um_s=760.0, view_um=1000 * um)
