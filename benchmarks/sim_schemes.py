@@ -24,13 +24,21 @@ checked at the end (skipped with ``--quick``).
 
     /work/venv/bin/python benchmarks/sim_schemes.py [--quick]
 
-``--adaptive``: the error-controlled steps instead (adaptive SBDF2 at three
+``--adaptive``: the error-controlled steps instead (adaptive SBDF2 at four
 tolerances and the adaptive first-order step at two) against the same fixed
 explicit sweep, over longer runs where the relaxation slows down (2 tau) and
 the channel vesicle settles (1 tau); the reference is fixed-step SBDF2,
-Richardson-extrapolated.
+Richardson-extrapolated, checked against the explicit runs' own Richardson
+extrapolation. Two errors, for every scheme alike: the node error above, and
+the shape error, the largest distance from a node to the reference *curve*
+(its Fourier interpolant), which does not count nodes sliding along the
+outline (a reparametrisation); rigid motion is not removed in either, so a
+vesicle in the wrong place is an error. The speed-up at equal error is given
+for both.
 
-    /work/venv/bin/python benchmarks/sim_schemes.py --adaptive
+    /work/venv/bin/python benchmarks/sim_schemes.py --adaptive [--repeat 3]
+
+CPU times of the adaptive comparison are medians of ``--repeat`` runs (3).
 """
 
 from __future__ import annotations
@@ -126,45 +134,95 @@ def equal_error(rows, scheme="semi-implicit"):
     return out
 
 
-def adaptive_sweep(name, model, X0, t, tols, h_ref, tols_first=(1e-3, 1e-4)):
+def curve_distance(X: np.ndarray, ref: np.ndarray, iterations: int = 8) -> np.ndarray:
+    """``(N,)`` distance from each node of ``X`` to the closed curve through ``ref``.
+
+    The curve is the Fourier interpolant of the ``(M, 2)`` reference nodes; the
+    closest parameter of each node starts at the nearest of 16 M samples and is
+    refined by Newton's method on ``(Z(t) - p) . Z'(t) = 0``.
+    """
+    m = ref.shape[0]
+    c = np.fft.fft(ref[:, 0] + 1j * ref[:, 1]) / m
+    k = np.fft.fftfreq(m, 1.0 / m)
+    if m % 2 == 0:
+        c[m // 2] = 0.0  # the Nyquist mode has no derivative
+    p = X[:, 0] + 1j * X[:, 1]
+    fine = np.arange(16 * m) * 2 * np.pi / (16 * m)
+    zf = np.exp(1j * np.outer(fine, k)) @ c
+    t = fine[np.argmin(np.abs(p[:, None] - zf[None, :]), axis=1)]
+    for _ in range(iterations):
+        e = np.exp(1j * np.outer(t, k))
+        z, z1, z2 = e @ c, e @ (1j * k * c), e @ (-(k**2) * c)
+        f = np.real((z - p) * np.conj(z1))
+        df = np.abs(z1) ** 2 + np.real((z - p) * np.conj(z2))
+        t = t - f / df
+    return np.abs(np.exp(1j * np.outer(t, k)) @ c - p)
+
+
+def adaptive_sweep(name, model, X0, t, tols, h_ref, tols_first=(1e-3, 1e-4), repeat=3):
     """Adaptive SBDF2 (and the adaptive first-order step) against fixed explicit Euler.
 
     The reference is fixed-step SBDF2 at ``h_ref`` and ``h_ref / 2``, Richardson-
-    extrapolated for second order, ``(4 X(h/2) - X(h)) / 3``.
+    extrapolated for second order, ``(4 X(h/2) - X(h)) / 3``. Node and shape
+    (``curve_distance``) errors of every run against it; CPU times are medians of
+    ``repeat`` runs.
     """
     Xh, _, c1, _ = run(model, X0, t, fixed("sbdf2", h_ref))
     Xh2, _, c2, _ = run(model, X0, t, fixed("sbdf2", h_ref / 2))
     ref = (4 * Xh2 - Xh) / 3
-    print(f"\n== {name}: t = {t} tau, N = {X0.shape[0]}; reference SBDF2 h = {h_ref:.0e} "
+    print(f"\n== {name}: t = {t} tau, N = {X0.shape[0]}; reference SBDF2 h = {h_ref:.1e} "
           f"(Richardson, second-order term {np.abs(Xh2 - Xh).max() / 3:.1e}, "
           f"{c1 + c2:.1f} s CPU)")
-    print(f"{'scheme':>22} {'dt / tol':>9} {'steps':>6} {'rej':>4} {'cpu_s':>8} {'error':>9} "
-          f"{'area_drift':>10} {'perim_drift':>11}")
+    print(f"CPU: median of {repeat} runs each")
+    print(f"{'scheme':>22} {'dt / tol':>9} {'steps':>6} {'rej':>4} {'cpu_s':>8} {'node_err':>9} "
+          f"{'shape_err':>9} {'area_drift':>10} {'perim_drift':>11}")
     dt_lim = explicit_limit(X0, model.viscosity_ratio)
     rows = {"explicit": [], "sbdf2": [], "semi-implicit": []}
+    shape_rows = {"explicit": [], "sbdf2": [], "semi-implicit": []}
+    explicit_X = {}
     runs = [("explicit", f, StepParams(scheme="explicit", dt=dt_lim * f, adaptive=False))
             for f in (2.0, math.sqrt(2.0), 1.0, 0.5, 0.25)]
     runs += [("sbdf2", tol, StepParams(scheme="sbdf2", dt=1e-4, tol=tol)) for tol in tols]
     runs += [("semi-implicit", tol, StepParams(dt=1e-4, tol=tol)) for tol in tols_first]
     for scheme, knob, params in runs:
-        sim = Simulation(model, [X0], params)
-        c0 = time.process_time()
-        try:
-            sim.advance(t)
-            X = sim.state.X[0]
-        except SimulationError:
-            X = None
-        cpu = time.process_time() - c0
+        cpus = []
+        for _ in range(repeat):  # deterministic runs: only the CPU time varies
+            sim = Simulation(model, [X0], params)
+            c0 = time.process_time()
+            try:
+                sim.advance(t)
+                X = sim.state.X[0]
+            except SimulationError:
+                X = None
+            cpus.append(time.process_time() - c0)
+            if X is None or not np.all(np.isfinite(X)):
+                break  # unstable: no point in timing it again
+        cpu = float(np.median(cpus))
         e = math.inf if X is None or not np.all(np.isfinite(X)) else float(np.abs(X - ref).max())
         stable = e < UNSTABLE
         label = params.dt if scheme == "explicit" else knob
+        es = float(curve_distance(X, ref).max()) if stable else math.inf
         if stable:
             rows[scheme].append((label, cpu, e))
+            shape_rows[scheme].append((label, cpu, es))
+            if scheme == "explicit":
+                explicit_X[knob] = X.copy()
         da, dl = sim.drift() if stable else (math.nan, math.nan)
         kind = scheme + (" (fixed)" if scheme == "explicit" else " (adaptive)")
+        errs = f"{e:9.2e} {es:9.2e}" if stable else "unstable  unstable "
         print(f"{kind:>22} {label:9.2e} {sim.steps:6d} {sim.rejected:4d} {cpu:8.3f} "
-              f"{f'{e:9.2e}' if stable else 'unstable '} {da:10.2e} {dl:11.2e}", flush=True)
-    return {s: equal_error(rows, s) for s in ("sbdf2", "semi-implicit")}
+              f"{errs} {da:10.2e} {dl:11.2e}", flush=True)
+    if 0.5 in explicit_X and 0.25 in explicit_X:
+        # the explicit runs' own first-order extrapolation: an independent check of ref
+        rich = 2 * explicit_X[0.25] - explicit_X[0.5]
+        print(f"  explicit Richardson (dt x0.5, x0.25) against the reference: "
+              f"{np.abs(rich - ref).max():.1e} R0")
+    out = {}
+    for measure, r in (("node", rows), ("shape", shape_rows)):
+        print(f"  -- {measure} error")
+        for s in ("sbdf2", "semi-implicit"):
+            out[f"{s} ({measure})"] = equal_error(r, s)
+    return out
 
 
 def relaxation_bound(lam, n=32, correct_area=False):
@@ -181,21 +239,22 @@ def relaxation_bound(lam, n=32, correct_area=False):
           f"{'OK' if max(da, dl) <= 1e-5 else 'ABOVE 1e-5'}", flush=True)
 
 
-def adaptive_main():
+def adaptive_main(repeat=3):
     """Adaptive SBDF2 on relaxation (2 tau) and the low-flow channel run (1 tau), N = 64."""
     c0 = time.process_time()
     X0 = outline.ellipse(64, reduced=0.65, angle_deg=0)
+    tols = (1e-5, 1e-6, 1e-7, 1e-8)
     res = {"relaxation 2 tau": adaptive_sweep("relaxation at rest, lambda = 1", Model(**FREE),
-                                              X0, 2.0, (1e-5, 1e-6, 1e-7), h_ref=1e-3)}
+                                              X0, 2.0, tols, h_ref=2.5e-4, repeat=repeat)}
     Xc = outline.ellipse(64, reduced=0.65, angle_deg=90, center=(5.0, 0.0))
     res["channel 1 tau"] = adaptive_sweep(
         "channel, 0.5 mm/s (Ca = 11.25), lambda = 5", Model(viscosity_ratio=5.0, vmax=11.25),
-        Xc, 1.0, (1e-5, 1e-6, 1e-7), h_ref=1e-3)
+        Xc, 1.0, tols, h_ref=5e-4, repeat=repeat)
     print("\nsummary (adaptive, speed-up at equal error against explicit Euler, target >= 10x):")
     for k, by_scheme in res.items():
         for scheme, v in by_scheme.items():
             if v:
-                print(f"  {k:16s} {scheme:>13s}: {min(v):.1f}x to {max(v):.1f}x")
+                print(f"  {k:16s} {scheme:>21s}: {min(v):.1f}x to {max(v):.1f}x")
     print(f"total CPU {time.process_time() - c0:.0f} s")
 
 
@@ -203,10 +262,12 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true", help="N = 32, shorter runs (< 1 min)")
     ap.add_argument("--adaptive", action="store_true",
-                    help="only the adaptive-step comparison (N = 64, 2 tau / 1 tau; ~3 min)")
+                    help="only the adaptive-step comparison (N = 64, 2 tau / 1 tau; ~6 min)")
+    ap.add_argument("--repeat", type=int, default=3,
+                    help="--adaptive: CPU time = median of this many runs (default 3)")
     args = ap.parse_args()
     if args.adaptive:
-        adaptive_main()
+        adaptive_main(args.repeat)
         return
     n = 32 if args.quick else 64
     c0 = time.process_time()

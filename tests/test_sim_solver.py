@@ -258,11 +258,33 @@ def test_adaptive_sbdf2_step_grows_as_relaxation_slows_within_the_drift_bound():
     sim.advance(2.0)
     ref = Simulation(m, [X], StepParams(scheme="sbdf2", dt=2e-3, adaptive=False))
     ref.advance(2.0)
-    assert np.abs(sim.state.X[0] - ref.state.X[0]).max() < 1e-4  # measured 3e-5
-    assert sim.steps < 150 and sim.rejected < 10  # measured 92 and 5; explicit: 3956
-    assert sim.dt > 100 * 1e-4  # the step grew from 1e-4 tau (measured 0.095)
+    # measured 6.5e-6, most of it the fixed run's own error (7.1e-6 against a converged
+    # run; the adaptive one: 5.9e-7); 3e-5 before the filtered implicit bending and the
+    # step cap (SBDF2_RELAX_STEPS)
+    assert np.abs(sim.state.X[0] - ref.state.X[0]).max() < 2e-5
+    assert sim.steps < 220 and sim.rejected < 10  # measured 180 and 5; explicit: 3956
+    assert sim.dt > 100 * 1e-4  # the step grew from 1e-4 tau (measured 0.025)
     da, dl = sim.drift()
-    assert da <= 1e-5 and dl <= 1e-5  # measured 3.7e-6, 4.6e-8
+    assert da <= 1e-5 and dl <= 1e-5  # measured 4.0e-7, 8.4e-10
+
+
+def test_sbdf2_stays_second_order_with_the_velocity_filter():
+    # N = 64: the filter cuts modes whose bending rate dt r >> 1 at these steps; with the
+    # implicit bending on base + h u (not base + h F u) successive differences fell by
+    # 2.7 and 2.3 (order ~1.3), now by 3.9 and 4.2
+    X = outline.ellipse(64, reduced=0.65, angle_deg=0)
+    m = Model(**FREE)
+    start = Simulation(m, [X], StepParams(scheme="sbdf2", dt=1e-3, adaptive=False))
+    start.advance(0.1)  # past the start-up transient
+    X1 = start.state.X[0]
+    out = {}
+    for dt in (0.02, 0.01, 0.005):
+        sim = Simulation(m, [X1], StepParams(scheme="sbdf2", dt=dt, adaptive=False))
+        sim.advance(0.5)
+        out[dt] = sim.state.X[0]
+    d1 = np.abs(out[0.02] - out[0.01]).max()
+    d2 = np.abs(out[0.01] - out[0.005]).max()
+    assert d1 / d2 > 3.4 and d1 < 3e-5  # measured 3.9, 1.4e-5
 
 
 def test_velocity_filter_keeps_the_area_rate():

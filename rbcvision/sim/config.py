@@ -78,7 +78,7 @@ class RunParams:
     """Physical time to simulate (the end, or the cap with until_steady)."""
     scheme: typing.Literal["semi-implicit", "sbdf2", "explicit"] = "semi-implicit"
     """Time stepping: 'semi-implicit' (default: first order, adaptive on the area error),
-    'sbdf2' (semi-implicit, second order, adaptive with an error estimate: 16-28x
+    'sbdf2' (semi-implicit, second order, adaptive with an error estimate: 14-235x
     faster than explicit Euler at equal error for one vesicle, slower than the default
     for pairs) or the paper's 'explicit' Euler (docs/simulator.md, "Adaptive SBDF2")."""
     points_per_vesicle: int = 64

@@ -149,7 +149,8 @@ class StepParams:
     the contact edge bends on sqrt(kappa / 2W) (0.08 R0 for Dex150), below the node
     spacing, and the force sampled at the nodes aliased (Dex150 runs died < 1 tau)."""
     length_relax: float = 1e-2
-    """Time over which a local length error is pulled back (at least dt)."""
+    """Time over which a local length error is pulled back (at least dt; adaptive SBDF2
+    keeps its steps below ``SBDF2_RELAX_STEPS`` times this)."""
     correct_area: bool = False
     """After every accepted step move each membrane along its normal by
     ``(A0 - A) / L`` so that its enclosed area returns to the initial one (the
@@ -313,7 +314,11 @@ class Simulation:
         return gu.x, gu.y, gu.weights, gu.nx, gu.ny, fu[0], fu[1], qu[0], qu[1]
 
     def _external(self, state: State, G, F):
-        """Velocity on every vesicle from everything but its own layer operators."""
+        """Velocity on every vesicle from everything but its own layer operators.
+
+        ``F``: ``(2, N)`` force density per vesicle (unused, may be None, without walls
+        and with one vesicle).
+        """
         m, lam, k = self.model, self.lam, self.k
         X, Q = state.X, state.u
         nv = len(X)
@@ -473,7 +478,10 @@ class Simulation:
         flj = self.lj_forces(Xl, Gl, lj_at.u)
         if self.params.filter and self.model.eps:
             flj = [_spectral_filter(f.T).T for f in flj]
-        F = [forces.membrane_force(g, s) + f for g, s, f in zip(G, state.sigma, flj, strict=True)]
+        F = None  # the explicit forces only act through the walls and the other vesicles
+        if self.walls is not None or len(G) > 1:
+            F = [forces.membrane_force(g, s) + f
+                 for g, s, f in zip(G, state.sigma, flj, strict=True)]
         ext = self._external(state, G, F)
         newX, newS, newU = [], [], []
         systems = []
@@ -491,7 +499,15 @@ class Simulation:
             if lam != 1.0:
                 A11 -= (1 - lam) * D
             if theta:
-                A11 += (theta * h) * SB
+                if base is not None and self.params.filter_velocity:
+                    # SBDF2: the nodes move by h F u (F: the velocity filter), so the
+                    # implicit bending must act on base + h F u. Against base + h u, a
+                    # stiff mode partly cut by F relaxed by a fixed fraction per step,
+                    # not per unit time: order ~1.3 (docs/simulator.md, "Adaptive SBDF2")
+                    BF = B @ _filter_matrix(n)
+                    A11 += (theta * h) * np.hstack([S[:, :n] @ BF, S[:, n:] @ BF])
+                else:
+                    A11 += (theta * h) * SB
                 jac = self.lj_jac[i] if self.model.eps else None
                 if jac is not None:
                     # adhesion stiffness implicit in the vesicle's own motion (the partner
@@ -599,6 +615,9 @@ class Simulation:
             if bdf2 and P.adaptive and self._history:
                 # variable-step BDF2 is zero-stable only for step ratios below 1 + sqrt(2)
                 dt = min(dt, MAX_STEP_RATIO * (self.state.t - self._history[0].t))
+                # above length_relax the length constraint switches to a one-step
+                # pull-back (relax = h), another model: keep h = 2/3 dt below it
+                dt = min(dt, SBDF2_RELAX_STEPS * P.length_relax)
             # land on t_stop without a sliver of a step at the end
             dt = remaining if remaining <= 1.2 * dt else min(dt, 0.5 * remaining)
             if P.adaptive:
@@ -709,7 +728,8 @@ class Simulation:
         everything else (geometry, operators, walls, other vesicles) at the linear
         extrapolation ``(1+w) X^n - w X^{n-1}`` (``w = 1``: ``(3 X^{n+1} - 4 X^n +
         X^{n-1}) / (2 dt)`` at ``2 X^n - X^{n-1}``); its first step is the
-        first-order one.
+        first-order one. The implicit bending acts on ``base + h F u``, ``F`` the
+        velocity filter, since that is where the nodes go (second order with the filter).
         """
         st = self.state
         if self.params.scheme != "sbdf2" or not self._history:
@@ -754,6 +774,13 @@ class Simulation:
 
 MAX_STEP_RATIO = 2.0
 """Largest ratio of consecutive adaptive SBDF2 steps (zero-stable below 1 + sqrt(2))."""
+
+SBDF2_RELAX_STEPS = 1.5
+"""Adaptive SBDF2: dt <= this times ``StepParams.length_relax`` (SBDF2's ``h`` is 2/3 dt at
+equal steps). The length error the velocity filter leaves in the top modes settles at
+``relax`` times its source, and ``relax = max(h, length_relax)``: larger steps changed
+it and the shape with it. Relaxation, N = 64, 2 tau, tol 1e-5: 180 steps, error 5.9e-7
+R0, against 109 steps and 2.8e-5 without the cap (docs/simulator.md, "Adaptive SBDF2")."""
 
 VELOCITY_FILTER_ORDER = 64
 """Velocity filter exp(-36 (|m| / (N/2))^64); at N = 48 modes 21, 22, 23, 24 keep 0.993,
@@ -855,6 +882,16 @@ def _time_error(x0: np.ndarray, x1: np.ndarray, dt: float) -> float:
     u = (x1 - x0) / dt
     first = dt * float(np.sum((u[:, 0] * g0.nx + u[:, 1] * g0.ny) * g0.weights))
     return abs(geometry(x1).area - g0.area - first)
+
+
+@lru_cache(maxsize=16)
+def _filter_matrix(n: int) -> np.ndarray:
+    """``(n, n)`` matrix of the velocity filter (``VELOCITY_FILTER_ORDER``) on node values."""
+    m = np.abs(np.fft.fftfreq(n, 1.0 / n)) / (n / 2)
+    phi = np.exp(-36.0 * m**VELOCITY_FILTER_ORDER)
+    out = np.real(np.fft.ifft(np.fft.fft(np.eye(n), axis=0) * phi[:, None], axis=0))
+    out.setflags(write=False)
+    return out
 
 
 def _restore_area(x: np.ndarray, area0: float) -> np.ndarray:
