@@ -19,8 +19,8 @@ def make_scene(folder: Path, condition: dict, *, frames: int, seed: int,
     optics = cond.pop("optics", {})
     rec = {"solution": solution, "dp_mbar": 100, "position_mm": 2.0, "frames": frames,
            "hematocrit_pct": 0.8, "seed": seed, **cond}
-    if rec["dp_mbar"] == 1000:
-        rec["solution"] = "BS"
+    if rec["dp_mbar"] == 1000 and "solution" not in cond:
+        rec["solution"] = "BS"  # the 300 fps scene: slippers in buffer
     cfg = SynthConfig.from_dict({"recording": rec, "optics": optics,
                                  "train": {"shapes": "parametric"}})
     write_experiment(run_experiment(cfg), folder)

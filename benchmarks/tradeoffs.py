@@ -63,6 +63,11 @@ CONDITIONS = {
     # crowded: long adhering rouleaux fill much of the view (cells cover a pixel in
     # many of the background's samples)
     "crowded: Dex150, 10 mm": {"solution": "BS+Dex150", "position_mm": 10.0},
+    # slipper rouleaux: adhering cells at both walls, true gaps just under the
+    # adhesion threshold (where the outline fit and the pooled call matter most)
+    "slipper rouleaux: Dex150, 1000 mbar, 0.3 um/px": {
+        "solution": "BS+Dex150", "dp_mbar": 1000, "fps": 300.0, "um_per_px": 0.3,
+        "width_px": 800, "height_px": 73},
 }
 
 ERRORS = ("centroid_err_um", "length_err_um", "gap_err_um", "offset_err_um",
@@ -74,13 +79,17 @@ ERRORS = ("centroid_err_um", "length_err_um", "gap_err_um", "offset_err_um",
 ERROR_RESOLUTION_UM = 0.002
 #: accuracies (fractions of cells or pairs) likewise: one cell in 500
 ACCURACY_RESOLUTION = 0.002
-#: smallest relative speed difference counted, whatever the rounds' spread
-MIN_SPEED_RESOLUTION = 0.05
+#: smallest relative speed difference counted, whatever the rounds' spread: settings
+#: doing the same work (``no shape labels``) came out up to 6 % apart in one sweep
+MIN_SPEED_RESOLUTION = 0.08
 #: errors of the front (lower is better) ...
 FRONT_ERRORS = ("centroid_err_um", "length_err_um", "gap_err_um")
 #: ... and accuracies (higher is better): a fast setting that loses cells, joins
-#: clusters or calls adhering pairs hydrodynamic is not "better"
-FRONT_ACCURACIES = ("recall", "precision", "cluster_n_acc", "adhering_acc", "link_acc")
+#: clusters or calls adhering pairs hydrodynamic is not "better", nor one that looks
+#: at fewer of the recording's frames (``frame_coverage``: 1 / the read step; its
+#: errors per detection are those of every frame, its observations half of them)
+FRONT_ACCURACIES = ("recall", "precision", "cluster_n_acc", "adhering_acc", "link_acc",
+                    "frame_coverage")
 
 
 def losses(df: pd.DataFrame) -> np.ndarray:
@@ -179,6 +188,7 @@ def plot(df: pd.DataFrame, path: Path) -> None:
             ax.plot(dflt["frames_per_s"], dflt[err], "*", ms=12, color=line.get_color(),
                     mec="k")
         ax.set_xscale("log")
+        ax.set_yscale("log")  # (settings that lose cells are off by 10-100x)
         ax.xaxis.set_major_locator(FixedLocator([10, 20, 50, 100, 200, 500]))
         ax.xaxis.set_major_formatter(ScalarFormatter())
         ax.xaxis.set_minor_formatter(NullFormatter())
@@ -204,7 +214,8 @@ def run_condition(job) -> list[dict]:
         for setting in settings:
             overrides = SETTINGS[setting]
             rows.append({"condition": name, "setting": setting,
-                         **measure(folder, overrides, repeat=1)})
+                         **measure(folder, overrides, repeat=1),
+                         "frame_coverage": 1.0 / overrides.get("read", {}).get("step", 1)})
         speed = interleaved_speed(folder, repeat, settings)
         for row in rows:
             row["seed"] = seed
@@ -270,12 +281,23 @@ def main(argv=None) -> int:
                     help="run the conditions on dask: an address, or 'local' (a LocalCluster)")
     ap.add_argument("--replot", default=None,
                     help="only redraw the plot (--png, else OUT/tradeoffs.png) from this table")
+    ap.add_argument("--from-scenes", default=None,
+                    help="recompute the tables and fronts from a tradeoffs_per_scene.csv "
+                         "instead of measuring")
     args = ap.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     if args.replot:
         plot(pd.read_csv(args.replot), Path(args.png or out / "tradeoffs.png"))
         return 0
+    if args.from_scenes:
+        per_seed = pd.read_csv(args.from_scenes)
+        if "frame_coverage" not in per_seed:  # (tables written before the column)
+            step = per_seed["setting"].map(
+                lambda k: SETTINGS[k].get("read", {}).get("step", 1))
+            per_seed["frame_coverage"] = 1.0 / step
+        per_seed.to_csv(out / "tradeoffs_per_scene.csv", index=False)
+        return report(per_seed, out, args.png)
     settings = ["default", *[k for k in args.settings if k != "default"]]
     jobs = [(ci + 100 * k, name, args.frames, args.repeat, settings)
             for k in range(args.seeds) for ci, name in enumerate(args.conditions)]
@@ -294,6 +316,11 @@ def main(argv=None) -> int:
     rows = [row for part in parts for row in part]
     per_seed = pd.DataFrame(rows)
     per_seed.to_csv(out / "tradeoffs_per_scene.csv", index=False)
+    return report(per_seed, out, args.png)
+
+
+def report(per_seed: pd.DataFrame, out: Path, png=None) -> int:
+    """Medians over the scenes, fronts per condition and jointly, tables and plots."""
     numeric = per_seed.select_dtypes("number").columns.drop("seed")
     df = per_seed.groupby(["condition", "setting"], sort=False)[list(numeric)].median()
     df = df.reset_index()
@@ -305,15 +332,15 @@ def main(argv=None) -> int:
         print(f"{c}: errors resolved to " + ", ".join(f"{r:.4f}" for r in res[:3])
               + " um, accuracies to " + ", ".join(f"{r:.4f}" for r in res[3:]))
     cols = ["condition", "setting", "frames_per_s", "precision", "recall", *ERRORS,
-            "cluster_n_acc", "link_acc", "adhering_acc", "pareto"]
+            "cluster_n_acc", "link_acc", "adhering_acc", "frame_coverage", "pareto"]
     table = df[[c for c in cols if c in df]]
     print()
     print(table.to_string(index=False, float_format=lambda v: f"{v:.4g}"))
     table.to_csv(out / "tradeoffs.csv", index=False)
     plot(df, out / "tradeoffs.png")
-    if args.png:
-        Path(args.png).parent.mkdir(parents=True, exist_ok=True)
-        plot(df, Path(args.png))
+    if png:
+        Path(png).parent.mkdir(parents=True, exist_ok=True)
+        plot(df, Path(png))
     print("\nbackground frames against the default (16): speed ratio, error differences (um)")
     print(background_ratios(df).to_string(index=False, float_format=lambda v: f"{v:+.3g}"))
     off = df[(df["setting"] == "default") & ~df["pareto"]]["condition"].tolist()
