@@ -14,7 +14,7 @@ from rbcvision.sim.solver import Model, Simulation, StepParams
 def test_continued_case_starts_from_the_previous_final_pair(tmp_path):
     # two velocities of one solution: the second case starts from the first's last save
     table = run_paper(tmp_path, quick=True, solutions=("BS",), velocities=(2.5, 1.0),
-                      workers=1)
+                      workers=1, bs_start="ellipses")
     assert table["vmax_mm_s"].tolist() == [1.0, 2.5]
     assert table["start"].tolist() == ["ellipses", "continued"]
     first = pd.read_parquet(tmp_path / "BS_1mm_s" / "outlines.parquet")
@@ -32,6 +32,19 @@ def test_continued_case_starts_from_the_previous_final_pair(tmp_path):
         assert d.min(1).max() < 0.05  # um: nodes moved along the outline only
         assert outline.geometry(b / 3).area == pytest.approx(outline.geometry(a / 3).area,
                                                              rel=1e-3)
+
+
+def test_bs_cases_start_at_the_stable_gap_of_their_own_flow(tmp_path):
+    # relaxed copies at the pair law's zero (N = 64: 13.40-13.46 um at 0.5-3.5 mm/s), the
+    # second velocity's vesicle relaxed from the first's
+    table = run_paper(tmp_path, quick=True, solutions=("BS",), velocities=(1.0, 2.5),
+                      workers=1, hold_tau=3.0)
+    assert table["start"].tolist() == ["stable gap", "stable gap"]
+    assert table["gap_um"].between(12.8, 14.2).all()
+    start = pd.read_parquet(tmp_path / "BS_2.5mm_s" / "outlines.parquet")
+    start = start[start["t_s"] == 0]
+    lengths = start.groupby("vesicle")["x_um"].agg(np.ptp)
+    assert lengths.iloc[0] == pytest.approx(lengths.iloc[1], abs=1e-6)  # copies
 
 
 def test_paper_case_from_outlines_keeps_them_and_checks_steady_min():
@@ -80,4 +93,9 @@ def test_shipped_sweep_covers_the_paper_cases_with_the_sweep_columns():
     assert table["stopped"].isna().all()  # every case ran to its end
     # no adhesion, no adhering pair; stronger adhesion holds to higher velocity
     assert not table.loc[table["solution"] == "BS", "adhering"].any()
+    # BS pairs start and stay at their stable gap where the pair law was measured (13.40-
+    # 13.46 um at 0.5-3.5 mm/s, benchmarks/sim_pair_potential.py)
+    bs = table[(table["solution"] == "BS") & (table["vmax_mm_s"] <= 3.5)]
+    assert (bs["state"] == "steady").all()
+    assert bs["gap_um"].between(13.3, 13.6).all()
     assert break_velocity(table, "BS+Dex70") < break_velocity(table, "BS+Dex150")

@@ -2,8 +2,11 @@
 
 Two vesicles (R0 = 3 um, reduced area 0.65, inner viscosity 5 mPa s) between walls
 12 um apart, for BS, BS+Dex70 and BS+Dex150 at six centreline velocities, run
-until steady (or the cap). The pair starts close (gap ``start_gap_um``), inside
-the Lennard-Jones range, so an adhering pair either stays or comes apart.
+until steady (or the cap). An adhesive pair starts close (gap ``start_gap_um``),
+inside the Lennard-Jones range, so it either stays or comes apart. A BS pair starts
+from two relaxed copies at its stable hydrodynamic gap (the zero of the pair law,
+:func:`hydrodynamic_start`): free BS pairs converge to it from either side, but over
+500-30 000 tau (docs/simulator.md, "Separated pairs").
 Writes ``paper_pairs.csv`` (solution, vmax_mm_s, gap_um, adhering, steady, ...),
 ``paper_simulations.png`` (the "stationary shapes" figure) and one folder per case.
 """
@@ -20,6 +23,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from ..errors import RbcVisionError
 from .config import SOLUTIONS, SimConfig
 
 log = logging.getLogger(__name__)
@@ -29,8 +33,8 @@ PAPER_VELOCITIES = (0.5, 1.0, 2.5, 3.5, 10.0, 20.0)
 COLUMNS = ("solution", "vmax_mm_s", "gap_um", "adhering", "steady", "state", "gap_rate_um_s",
            "velocity_front_mm_s", "velocity_back_mm_s", "t_end_s", "steps", "wall_s", "cpu_s",
            "stopped", "start")
-"""``state``: 'steady' (the 1 % test), 'separating' (a separated pair whose gap keeps
-growing like log t: no steady state but the periodic box's equal spacing, see
+"""``state``: 'steady' (the 1 % test), 'separating' (a separated pair whose gap still
+grows like log t on its way to the stable gap, hundreds of tau away, see
 :func:`rbcvision.sim.run.is_separating`), 'not steady' (reached the cap) or 'stopped';
 ``gap_rate_um_s``: the gap's mean rate of change over the last fifth of the run."""
 
@@ -99,6 +103,49 @@ def final_outlines(result) -> list[np.ndarray]:
     return [g[["x_um", "y_um"]].to_numpy() for _, g in last.groupby("vesicle")]
 
 
+#: where the BS pair law is searched for its stable zero (um): 13.40-13.46 um at 0.5-3.5 mm/s
+#: (benchmarks/sim_pair_potential.py)
+BS_BRACKET_UM = (12.0, 15.0)
+
+
+def hydrodynamic_start(solution: str, vmax_mm_s: float, *, points: int = 96,
+                       bracket_um=BS_BRACKET_UM, tol_um: float = 0.02,
+                       hold_tau: float = 6.0, shape_um: np.ndarray | None = None
+                       ) -> tuple[list[np.ndarray], float]:
+    """Two relaxed copies of one vesicle at the pair's stable gap, for a non-adhering case.
+
+    The vesicle relaxes alone in the case's channel (12 tau from an ellipse across
+    the channel: the parachute; or 4 tau from ``shape_um``, an outline in um such as
+    the previous velocity's, which skips the ellipse's start-up transient, slow at
+    high flow); :func:`rbcvision.sim.run.stable_gap` finds the gap
+    where the held pair's relative velocity changes sign from repulsion to attraction
+    (rates held for ``hold_tau``). Why not start from ellipses 0.6 um apart: the pair
+    converges to the same gap, but in ~500 tau from inside and ~6000-30 000 tau from
+    1.5 times it (the law's slope at the zero is only -1e-3 to -5e-3 per tau), and at
+    0.5 mm/s a close start can leave the front vesicle on the elongated branch of the
+    single-vesicle shapes, which outruns the back one (docs/simulator.md).
+
+    Returns
+    -------
+    outlines : list of (N, 2) ndarray
+        Back and front outline in um (x along the flow, y from the axis).
+    gap_um : float
+        The stable gap found.
+    """
+    from .run import build_case, pair_outlines, relaxed_outline, stable_gap
+
+    case = build_case(paper_case(solution, vmax_mm_s, points=points))
+    r0 = case.scales.r0_um
+    if shape_um is None:
+        shape = relaxed_outline(case.model, points)
+    else:
+        shape = relaxed_outline(case.model, points, start=np.asarray(shape_um) / r0,
+                                t_relax=4.0)
+    gap, _ = stable_gap(case.model, shape, bracket_um[0] / r0, bracket_um[1] / r0,
+                        tol=tol_um / r0, t_end=hold_tau)
+    return [x * r0 for x in pair_outlines(shape, gap, x0=15.0 / r0)], gap * r0
+
+
 #: step tolerance of a chain's first case, started from two ellipses 0.6 um apart: at the
 #: sweep's 2e-3 the start-up of the BS pair is not converged in the step (gap at 20 tau
 #: 12.65 um, against 2.01 um at 2e-4 and 2.16 um with adaptive SBDF2 at 1e-5:
@@ -111,8 +158,21 @@ def _run_one(args):
     start = args[4] if len(args) > 4 else None
     from .run import run_case, write_outputs
 
+    kw = dict(kw)
+    bs_start, hold_tau = kw.pop("bs_start", "stable gap"), kw.pop("hold_tau", 6.0)
+    start_kind = "continued" if start is not None else "ellipses"
+    if bs_start == "stable gap" and SOLUTIONS[solution][1] == 0:
+        # every velocity at its own stable gap: the continued pair would need hundreds of
+        # tau to get back to it after the change of flow (docs/simulator.md)
+        try:
+            start, _ = hydrodynamic_start(
+                solution, v, points=kw.get("points") or 96, hold_tau=hold_tau,
+                shape_um=None if start is None else start[0])
+            start_kind = "stable gap"
+        except RbcVisionError as exc:  # no zero in the bracket at this flow
+            log.warning("%s %g mm/s: %s; %s start", solution, v, exc, start_kind)
     if start is None:
-        kw = {**kw, "tolerance": min(kw.get("tolerance", 2e-3), _START_TOLERANCE)}
+        kw["tolerance"] = min(kw.get("tolerance", 2e-3), _START_TOLERANCE)
     cfg = paper_case(solution, v, start=start, **kw)
     res = run_case(cfg)
     write_outputs(res, Path(out) / f"{solution.replace('+', '_')}_{v:g}mm_s")
@@ -127,7 +187,7 @@ def _run_one(args):
            "velocity_front_mm_s": max(vel), "velocity_back_mm_s": min(vel),
            "t_end_s": s["t_end_s"], "steps": s["steps"], "wall_s": s["wall_s"],
            "cpu_s": s.get("cpu_s", math.nan), "stopped": s["stopped"] or "",
-           "start": "continued" if start is not None else "ellipses"}
+           "start": start_kind}
     return row, res
 
 
@@ -171,9 +231,15 @@ def run_paper(out, *, workers: int | None = None, quick: bool = False,
     continuation : bool
         Run each solution's velocities in increasing order, each case starting from
         the previous one's final pair (one job per solution; see :func:`_run_chain`).
-        False: every case starts from two ellipses (one job per case).
+        False: every case starts afresh (one job per case): from two ellipses, or a
+        BS case from its stable gap (``bs_start``).
     **case_kw
-        Passed to :func:`paper_case`.
+        Passed to :func:`paper_case`, except ``bs_start`` ("stable gap", the default:
+        every non-adhering case starts from :func:`hydrodynamic_start`, its vesicle
+        relaxed from the previous case's; if no stable gap is bracketed at that flow,
+        from the previous pair or ellipses as below; "ellipses": like the adhesive
+        chains, from two ellipses ``start_gap_um`` apart, then continued) and
+        ``hold_tau`` (the held-rate time of :func:`hydrodynamic_start`, default 6).
 
     Returns
     -------

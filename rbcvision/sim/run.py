@@ -215,20 +215,21 @@ def gap_rates(gaps: pd.DataFrame) -> list[float]:
 def is_separating(series: pd.DataFrame, gaps: pd.DataFrame, *, separated_um: float,
                   rel: float = 0.01, drift: float = 1e-3, gap_floor_um: float = 0.5) -> bool:
     """True when the shapes and velocities are steady but a separated pair keeps drifting
-    without slowing down faster than ``1 / t``: it has no steady state to reach.
+    without slowing down faster than ``1 / t``: it is far from a steady state.
 
-    Two non-adhering vesicles in the channel repel each other with a relative velocity
-    that falls off exponentially with the gap (e-fold every ~1 um, converged in N and
-    dt: docs/simulator.md "Separated pairs"), so the gap grows like ``l log t`` and
-    changes by up to ``l log 1.25`` over every last fifth of a run, however long: a
-    short run passes the 1 % test of :func:`is_steady`, a long one fails it, and the
-    only stationary state is the periodic box's equal spacing. The signature: the gap
-    changes over the last fifth by more than ``drift`` (relative) and by at least as
-    much as over the (shorter) window ``[0.64, 0.8] T`` before it, in the same
-    direction — a drift rate falling like ``t^-p`` with ``p <= 1``; an approach to a
-    fixed gap slows down exponentially and fails this. Only pairs beyond
-    ``separated_um`` (not adhering) count; every drifting gap must show it. ``rel``:
-    the tolerance of the shapes and velocities (as in :func:`is_steady`).
+    Two non-adhering vesicles in the channel repel each other below the stable gap
+    (13.4 um for the paper's vesicles, :func:`stable_gap`) with a rate that falls off
+    exponentially with the gap (e-fold every ~1.6 um), so from a close start the gap
+    grows like ``l log t`` for hundreds of tau before the exponential approach to the
+    stable gap (time constant 170-840 tau at 0.5-3.5 mm/s: docs/simulator.md,
+    "Separated pairs"). Over that stretch the gap changes by up to ``l log 1.25`` over
+    every last fifth of a run, so a short run passes the 1 % test of :func:`is_steady`
+    and a long one fails it. The signature: the gap changes over the last fifth by more
+    than ``drift`` (relative) and by at least as much as over the (shorter) window
+    ``[0.64, 0.8] T`` before it, in the same direction — a drift rate falling like
+    ``t^-p`` with ``p <= 1``; an approach that slows down exponentially fails this. Only
+    pairs beyond ``separated_um`` (not adhering) count; every drifting gap must show it.
+    ``rel``: the tolerance of the shapes and velocities (as in :func:`is_steady`).
     """
     if gaps.empty or not is_steady(series, gaps.iloc[0:0], rel=rel):
         return False
@@ -381,3 +382,111 @@ def simulate(config: SimConfig, out=None, **kwargs) -> SimResult:
         write_outputs(result, out)
     return result
 
+
+
+# ---------------------------------------------------------------------------- pair law
+def relaxed_outline(model: Model, n: int, *, reduced: float = 0.65, t_relax: float = 12.0,
+                    tol: float = 2e-4, start: np.ndarray | None = None) -> np.ndarray:
+    """Stationary shape of one vesicle in ``model``'s channel, centred on its centroid.
+
+    Started as an ellipse across the channel (the parachute branch; at low flow a
+    vesicle started along the flow can stay elongated instead: docs/simulator.md,
+    "Separated pairs"), or from ``start`` (an ``(M, 2)`` outline, units of R0, e.g.
+    the shape at a lower flow: no start-up transient), and run for ``t_relax`` (tau).
+
+    Returns
+    -------
+    (n, 2) ndarray
+        Outline in units of R0, centroid at the origin.
+    """
+    x0 = (outline.ellipse(n, reduced=reduced, angle_deg=90.0) if start is None else
+          outline.equal_arclength(np.asarray(start, float) - outline.centroid(start), n))
+    sim = Simulation(model, [x0], StepParams(dt=1e-3, tol=tol, correct_area=True))
+    sim.advance(t_relax)
+    x = sim.state.X[0]
+    return x - outline.centroid(x)
+
+
+def pair_outlines(shape: np.ndarray, gap: float, *, x0: float = 0.0) -> list[np.ndarray]:
+    """Two copies of ``shape`` one behind the other, ``gap`` apart as :func:`pair_gaps`
+    measures it (along the axis line), the back one centred at ``x0`` (units of R0)."""
+    back = shape + np.array([x0, 0.0])
+    front = back + np.array([np.ptp(shape[:, 0]) + gap, 0.0])
+    front -= np.array([pair_gaps([back, front], None)[0] - gap, 0.0])
+    return [back, front]
+
+
+def pair_rate(model: Model, shape: np.ndarray, gap: float, *, t_end: float = 6.0,
+              hold_every: float = 0.1, tol: float = 2e-4, dt_max: float = 0.05):
+    """Quasi-steady relative velocity of two copies of ``shape`` held ``gap`` apart.
+
+    The pair runs for ``t_end`` (tau) while the front vesicle is shifted back along
+    the flow every ``hold_every`` so that the gap stays at ``gap``: the shapes adjust
+    to each other at that gap (about 4 tau at lambda = 5) and the rate stops changing.
+
+    Returns
+    -------
+    rate : float
+        ``d gap / d t`` of the free pair (front minus back centroid velocity), units of
+        R0 per tau; positive: they repel.
+    history : (K, 2) ndarray
+        Time (tau) and rate after every hold.
+    """
+    sim = Simulation(model, pair_outlines(shape, gap), StepParams(
+        dt=1e-3, tol=tol, correct_area=True, dt_max=dt_max))
+    out = []
+    k = 0
+    while sim.state.t < t_end - 1e-9:
+        k += 1
+        sim.advance(min(k * hold_every, t_end))
+        X = sim.state.X
+        X[1] = X[1] - np.array([pair_gaps(X, model.period)[0] - gap, 0.0])
+        v = [centroid_velocity(outline.geometry(x), u)[0]
+             for x, u in zip(X, sim.state.u, strict=True)]
+        out.append((sim.state.t, v[1] - v[0]))
+    hist = np.array(out)
+    return float(hist[-1, 1]), hist
+
+
+def stable_gap(model: Model, shape: np.ndarray, lo: float, hi: float, *, tol: float = 0.01,
+               max_rates: int = 8, **rate_kw) -> tuple[float, float]:
+    """The stable zero of the pair law between ``lo`` and ``hi`` (gaps, units of R0).
+
+    :func:`pair_rate` at both ends must show repulsion inside (rate > 0 at ``lo``) and
+    attraction outside (rate < 0 at ``hi``); the zero is then bracketed and found by
+    regula falsi (Illinois) to ``tol``, or after ``max_rates`` rates. Two BS vesicles
+    (lambda 5, reduced area 0.65, W = 12 um) have it at 13.40-13.46 um for 0.5-3.5 mm/s
+    (benchmarks/sim_pair_potential.py).
+
+    Returns
+    -------
+    gap, slope : float
+        The zero (R0) and ``d rate / d gap`` there (1 / tau; negative: stable).
+
+    Raises
+    ------
+    RbcVisionError
+        If the rates at ``lo`` and ``hi`` do not bracket a stable zero.
+    """
+    r_lo = pair_rate(model, shape, lo, **rate_kw)[0]
+    r_hi = pair_rate(model, shape, hi, **rate_kw)[0]
+    if not (r_lo > 0 > r_hi):
+        raise RbcVisionError(
+            f"no stable pair gap between {lo:.3g} and {hi:.3g} R0: the rates there are "
+            f"{r_lo:.3g} and {r_hi:.3g} R0/tau, expected > 0 then < 0; widen the bracket")
+    # (gap, rate) at both ends; the weights halve a stale end (Illinois)
+    a, b = [lo, r_lo, 1.0], [hi, r_hi, 1.0]
+    last = None
+    for _ in range(max_rates - 2):
+        if b[0] - a[0] < tol:
+            break
+        fa, fb = a[1] * a[2], b[1] * b[2]
+        g = (a[0] * fb - b[0] * fa) / (fb - fa)
+        r = pair_rate(model, shape, g, **rate_kw)[0]
+        new, stale = (a, b) if r > 0 else (b, a)
+        new[:] = [g, r, 1.0]
+        if last is new:  # the same end moved twice in a row
+            stale[2] /= 2
+        last = new
+    slope = (b[1] - a[1]) / (b[0] - a[0])
+    return float(a[0] - a[1] / slope), float(slope)
