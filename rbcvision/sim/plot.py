@@ -64,7 +64,7 @@ def plot_paper_grid(cases, path, *, solutions, velocities, width_um: float) -> N
                 ax.set_axis_off()
                 continue
             gaps = res.summary.get("gaps_um") or [float("nan")]
-            draw_case(ax, res.outlines, width_um, span_um=24.0,
+            draw_case(ax, res.outlines, width_um, span_um=30.0,
                       title=f"{sol} {v:g} mm/s\ngap {gaps[0]:.2f} um")
     fig.tight_layout()
     fig.savefig(path, dpi=130)
