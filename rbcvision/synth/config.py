@@ -94,8 +94,9 @@ class TrainOptions:
     shapes: typing.Literal["simulator", "parametric"] = "parametric"
     """The renderer's parametric shapes and an assumed pair law (stable gap 3 um), or
     outlines and pair law from the vesicle simulator (cached on disk; a one-off cost
-    per condition, docs/virtual_experiment.md). Its 2D BS pairs have no stable gap
-    (they separate), so "parametric" stays the default."""
+    per condition, docs/virtual_experiment.md). Its 2D BS pairs settle 13.4 um apart,
+    not a cluster by the 1.5-length criterion, where the paper's 3D ones cluster at
+    ~1-2 um, so "parametric" stays the default."""
     sim_points: int = 96
     """Points per vesicle in the simulator runs that give shapes and the pair law
     (48 blows up at the 1000 mbar velocities; rbcvision.synth.library.SIM_POINTS)."""
