@@ -105,3 +105,28 @@ def test_pooling_is_by_row_position_whatever_the_index():
 def test_adhesion_frames_must_be_a_whole_positive_number(bad):
     with pytest.raises(RbcVisionError, match="adhesion_frames"):
         ClusterParams(adhesion_frames=bad)
+
+
+def test_pipeline_pools_by_the_configured_frames():
+    # the bundled clip (hydrodynamic and adhering pairs): with one frame the call is
+    # each frame's gap against 0.5 um; with the default it is the pair's running median
+    import warnings
+    from pathlib import Path
+
+    from rbcvision.config import PipelineConfig
+    from rbcvision.pipeline import process_video
+
+    clip = Path(__file__).resolve().parents[1] / "sample_data" / "rbc_30fps_1p39mm_s.tif"
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        one = process_video(clip, config=PipelineConfig.from_dict(
+            {"clusters": {"adhesion_frames": 1}})).pairs
+        five = process_video(clip).pairs
+    assert one["adhering"].any() and (~one["adhering"]).any()
+    np.testing.assert_array_equal(one["adhering"], one["gap_um"] < 0.5)
+    np.testing.assert_array_equal(five["gap_um"], one["gap_um"])  # same measurements
+    linked = (five["front_particle"] >= 0) & (five["back_particle"] >= 0)
+    rolled = (five[linked].sort_values("frame", kind="stable")
+              .groupby(["front_particle", "back_particle"])["gap_um"]
+              .transform(lambda g: g.rolling(5, center=True, min_periods=1).median()))
+    np.testing.assert_array_equal(five.loc[rolled.index, "adhering"], rolled < 0.5)
