@@ -114,10 +114,13 @@ def hydrodynamic_start(solution: str, vmax_mm_s: float, *, points: int = 96,
                        ) -> tuple[list[np.ndarray], float]:
     """Two relaxed copies of one vesicle at the pair's stable gap, for a non-adhering case.
 
-    The vesicle relaxes alone in the case's channel (12 tau from an ellipse across
-    the channel: the parachute; or 4 tau from ``shape_um``, an outline in um such as
-    the previous velocity's, which skips the ellipse's start-up transient, slow at
-    high flow); :func:`rbcvision.sim.run.stable_gap` finds the gap
+    The vesicle relaxes alone in the case's channel for 12 tau, from an ellipse across
+    the channel (the parachute) or from ``shape_um``, an outline in um such as the
+    previous velocity's, which skips the ellipse's start-up transient, slow at high
+    flow (after 4 tau the 20 mm/s pair drifted off its zero, "separating"; after 12
+    every BS case ends steady at its own zero; at 10 mm/s the continued shape's zero is
+    13.60 um, a fresh one's 13.35: the two stationary shapes differ);
+    :func:`rbcvision.sim.run.stable_gap` finds the gap
     where the held pair's relative velocity changes sign from repulsion to attraction
     (rates held for ``hold_tau``). Why not start from ellipses 0.6 um apart: the pair
     converges to the same gap, but in ~500 tau from inside and ~6000-30 000 tau from
@@ -139,8 +142,7 @@ def hydrodynamic_start(solution: str, vmax_mm_s: float, *, points: int = 96,
     if shape_um is None:
         shape = relaxed_outline(case.model, points)
     else:
-        shape = relaxed_outline(case.model, points, start=np.asarray(shape_um) / r0,
-                                t_relax=4.0)
+        shape = relaxed_outline(case.model, points, start=np.asarray(shape_um) / r0)
     gap, _ = stable_gap(case.model, shape, bracket_um[0] / r0, bracket_um[1] / r0,
                         tol=tol_um / r0, t_end=hold_tau)
     return [x * r0 for x in pair_outlines(shape, gap, x0=15.0 / r0)], gap * r0
