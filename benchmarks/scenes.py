@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import statistics
 import time
 import warnings
@@ -28,7 +29,11 @@ def make_scene(folder: Path, condition: dict, *, frames: int, seed: int,
 
 
 def measure(folder: Path, overrides: dict, *, repeat: int) -> dict:
-    """Process ``folder``'s recording ``repeat`` times; scores and median frames/s."""
+    """Process ``folder``'s recording ``repeat`` times; scores and median frames/s.
+
+    ``repeat = 0``: only the warm-up run, scored (its frames/s NaN: the caller times
+    the setting itself, as ``tradeoffs.py`` does in interleaved rounds).
+    """
     from rbcvision.config import PipelineConfig
     from rbcvision.outputs import find_table, read_table
     from rbcvision.pipeline import process_video
@@ -37,7 +42,7 @@ def measure(folder: Path, overrides: dict, *, repeat: int) -> dict:
     config = PipelineConfig.from_dict(overrides)
     with warnings.catch_warnings():  # warm-up: numba compilation and file cache
         warnings.simplefilter("ignore")
-        process_video(folder / "recording.tif", config=config)
+        result = process_video(folder / "recording.tif", config=config)
     times = []
     for _ in range(repeat):
         t0 = time.perf_counter()
@@ -56,7 +61,7 @@ def measure(folder: Path, overrides: dict, *, repeat: int) -> dict:
                           um_per_px=json.loads((folder / "recording.json").read_text())
                           ["um_per_px"])
     n_frames = result.summary["frames_read"]
-    scores["frames_per_s"] = n_frames / statistics.median(times)
+    scores["frames_per_s"] = n_frames / statistics.median(times) if times else math.nan
     scores["frames_with_cells"] = len(seen)
     scores["notes"] = "; ".join(map(str, result.summary.get("notes", [])))
     return scores

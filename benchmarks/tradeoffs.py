@@ -214,7 +214,7 @@ def run_condition(job) -> list[dict]:
         for setting in settings:
             overrides = SETTINGS[setting]
             rows.append({"condition": name, "setting": setting,
-                         **measure(folder, overrides, repeat=1),
+                         **measure(folder, overrides, repeat=0),
                          "frame_coverage": 1.0 / overrides.get("read", {}).get("step", 1)})
         speed = interleaved_speed(folder, repeat, settings)
         for row in rows:
