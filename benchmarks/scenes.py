@@ -64,4 +64,7 @@ def measure(folder: Path, overrides: dict, *, repeat: int) -> dict:
     scores["frames_per_s"] = n_frames / statistics.median(times) if times else math.nan
     scores["frames_with_cells"] = len(seen)
     scores["notes"] = "; ".join(map(str, result.summary.get("notes", [])))
+    quality = result.summary.get("image_quality", {})
+    for key in ("contrast_to_noise", "edge_width_um", "lone_cells_fitted_share"):
+        scores[key] = quality.get(key, math.nan)
     return scores

@@ -9,7 +9,10 @@ velocity up to 20 mm/s at 30 fps (displacements of 2.6 views per frame).
 For each point it prints every score of ``rbcvision validate`` against the
 targets of the measurement issue, whether all targets hold, and the notes the
 pipeline wrote into summary.json — a failure outside the envelope must be
-flagged there, not be silently wrong. Writes ``OUT/stress.csv``.
+flagged there, not be silently wrong — with the image-quality figures the
+flags are drawn from (contrast to noise, edge width). The last line says
+whether every failing point was flagged and which passing ones were too.
+Writes ``OUT/stress.csv``.
 """
 
 from __future__ import annotations
@@ -68,15 +71,24 @@ def main(argv=None) -> int:
                 failed = holds(s)
                 label = ", ".join(f"{k}={v}" for k, v in _flat(cond).items())
                 rows.append({"sweep": sweep, "condition": label, **s,
-                             "targets_hold": not failed, "failed": " ".join(failed)})
+                             "targets_hold": not failed, "failed": " ".join(failed),
+                             "flagged": bool(s["notes"])})
                 print(f"{sweep:18s} {label:34s} {'ok  ' if not failed else 'FAIL'} "
-                      f"{' '.join(failed):40s} notes: {s['notes'] or '-'}", flush=True)
+                      f"{' '.join(failed):40s} cnr {s['contrast_to_noise']:5.2f} edge "
+                      f"{s['edge_width_um']:.2f} um  notes: {s['notes'] or '-'}", flush=True)
     df = pd.DataFrame(rows)
     df.to_csv(out / "stress.csv", index=False)
     cols = ["sweep", "condition", "precision", "recall", "centroid_err_um", "length_err_um",
-            "gap_err_um", "velocity_rel_err", "cluster_n_acc", "link_acc", "targets_hold"]
+            "gap_err_um", "velocity_rel_err", "cluster_n_acc", "link_acc", "adhering_acc",
+            "contrast_to_noise", "edge_width_um", "targets_hold", "flagged"]
     print()
     print(df[cols].to_string(index=False, float_format=lambda v: f"{v:.3g}"))
+    silent = df[~df["targets_hold"] & ~df["flagged"]]
+    alarms = df[df["targets_hold"] & df["flagged"]]
+    print(f"\nfailing points not flagged: {len(silent)} of {int((~df['targets_hold']).sum())}"
+          + "".join(f"\n  {r.sweep}: {r.condition}" for r in silent.itertuples()))
+    print(f"passing points flagged: {len(alarms)} of {int(df['targets_hold'].sum())}"
+          + "".join(f"\n  {r.sweep}: {r.condition}" for r in alarms.itertuples()))
     print(f"\ntable: {out / 'stress.csv'}")
     return 0
 

@@ -504,7 +504,8 @@ class _Run:
         # Rows are numbered 0.. and mapped back: skipped frames leave holes.
         det = detect_cells(fg if keep.all() else fg[keep], 0, self.found_channels,
                            segment=self.config.segment, measure=self.config.measure,
-                           frame_step=1, noise=self.background.noise, stats=stats)
+                           frame_step=1, noise=self.background.noise,
+                           um_per_px=self.calibration.um_per_px, stats=stats)
         t3 = time.perf_counter()
         return _Chunk(index, keep, det, stats, fg if keep_fg else None,
                       {"foreground": t1 - t0, "empty_test": t2 - t1, "detect": t3 - t2})
@@ -651,6 +652,7 @@ class _Run:
         self.linked, self.pairs_px, self.clusters_px = linked, pairs, clusters
         self.tracks_px = summarize_tracks(linked)
         self._check_tracks()
+        self.quality = self._check_image()
         self._time("clusters", t)
 
     def _check_tracks(self):
@@ -664,6 +666,43 @@ class _Run:
                 f"{single:.0%} of the {len(tracks)} tracks are a single frame: displacement "
                 "per frame too large to link (or cells lost between frames); velocities and "
                 "cluster tracks are not trustworthy")
+
+    def _check_image(self) -> dict:
+        """The image's quality (summary ``image_quality``); warn where it is too poor.
+
+        The limits (``segment.min_contrast_to_noise``, ``segment.max_edge_um``) are
+        where the accuracy targets stop holding on the stress sweeps of
+        benchmarks/stress.py: too much noise or too little contrast miss faint cells
+        and mis-split adhering ones; too much defocus biases lengths.
+        """
+        st, p = self.detect_stats, self.config.segment
+        contrast = _ratio(st.get("contrast_sum", 0.0), st.get("contrast_cells", 0))
+        noise = self.background.noise
+        cnr = contrast / noise if noise > 0 else math.nan
+        edge_px = _ratio(st.get("edge_px_sum", 0.0), st.get("edge_cells", 0))
+        edge_um = edge_px * self.calibration.um_per_px if self.calibration.spatial else math.nan
+        chunks = st.get("chunks", 0)
+        quality = {"cell_contrast": contrast, "noise": noise, "contrast_to_noise": cnr,
+                   "edge_width_px": edge_px, "edge_width_um": edge_um,
+                   "cells_measured": int(st.get("edge_cells", 0)),
+                   "lone_cells_fitted_share": (st.get("fitted_alone_chunks", 0) / chunks
+                                               if chunks else 0.0)}
+        if not st.get("contrast_cells", 0) and self.frames_read:
+            self.notes.append(
+                f"no cell with a measurable interior contrast was detected: an empty "
+                f"recording, or cells too faint for the noise ({noise:.3f} per pixel)")
+        elif cnr < p.min_contrast_to_noise:
+            self.notes.append(
+                f"low contrast to noise: cells {contrast:.3f} over noise {noise:.3f} per pixel "
+                f"= {cnr:.1f} < {p.min_contrast_to_noise}: faint cells may be missed and "
+                "adhering cells mis-split (the accuracy targets may not hold)")
+        if edge_um > p.max_edge_um or edge_px > p.max_edge_px:
+            self.notes.append(
+                f"blurred image (defocus?): cell edges {edge_px:.1f} px = {edge_um:.2f} um wide "
+                f"(25-75 % rise; limits {p.max_edge_px} px, {p.max_edge_um} um): lengths "
+                "biased beyond what the outline fit corrects, close cells merged (the "
+                "accuracy targets may not hold)")
+        return quality
 
     # --- outputs --------------------------------------------------------
     def result(self, viscosity_mPas) -> ProcessResult:
@@ -735,6 +774,7 @@ class _Run:
             "chunk_work_s": dict(getattr(self, "work_s", {})),
             "parallel": dict(self.parallel),
             "frames_per_s": self.frames_read / total if total > 0 else None,
+            "image_quality": dict(self.quality),
             "notes": list(self.notes),
             "config": self.config.to_dict(),
             "versions": versions(),
@@ -1043,6 +1083,10 @@ def _touches_border(det: pd.DataFrame, shape, margin_px: float = 1.0) -> np.ndar
     hi = np.maximum.reduceat(xy, start, axis=0)
     return ((lo[:, 0] < margin_px - 0.5) | (lo[:, 1] < margin_px - 0.5)
             | (hi[:, 0] > w - 0.5 - margin_px) | (hi[:, 1] > h - 0.5 - margin_px))
+
+
+def _ratio(total: float, count: int) -> float:
+    return total / count if count else math.nan
 
 
 def _concat(parts: list) -> pd.DataFrame:

@@ -37,7 +37,8 @@ from __future__ import annotations
 
 import logging
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
+from typing import Literal
 
 import numpy as np
 import pandas as pd
@@ -144,10 +145,31 @@ class SegmentParams:
     close cells (with their deblending) and to the pieces of a cut cluster; cells on
     the image border and ring cells keep their traced outlines (their image is not
     the model's)."""
-    fit_alone: bool = False
+    fit_alone: bool | Literal["auto"] = "auto"
     """Fit also cells with no close neighbour (their lengths and ends: a parachute's
     length bias at 0.35 um/px -0.6 -> -0.2 px), for ~0.2 ms per cell (the fit of close
-    cells, whose gaps it fixes, comes with their deblending)."""
+    cells, whose gaps it fixes, comes with their deblending). ``"auto"``: in the
+    chunks whose cells' edges are wider than ``fit_alone_edge_um`` (needs the pixel
+    size; off without it)."""
+    fit_alone_edge_um: float = 0.3
+    """The edge width (the 25-75 % rise of a cell's contrast, see
+    :func:`edge_width_px`) above which ``fit_alone = "auto"`` fits lone cells. The
+    traced length's blur bias grows with it: measured on the stress sweeps
+    (benchmarks/stress.py) the fit lowers length errors from 0.31 um (0.09-0.32 um in
+    0.15-0.35 um/px views), leaves them equal at 0.3 um, and adds ~0.01 um below."""
+    min_contrast_to_noise: float = 4.0
+    """Below this median cell contrast over the background noise (per pixel) the
+    summary warns that the accuracy targets may not hold. Measured on the stress
+    sweeps (benchmarks/stress.py, 2 seeds): with less contrast adhering cells are
+    mis-split from 3.5-3.9 (3 errors in 60 pairs), with more noise from 2.3-2.4;
+    cells go missing from 2.0."""
+    max_edge_um: float = 0.72
+    """Above this edge width (um) the summary warns: defocus biases lengths beyond what
+    the outline fit corrects (targets hold up to 0.66 um, fail from 0.79 um in
+    0.15-0.35 um/px views)..."""
+    max_edge_px: float = 3.0
+    """... and above this (px): close cells' images merge and pairs are lost (targets
+    hold up to 2.6 px, fail from 3.2 px)."""
     fit_steps: int = 1
     """Fit steps of a cell with no close neighbour (in a chain of close cells, each
     re-tracing is one). The first removes ~3/4 of the bias (0.35 um/px: a slipper's
@@ -158,6 +180,14 @@ class SegmentParams:
             raise RbcVisionError(f"segment.edge_level must lie in (0, 1), got {self.edge_level}")
         if self.smooth_px < 0 or self.detect_sigma <= 0:
             raise RbcVisionError("segment.smooth_px must be >= 0 and detect_sigma > 0")
+        if self.fit_alone not in (True, False, "auto"):
+            raise RbcVisionError(f"segment.fit_alone must be true, false or \"auto\", got "
+                                 f"{self.fit_alone!r}")
+        for name in ("fit_alone_edge_um", "min_contrast_to_noise", "max_edge_um",
+                     "max_edge_px"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise RbcVisionError(f"segment.{name} must be a positive number, got {value!r}")
         if self.fit_steps < 1:
             raise RbcVisionError(f"segment.fit_steps must be >= 1, got {self.fit_steps}")
         if self.deblend_iterations < 1 or not self.deblend_tol_px >= 0:
@@ -175,7 +205,7 @@ def empty_detections() -> pd.DataFrame:
 def detect_cells(foreground: np.ndarray, start_index: int, channels, *,
                  segment: SegmentParams | None = None, measure: MeasureParams | None = None,
                  frame_step: int = 1, noise: float | None = None,
-                 stats: dict | None = None) -> pd.DataFrame:
+                 um_per_px: float | None = None, stats: dict | None = None) -> pd.DataFrame:
     """Cells of a chunk of foreground frames, with outlines.
 
     Parameters
@@ -192,8 +222,14 @@ def detect_cells(foreground: np.ndarray, start_index: int, channels, *,
     noise : float, optional
         Noise of the unsmoothed foreground (``Background.noise``); estimated from
         the chunk if omitted.
+    um_per_px : float, optional
+        Pixel size, for ``segment.fit_alone = "auto"`` (without it: not fitted).
     stats : dict, optional
-        Filled with counters: ``frames``, ``empty_frames``, ``blobs``, ``splits``.
+        Filled with counters: ``chunks`` (1), ``frames``, ``empty_frames``, ``blobs``, ``splits``,
+        ``corrected_pairs``, ``fitted``, ``fitted_alone_chunks``; and the image's
+        quality as sums over chunks, for means weighted by cells: ``contrast_cells``
+        and ``contrast_sum`` (the chunk's median interior contrast times its cells),
+        ``edge_cells`` and ``edge_px_sum`` (the same for :func:`edge_width_px`).
 
     Returns
     -------
@@ -210,8 +246,8 @@ def detect_cells(foreground: np.ndarray, start_index: int, channels, *,
         raise RbcVisionError(f"foreground must be (n, H, W), got shape {fg.shape}")
     channels = list(channels or [])
     n, h, w = fg.shape
-    counts = {"frames": n, "empty_frames": 0, "blobs": 0, "splits": 0, "corrected_pairs": 0,
-              "fitted": 0}
+    counts = {"chunks": 1, "frames": n, "empty_frames": 0, "blobs": 0, "splits": 0,
+              "corrected_pairs": 0, "fitted": 0, "fitted_alone_chunks": 0}
     (y0, y1, x0, x1), inside = _region(channels, (h, w), segment.channel_margin_px)
     work = _smooth(fg[:, y0:y1, x0:x1], segment.smooth_px)
     if inside is not None:
@@ -254,6 +290,11 @@ def detect_cells(foreground: np.ndarray, start_index: int, channels, *,
                     c["_split"] = c.pop("_cut", False)
                     rows.append(c)
                 b += 1
+        counts.update(_quality_sums(seg))
+        if segment.fit_alone == "auto":
+            edge_um = _median_or_nan(seg.edges_seen) * (um_per_px or math.nan)
+            segment = replace(segment, fit_alone=bool(edge_um > segment.fit_alone_edge_um))
+            counts["fitted_alone_chunks"] = int(segment.fit_alone)
         if (segment.correct_neighbours or segment.fit_outlines) and channels:
             counts["corrected_pairs"], counts["fitted"] = _correct_close_pairs(
                 rows, work, (x0, y0), channels, segment, measure, (h, w))
@@ -266,6 +307,35 @@ def detect_cells(foreground: np.ndarray, start_index: int, channels, *,
     df = df[list(DETECTION_COLUMNS)].astype({"frame": "int64", "channel": "int64",
                                              "blob": "int64"})
     return df.sort_values(["frame", "channel", "s"], kind="stable").reset_index(drop=True)
+
+
+def _median_or_nan(values) -> float:
+    return float(np.median(values)) if len(values) else math.nan
+
+
+def _quality_sums(seg) -> dict:
+    """A chunk's image-quality counters (see :func:`detect_cells`'s ``stats``)."""
+    out = {}
+    for name, seen in (("contrast", seg.contrast_seen), ("edge", seg.edges_seen)):
+        unit = "_px" if name == "edge" else ""
+        out[f"{name}_cells"] = len(seen)
+        out[f"{name}{unit}_sum"] = _median_or_nan(seen) * len(seen) if seen else 0.0
+    return out
+
+
+def edge_width_px(vals: np.ndarray, contrast: float, outlines) -> float:
+    """Mean width (px) over which a cell's image rises from 25 % to 75 % of its contrast.
+
+    The band between the two contours covers ``width * perimeter`` (the perimeter of
+    the half-contrast outlines); its area is counted in pixels. For a Gaussian blur
+    of sigma ``s`` the width is 1.35 ``s``; bright-field optics add their halo.
+    """
+    perimeter = sum(float(np.hypot(*np.diff(np.vstack([o, o[:1]]), axis=0).T).sum())
+                    for o in outlines)
+    if perimeter <= 0:
+        return math.nan
+    band = np.count_nonzero(vals > 0.25 * contrast) - np.count_nonzero(vals > 0.75 * contrast)
+    return band / perimeter
 
 
 def _correct_close_pairs(rows, work, origin, channels, p: SegmentParams, m: MeasureParams,
@@ -328,6 +398,9 @@ def _near_chain(chain, frame_cells, margin: float = 8.0) -> list:
     return out
 
 
+#: cells per chunk whose edge widths are measured (their median is what is used;
+#: measuring every cell costs ~8 % of the detection)
+_EDGE_CELLS = 40
 #: cells whose fitted outlines give the chunk's kernel its second estimate
 _KERNEL_CELLS = 60
 #: cells alone in a chunk enough for its kernel without groups of close cells
@@ -791,6 +864,7 @@ class _Segmenter:
         self.shape = shape
         self.y0, self.x0 = corner
         self.contrast_seen = []  # interior contrasts of regions with a core
+        self.edges_seen = []  # their edge widths (px; whole absorbing cells only)
         self._rears = {}  # channel id -> the last free cup-shaped rear split there
 
     def cells_of(self, img, lab_img, lab, sl):
@@ -812,9 +886,9 @@ class _Segmenter:
         ox, oy = xs.start - pad + self.x0, ys.start - pad + self.y0
         # traced with the pixels around the region (below the threshold) as they are:
         # zeros there would pull the contour in where the edge is steep (~0.1 px)
-        outlines, areas = _contours(
-            _open_crop(img, lab_img, lab, ys.start, xs.start, hh, ww, pad), level,
-            self.p.min_area_px, subpixel=self.p.subpixel, areas=True)
+        around = _open_crop(img, lab_img, lab, ys.start, xs.start, hh, ww, pad)
+        outlines, areas = _contours(around, level, self.p.min_area_px,
+                                    subpixel=self.p.subpixel, areas=True)
         ringlike = bool(self.p.fill_rings and outlines
                         and sum(areas) < self.p.ring_cover * np.count_nonzero(vals))
         if ringlike:
@@ -834,9 +908,12 @@ class _Segmenter:
                 areas = [_area(o) for o in outlines]
         h, w = self.shape
         found = []
-        for xy in outlines:
+        placed = [_shift_clip(xy, ox, oy, w, h) for xy in outlines]
+        if interior > 0 and not ringlike and outlines and len(self.edges_seen) < _EDGE_CELLS \
+                and not any(_on_border(xy, w, h) for xy in placed):
+            self.edges_seen.append(edge_width_px(around, c, outlines))
+        for xy in placed:
             # a cell cut by the border ends at the image edge, not in the zero padding
-            xy = _shift_clip(xy, ox, oy, w, h)
             ch = _assign_channel(xy, self.channels, self.p.channel_margin_px,
                                  (ox + 0.5 * (ww + 2 * pad - 1), oy + 0.5 * (hh + 2 * pad - 1)))
             pieces, tilted = [xy], False

@@ -180,3 +180,11 @@ def test_axial_frame_follows_the_flow(scored):
     assert np.median(np.abs(m["offset_px"] - t["offset_px"])) <= 0.5
     assert np.median(np.abs(m["front_px"] - t["front_px"])) <= 1.0
     assert np.median(np.abs(m["rear_px"] - t["rear_px"])) <= 1.0
+
+
+def test_no_image_quality_warning_on_the_target_scenes(scored):
+    # the scenes where the targets hold lie inside the image-quality envelope
+    name, res, *_ = scored
+    q = res.summary["image_quality"]
+    assert q["contrast_to_noise"] > 4.0 and q["edge_width_um"] < 0.72, (name, q)
+    assert not [n for n in res.summary["notes"] if "contrast to noise" in n or "blurred" in n]
