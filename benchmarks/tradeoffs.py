@@ -19,9 +19,14 @@ The defaults must sit on the front.
 
 Frames/s is per CPU second of a serial run (one thread, ``process_time``): the
 machine is shared, and wall time on it moves with other jobs by more than the
-settings differ, CPU time much less; the median of ``--repeat`` rounds in which
+settings differ, CPU time much less; the best of ``--repeat`` rounds in which
 every setting runs once, interleaved, so that a change of load hits all settings
-alike. Fixed costs per recording (background, channels, the optics' kernel per
+alike (interference only adds time: the fastest round is the least disturbed; the
+medians of 8 rounds of one setting timed twice came out 6 % apart, their minima
+2 %). The timing's resolution is measured in the same run: ``default, timed
+again`` repeats the default's timing in every round, and speed differences count
+only beyond the largest gap between the two over all scenes (at least
+``MIN_SPEED_RESOLUTION``). Fixed costs per recording (background, channels, the optics' kernel per
 chunk) weigh more on a short clip than on a user's recording: use ``--frames``
 >= 150.
 """
@@ -38,8 +43,12 @@ import numpy as np
 import pandas as pd
 from scenes import make_scene, measure
 
+#: the default timed a second time in every round: the timing's own resolution
+CONTROL = "default, timed again"
+
 SETTINGS = {
     "default": {},
+    CONTROL: {},
     "background 8 frames": {"background": {"n_samples": 8}},
     "background 32 frames": {"background": {"n_samples": 32}},
     "background 64 frames": {"background": {"n_samples": 64}},
@@ -79,9 +88,10 @@ ERRORS = ("centroid_err_um", "length_err_um", "gap_err_um", "offset_err_um",
 ERROR_RESOLUTION_UM = 0.002
 #: accuracies (fractions of cells or pairs) likewise: one cell in 500
 ACCURACY_RESOLUTION = 0.002
-#: smallest relative speed difference counted, whatever the rounds' spread: settings
-#: doing the same work (``no shape labels``) came out up to 6 % apart in one sweep
-MIN_SPEED_RESOLUTION = 0.08
+#: smallest relative speed difference counted, whatever the control says
+MIN_SPEED_RESOLUTION = 0.02
+#: the resolution assumed for tables without the control (median timings, before it)
+LEGACY_SPEED_RESOLUTION = 0.08
 #: errors of the front (lower is better) ...
 FRONT_ERRORS = ("centroid_err_um", "length_err_um", "gap_err_um")
 #: ... and accuracies (higher is better): a fast setting that loses cells, joins
@@ -99,33 +109,43 @@ def losses(df: pd.DataFrame) -> np.ndarray:
     return np.nan_to_num(np.c_[err, acc], nan=np.inf)
 
 
-def pareto(df: pd.DataFrame, *, resolution=None) -> np.ndarray:
+def pareto(df: pd.DataFrame, *, resolution=None,
+           speed_resolution: float = MIN_SPEED_RESOLUTION) -> np.ndarray:
     """Boolean mask of rows that no other row beats, beyond the measurement's noise.
 
     Row ``j`` beats row ``i`` when it is no slower and no worse on any of the
     front's errors and accuracies (:func:`losses`), and better on one: faster by
-    more than the timing noise of the two (their rounds' relative half-range,
-    ``speed_noise``, at least ``MIN_SPEED_RESOLUTION``) or more accurate by more
-    than ``resolution`` (one value per loss: :func:`loss_resolution`). Within the
-    noise two settings tie: a setting doing the same work with the same errors
-    (``no shape labels`` against the default) is not "better" because its rounds
-    happened to run faster.
+    more than ``speed_resolution`` (relative; :func:`speed_resolution`) or more
+    accurate by more than ``resolution`` (one value per loss:
+    :func:`loss_resolution`). Within the noise two settings tie: a setting doing
+    the same work with the same errors (``no shape labels`` against the default) is
+    not "better" because its rounds happened to run faster.
     """
     speed = df["frames_per_s"].to_numpy()
-    noise = (df["speed_noise"].to_numpy() if "speed_noise" in df
-             else np.zeros(len(df)))
-    noise = np.maximum(noise, MIN_SPEED_RESOLUTION)
     loss = losses(df)
     res = loss_resolution(None) if resolution is None else np.asarray(resolution, float)
     front = np.ones(len(df), bool)
+    tol = max(speed_resolution, MIN_SPEED_RESOLUTION)
     for i in range(len(df)):
-        tol = np.maximum(noise, noise[i])
         faster = speed > speed[i] * (1 + tol)
         no_slower = speed >= speed[i] * (1 - tol)
         no_worse = np.all(loss <= loss[i] + res, axis=1)
         more_accurate = np.any(loss < loss[i] - res, axis=1)
         front[i] = not np.any(no_slower & no_worse & (faster | more_accurate))
     return front
+
+
+def speed_resolution(per_scene: pd.DataFrame) -> float:
+    """The largest relative speed gap between the default and its second timing
+    (``CONTROL``) over the scenes, at least ``MIN_SPEED_RESOLUTION``
+    (``LEGACY_SPEED_RESOLUTION`` for a table without the control)."""
+    if CONTROL not in set(per_scene["setting"]):
+        return LEGACY_SPEED_RESOLUTION
+    key = ["condition", "seed"]
+    base = per_scene[per_scene["setting"] == "default"].set_index(key)["frames_per_s"]
+    again = per_scene[per_scene["setting"] == CONTROL].set_index(key)["frames_per_s"]
+    gap = (again / base.reindex(again.index) - 1).abs()
+    return max(float(gap.max()), MIN_SPEED_RESOLUTION)
 
 
 def loss_resolution(per_scene: pd.DataFrame | None) -> np.ndarray:
@@ -145,12 +165,13 @@ def loss_resolution(per_scene: pd.DataFrame | None) -> np.ndarray:
     return out
 
 
-def joint_front(df: pd.DataFrame, per_scene: pd.DataFrame) -> list[str]:
+def joint_front(df: pd.DataFrame, per_scene: pd.DataFrame,
+                speed_tol: float = MIN_SPEED_RESOLUTION) -> list[str]:
     """Settings that no other beats over all conditions at once (one default serves
     every recording): ``j`` beats ``i`` when it is no worse in any condition (each
     loss within that condition's :func:`loss_resolution`) and faster, by the
-    geometric mean of its speed ratios beyond the timing noise
-    (``MIN_SPEED_RESOLUTION``), or more accurate somewhere."""
+    geometric mean of its speed ratios beyond ``speed_tol`` (the timing's
+    resolution), or more accurate somewhere."""
     settings = list(dict.fromkeys(df["setting"]))
     conds = list(dict.fromkeys(df["condition"]))
     res = {c: loss_resolution(per_scene[per_scene["condition"] == c]) for c in conds}
@@ -163,8 +184,7 @@ def joint_front(df: pd.DataFrame, per_scene: pd.DataFrame) -> list[str]:
         better = any(np.any(loss[c][j] < loss[c][i] - res[c]) for c in conds)
         ratio = math.exp(float(np.mean([math.log(speed[(c, j)] / speed[(c, i)])
                                         for c in conds])))
-        return no_worse and ratio >= 1 - MIN_SPEED_RESOLUTION and (
-            better or ratio > 1 + MIN_SPEED_RESOLUTION)
+        return no_worse and ratio >= 1 - speed_tol and (better or ratio > 1 + speed_tol)
 
     return [i for i in settings if not any(beats(j, i) for j in settings if j != i)]
 
@@ -213,6 +233,9 @@ def run_condition(job) -> list[dict]:
         folder = make_scene(Path(tmp) / "scene", CONDITIONS[name], frames=frames, seed=seed)
         for setting in settings:
             overrides = SETTINGS[setting]
+            if setting == CONTROL:  # (the default's scores: only its timing is new)
+                rows.append(dict(rows[0], setting=CONTROL))
+                continue
             rows.append({"condition": name, "setting": setting,
                          **measure(folder, overrides, repeat=0),
                          "frame_coverage": 1.0 / overrides.get("read", {}).get("step", 1)})
@@ -228,8 +251,8 @@ def run_condition(job) -> list[dict]:
 
 
 def interleaved_speed(folder: Path, repeat: int, settings) -> dict[str, tuple[float, float]]:
-    """Median frames per CPU second (serial runs) of every setting over ``repeat``
-    interleaved rounds, and the rounds' relative half-range (the timing noise)."""
+    """Frames per CPU second (serial runs) of every setting, the best of ``repeat``
+    interleaved rounds, and the rounds' relative half-range (for the record)."""
     import time
     import warnings
 
@@ -248,7 +271,7 @@ def interleaved_speed(folder: Path, repeat: int, settings) -> dict[str, tuple[fl
             times[k].append(time.process_time() - t0)
             # frames of the recording covered (``every 2nd frame`` reads half of them)
             frames[k] = result.summary["frames_in_input"]
-    return {k: (frames[k] / float(np.median(t)), 0.5 * float(np.ptp(t)) / float(np.median(t)))
+    return {k: (frames[k] / float(np.min(t)), 0.5 * float(np.ptp(t)) / float(np.median(t)))
             for k, t in times.items()}
 
 
@@ -298,7 +321,8 @@ def main(argv=None) -> int:
             per_seed["frame_coverage"] = 1.0 / step
         per_seed.to_csv(out / "tradeoffs_per_scene.csv", index=False)
         return report(per_seed, out, args.png)
-    settings = ["default", *[k for k in args.settings if k != "default"]]
+    settings = ["default", CONTROL,
+                *[k for k in args.settings if k not in ("default", CONTROL)]]
     jobs = [(ci + 100 * k, name, args.frames, args.repeat, settings)
             for k in range(args.seeds) for ci, name in enumerate(args.conditions)]
     if args.scheduler is None:
@@ -321,6 +345,10 @@ def main(argv=None) -> int:
 
 def report(per_seed: pd.DataFrame, out: Path, png=None) -> int:
     """Medians over the scenes, fronts per condition and jointly, tables and plots."""
+    speed_tol = speed_resolution(per_seed)
+    print(f"timing resolution: {speed_tol:.1%} (the default against its second timing, "
+          f"largest gap over the scenes; floor {MIN_SPEED_RESOLUTION:.0%})")
+    per_seed = per_seed[per_seed["setting"] != CONTROL]
     numeric = per_seed.select_dtypes("number").columns.drop("seed")
     df = per_seed.groupby(["condition", "setting"], sort=False)[list(numeric)].median()
     df = df.reset_index()
@@ -328,7 +356,7 @@ def report(per_seed: pd.DataFrame, out: Path, png=None) -> int:
     for c in df["condition"].unique():
         sel = df["condition"] == c
         res = loss_resolution(per_seed[per_seed["condition"] == c])
-        df.loc[sel, "pareto"] = pareto(df[sel], resolution=res)
+        df.loc[sel, "pareto"] = pareto(df[sel], resolution=res, speed_resolution=speed_tol)
         print(f"{c}: errors resolved to " + ", ".join(f"{r:.4f}" for r in res[:3])
               + " um, accuracies to " + ", ".join(f"{r:.4f}" for r in res[3:]))
     cols = ["condition", "setting", "frames_per_s", "precision", "recall", *ERRORS,
@@ -346,7 +374,7 @@ def report(per_seed: pd.DataFrame, out: Path, png=None) -> int:
     off = df[(df["setting"] == "default") & ~df["pareto"]]["condition"].tolist()
     print(f"\ndefaults on the Pareto front in {len(df['condition'].unique()) - len(off)} of "
           f"{len(df['condition'].unique())} conditions" + (f"; off: {off}" if off else ""))
-    joint = joint_front(df, per_seed)
+    joint = joint_front(df, per_seed, speed_tol)
     print(f"settings on the front over all conditions at once: {joint}"
           + ("" if "default" in joint else "  (the default is NOT)"))
     print(f"table: {out / 'tradeoffs.csv'}, plot: {out / 'tradeoffs.png'}")

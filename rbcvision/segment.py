@@ -154,9 +154,10 @@ class SegmentParams:
     fit_alone_edge_um: float = 0.3
     """The edge width (the 25-75 % rise of a cell's contrast, see
     :func:`edge_width_px`) above which ``fit_alone = "auto"`` fits lone cells. The
-    traced length's blur bias grows with it: measured on the stress sweeps
-    (benchmarks/stress.py) the fit lowers length errors from 0.31 um (0.09-0.32 um in
-    0.15-0.35 um/px views), leaves them equal at 0.3 um, and adds ~0.01 um below."""
+    traced length's blur bias grows with it. On the stress sweeps (benchmarks/stress.py)
+    the fit lowered length errors wherever edges were wider than ~0.3 um (0.54 um at
+    0.25 um/px: 0.31 -> 0.14 um; 0.31 um at 0.15 um/px: 0.09 -> 0.05 um; 0.37 um at
+    0.35 um/px: 0.135 -> 0.072 um) and raised them by ~0.01 um at 0.21 um."""
     min_contrast_to_noise: float = 4.0
     """Below this median cell contrast over the background noise (per pixel) the
     summary warns that the accuracy targets may not hold. Measured on the stress
@@ -225,8 +226,8 @@ def detect_cells(foreground: np.ndarray, start_index: int, channels, *,
     um_per_px : float, optional
         Pixel size, for ``segment.fit_alone = "auto"`` (without it: not fitted).
     stats : dict, optional
-        Filled with counters: ``chunks`` (1), ``frames``, ``empty_frames``, ``blobs``, ``splits``,
-        ``corrected_pairs``, ``fitted``, ``fitted_alone_chunks``; and the image's
+        Filled with counters: ``chunks`` (1), ``frames``, ``empty_frames``, ``blobs``,
+        ``splits``, ``corrected_pairs``, ``fitted``, ``fitted_alone_chunks``; and the image's
         quality as sums over chunks, for means weighted by cells: ``contrast_cells``
         and ``contrast_sum`` (the chunk's median interior contrast times its cells),
         ``edge_cells`` and ``edge_px_sum`` (the same for :func:`edge_width_px`).
