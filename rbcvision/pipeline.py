@@ -670,7 +670,7 @@ class _Run:
     def _check_image(self) -> dict:
         """The image's quality (summary ``image_quality``); warn where it is too poor.
 
-        The limits (``segment.min_contrast_to_noise``, ``segment.max_edge_um``) are
+        The limits (``segment.min_contrast_to_noise``, ``max_edge_um``, ``max_edge_px``) are
         where the accuracy targets stop holding on the stress sweeps of
         benchmarks/stress.py: too much noise or too little contrast miss faint cells
         and mis-split adhering ones; too much defocus biases lengths.

@@ -316,12 +316,11 @@ def _median_or_nan(values) -> float:
 
 def _quality_sums(seg) -> dict:
     """A chunk's image-quality counters (see :func:`detect_cells`'s ``stats``)."""
-    out = {}
-    for name, seen in (("contrast", seg.contrast_seen), ("edge", seg.edges_seen)):
-        unit = "_px" if name == "edge" else ""
-        out[f"{name}_cells"] = len(seen)
-        out[f"{name}{unit}_sum"] = _median_or_nan(seen) * len(seen) if seen else 0.0
-    return out
+    contrast, edges = seg.contrast_seen, seg.edges_seen
+    return {"contrast_cells": len(contrast),
+            "contrast_sum": _median_or_nan(contrast) * len(contrast) if contrast else 0.0,
+            "edge_cells": len(edges),
+            "edge_px_sum": _median_or_nan(edges) * len(edges) if edges else 0.0}
 
 
 def edge_width_px(vals: np.ndarray, contrast: float, outlines) -> float:
