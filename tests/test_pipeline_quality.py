@@ -9,6 +9,7 @@ import cv2
 import numpy as np
 import pytest
 
+from rbcvision.config import PipelineConfig
 from rbcvision.edges import coverage
 from rbcvision.errors import RbcVisionError
 from rbcvision.pipeline import process_video
@@ -52,6 +53,7 @@ def runs(tmp_path_factory):
     for name, optics in cases.items():
         path = _recording(tmp_path_factory.mktemp(name), optics)
         out[name] = process_video(path).summary
+        out[f"{name} path"] = path
     return out
 
 
@@ -81,6 +83,17 @@ def test_defocus_is_flagged_and_lone_cells_are_fitted(runs):
     assert q["lone_cells_fitted_share"] == 1.0
     notes = _quality_notes(runs["blurred"])
     assert len(notes) == 1 and notes[0].startswith("blurred image")
+
+
+def test_the_limits_are_the_config_s(runs):
+    # the same recordings inside looser limits: no warning, the same measured quality
+    loose = PipelineConfig.from_dict({"segment": {"min_contrast_to_noise": 1.5,
+                                                  "max_edge_um": 2.0, "max_edge_px": 10.0}})
+    for name in ("noisy", "blurred"):
+        summary = process_video(runs[f"{name} path"], config=loose).summary
+        assert not _quality_notes(summary), name
+        assert summary["image_quality"] == pytest.approx(runs[name]["image_quality"],
+                                                         nan_ok=True)
 
 
 def test_an_empty_view_says_no_cell_was_measured(tmp_path):
@@ -125,6 +138,14 @@ def test_fit_alone_auto_follows_the_edge_width(blur_px, um_per_px, fitted):
                  stats=forced)
     assert forced["fitted"] >= stats["edge_cells"] // 2  # lone cells fitted when forced
     assert (stats["fitted"] >= forced["fitted"] // 2) == fitted
+
+
+def test_fit_alone_edge_um_sets_where_auto_fits():
+    fg, channels = _blurred_frame(0.9)  # edges ~0.22 um: not fitted by default (above)
+    stats: dict = {}
+    detect_cells(fg, 0, channels, segment=SegmentParams(fit_alone_edge_um=0.1),
+                 noise=0.004, um_per_px=0.25, stats=stats)
+    assert stats["fitted_alone_chunks"] == 1 and stats["fitted"] >= stats["edge_cells"] // 2
 
 
 @pytest.mark.parametrize("kwargs, match", [
