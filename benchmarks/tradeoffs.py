@@ -26,9 +26,9 @@ medians of 8 rounds of one setting timed twice came out 6 % apart, their minima
 2 %). The timing's resolution is measured in the same run: ``default, timed
 again`` repeats the default's timing in every round, and speed differences count
 only beyond the largest gap between the two over all scenes (at least
-``MIN_SPEED_RESOLUTION``). Fixed costs per recording (background, channels, the optics' kernel per
-chunk) weigh more on a short clip than on a user's recording: use ``--frames``
->= 150.
+``MIN_SPEED_RESOLUTION``). Fixed costs per recording (background, channels, the
+optics' kernel per chunk) weigh more on a short clip than on a user's recording:
+use ``--frames`` >= 150.
 """
 
 from __future__ import annotations

@@ -318,9 +318,9 @@ def _quality_sums(seg) -> dict:
     """A chunk's image-quality counters (see :func:`detect_cells`'s ``stats``)."""
     contrast, edges = seg.contrast_seen, seg.edges_seen
     return {"contrast_cells": len(contrast),
-            "contrast_sum": _median_or_nan(contrast) * len(contrast) if contrast else 0.0,
+            "contrast_sum": float(np.median(contrast)) * len(contrast) if contrast else 0.0,
             "edge_cells": len(edges),
-            "edge_px_sum": _median_or_nan(edges) * len(edges) if edges else 0.0}
+            "edge_px_sum": float(np.median(edges)) * len(edges) if edges else 0.0}
 
 
 def edge_width_px(vals: np.ndarray, contrast: float, outlines) -> float:
