@@ -13,7 +13,7 @@ sub-pixel refinement, the outline fit, splitting of touching cells, frame skippi
 it. Prints a table of frames/s against every error and accuracy of ``rbcvision
 validate`` and, per condition, which settings lie on the Pareto front of
 (frames/s, centroid, length and gap errors, recall, precision, cluster size,
-adhering and linking accuracies), counting differences only beyond the
+adhering, linking and shape-label accuracies), counting differences only beyond the
 measurement's noise (:func:`pareto`); draws the fronts to ``OUT/tradeoffs.png``.
 The defaults must sit on the front.
 
@@ -95,11 +95,12 @@ LEGACY_SPEED_RESOLUTION = 0.08
 #: errors of the front (lower is better) ...
 FRONT_ERRORS = ("centroid_err_um", "length_err_um", "gap_err_um")
 #: ... and accuracies (higher is better): a fast setting that loses cells, joins
-#: clusters or calls adhering pairs hydrodynamic is not "better", nor one that looks
-#: at fewer of the recording's frames (``frame_coverage``: 1 / the read step; its
-#: errors per detection are those of every frame, its observations half of them)
+#: clusters, calls adhering pairs hydrodynamic or labels no shapes is not "better",
+#: nor one that looks at fewer of the recording's frames (``frame_coverage``: 1 / the
+#: read step; its errors per detection are those of every frame, its observations
+#: half of them)
 FRONT_ACCURACIES = ("recall", "precision", "cluster_n_acc", "adhering_acc", "link_acc",
-                    "frame_coverage")
+                    "shape_acc", "frame_coverage")
 
 
 def losses(df: pd.DataFrame) -> np.ndarray:
@@ -117,9 +118,9 @@ def pareto(df: pd.DataFrame, *, resolution=None,
     front's errors and accuracies (:func:`losses`), and better on one: faster by
     more than ``speed_resolution`` (relative; :func:`speed_resolution`) or more
     accurate by more than ``resolution`` (one value per loss:
-    :func:`loss_resolution`). Within the noise two settings tie: a setting doing
-    the same work with the same errors (``no shape labels`` against the default) is
-    not "better" because its rounds happened to run faster.
+    :func:`loss_resolution`). Within the noise two settings tie: the default is
+    not "better" than its second timing (``CONTROL``) because its rounds happened
+    to run faster.
     """
     speed = df["frames_per_s"].to_numpy()
     loss = losses(df)
@@ -360,7 +361,8 @@ def report(per_seed: pd.DataFrame, out: Path, png=None) -> int:
         print(f"{c}: errors resolved to " + ", ".join(f"{r:.4f}" for r in res[:3])
               + " um, accuracies to " + ", ".join(f"{r:.4f}" for r in res[3:]))
     cols = ["condition", "setting", "frames_per_s", "precision", "recall", *ERRORS,
-            "cluster_n_acc", "link_acc", "adhering_acc", "frame_coverage", "pareto"]
+            "cluster_n_acc", "link_acc", "adhering_acc", "shape_acc", "frame_coverage",
+            "pareto"]
     table = df[[c for c in cols if c in df]]
     print()
     print(table.to_string(index=False, float_format=lambda v: f"{v:.4g}"))

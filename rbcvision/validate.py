@@ -28,7 +28,9 @@ Pairs: a true pair is found when a measured pair of the same frame joins the
 detections matched to its two cells (through their particle ids);
 ``gap_err_um`` is the median absolute gap error and ``adhering_acc`` the share
 with the true ``adhering`` flag, over found pairs with no edge cell;
-``pair_recall`` the share of true pairs found.
+``pair_recall`` the share of true pairs found. ``shape_acc`` (no target): the share
+of true positives whose ``shape`` label is the true one, over those with a labelled
+true shape (not ``other``).
 """
 
 from __future__ import annotations
@@ -40,6 +42,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from .contracts import SHAPES
 from .errors import RbcVisionError
 from .outputs import find_table, read_table
 
@@ -128,7 +131,8 @@ def score_tables(truth_cells: pd.DataFrame, result_cells: pd.DataFrame, *,
     dict
         :data:`METRICS` (NaN where nothing could be scored) and counts
         ``n_truth``, ``n_result``, ``n_matched``, ``n_false_pos``, ``n_missed``,
-        ``n_ignored``, ``n_pairs_truth``, ``n_pairs_found``, ``pair_recall``.
+        ``n_ignored``, ``n_pairs_truth``, ``n_pairs_found``, ``pair_recall`` and
+        ``shape_acc``.
     """
     truth_cells = truth_cells.reset_index(drop=True)
     result_cells = result_cells.reset_index(drop=True)
@@ -167,8 +171,19 @@ def score_tables(truth_cells: pd.DataFrame, result_cells: pd.DataFrame, *,
     out = {k: out[k] for k in METRICS}
     out.update({"n_truth": n_truth, "n_result": len(result_cells), "n_matched": len(tp),
                 "n_false_pos": n_fp, "n_missed": n_truth - len(tp),
-                "n_ignored": int(m_edge.sum() + ignored.sum()), **pair_scores})
+                "n_ignored": int(m_edge.sum() + ignored.sum()), **pair_scores,
+                "shape_acc": _shape_acc(t, r)})
     return out
+
+
+def _shape_acc(t: pd.DataFrame, r: pd.DataFrame) -> float:
+    """Share of matched cells labelled with their true shape, over those whose true
+    shape is one of the labels (NaN without shapes on either side)."""
+    if "shape" not in t or "shape" not in r:
+        return math.nan
+    known = t["shape"].isin([k for k in SHAPES if k != "other"]).to_numpy()
+    same = (t["shape"].to_numpy() == r["shape"].to_numpy())[known]
+    return _ratio(int(same.sum()), len(same))
 
 
 def _um_per_px(cells: pd.DataFrame) -> float:

@@ -55,6 +55,16 @@ def test_perfect_result_scores_perfect(truth):
     assert (s["n_truth"], s["n_matched"], s["n_false_pos"], s["n_missed"]) == (n, n, 0, 0)
 
 
+def test_shape_accuracy_counts_wrong_labels_over_labelled_cells(truth):
+    assert _score(truth)["shape_acc"] == 1.0
+    r = truth["cells"].copy()
+    inner = r.index[~r.edge]
+    wrong = inner[::4]
+    r.loc[wrong, "shape"] = "round"
+    assert _score(truth, r)["shape_acc"] == pytest.approx(1 - len(wrong) / len(inner))
+    assert math.isnan(_score(truth, r.drop(columns="shape"))["shape_acc"])
+
+
 def test_shifted_centroids_and_biased_measures(truth):
     r = truth["cells"].copy()
     r["x_px"] += 0.4
