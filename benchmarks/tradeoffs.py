@@ -1,7 +1,7 @@
 """Run time against error: the pipeline's settings and the recording conditions.
 
-    nice -n 10 python benchmarks/tradeoffs.py [--frames 150] [--repeat 3] \
-        [--out benchmarks/out] [--png docs/images/tradeoffs.png]
+    nice -n 10 python benchmarks/tradeoffs.py [--frames 400] [--repeat 3] [--seeds 4] \
+        [--scheduler local] [--out benchmarks/out] [--png docs/images/tradeoffs.png]
 
 Conditions run one after another, or as dask tasks with ``--scheduler`` (each
 task times its settings against each other in its own process). For each
@@ -27,8 +27,10 @@ medians of 8 rounds of one setting timed twice came out 6 % apart, their minima
 again`` repeats the default's timing in every round, and speed differences count
 only beyond the largest gap between the two over all scenes (at least
 ``MIN_SPEED_RESOLUTION``). Fixed costs per recording (background, channels, the
-optics' kernel per chunk) weigh more on a short clip than on a user's recording:
-use ``--frames`` >= 150.
+optics' kernel per chunk) weigh more on a short clip than on a user's recording,
+and per-frame costs less: on 200 frames the lone-cell fit came out 6 % slower, on
+the speed benchmark's 2,000 frames 21-29 %. Use ``--frames`` >= 400 for the fronts
+(the defaults with ``--scheduler local``: ~1 h on two cores).
 """
 
 from __future__ import annotations
@@ -137,16 +139,22 @@ def pareto(df: pd.DataFrame, *, resolution=None,
 
 
 def speed_resolution(per_scene: pd.DataFrame) -> float:
-    """The largest relative speed gap between the default and its second timing
-    (``CONTROL``) over the scenes, at least ``MIN_SPEED_RESOLUTION``
+    """The largest relative speed gap over the scenes between the default and the
+    timings of the same work: its second timing (``CONTROL``) and any setting whose
+    scores equal the default's to the last digit (``lone cells fitted too`` where the
+    automatic fit is on anyway); at least ``MIN_SPEED_RESOLUTION``
     (``LEGACY_SPEED_RESOLUTION`` for a table without the control)."""
     if CONTROL not in set(per_scene["setting"]):
         return LEGACY_SPEED_RESOLUTION
-    key = ["condition", "seed"]
-    base = per_scene[per_scene["setting"] == "default"].set_index(key)["frames_per_s"]
-    again = per_scene[per_scene["setting"] == CONTROL].set_index(key)["frames_per_s"]
-    gap = (again / base.reindex(again.index) - 1).abs()
-    return max(float(gap.max()), MIN_SPEED_RESOLUTION)
+    scores = [c for c in (*ERRORS, *FRONT_ACCURACIES, "n_result", "n_matched")
+              if c in per_scene]
+    gaps = [0.0]
+    for _, scene in per_scene.groupby(["condition", "seed"]):
+        base = scene[scene["setting"] == "default"].iloc[0]
+        same = scene[scene[scores].eq(base[scores]).all(axis=1)
+                     | (scene["setting"] == CONTROL)]
+        gaps += list((same["frames_per_s"] / base["frames_per_s"] - 1).abs().dropna())
+    return max(max(gaps), MIN_SPEED_RESOLUTION)
 
 
 def loss_resolution(per_scene: pd.DataFrame | None) -> np.ndarray:
@@ -263,8 +271,13 @@ def interleaved_speed(folder: Path, repeat: int, settings) -> dict[str, tuple[fl
     configs = {k: PipelineConfig.from_dict(SETTINGS[k]) for k in settings}
     times = {k: [] for k in settings}
     frames = {}
-    for _ in range(repeat):
-        for k, cfg in configs.items():
+    order = list(configs)
+    for r in range(repeat):
+        # each round starts further down the list: a setting's place in the round (the
+        # first one after the previous round's last, ...) must not bias its timing
+        start = r * len(order) // repeat
+        for k in order[start:] + order[:start]:
+            cfg = configs[k]
             t0 = time.process_time()
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
@@ -274,6 +287,25 @@ def interleaved_speed(folder: Path, repeat: int, settings) -> dict[str, tuple[fl
             frames[k] = result.summary["frames_in_input"]
     return {k: (frames[k] / float(np.min(t)), 0.5 * float(np.ptp(t)) / float(np.median(t)))
             for k, t in times.items()}
+
+
+def with_speeds(per_scene: pd.DataFrame, timed: pd.DataFrame) -> pd.DataFrame:
+    """``per_scene`` with the frames/s of ``timed`` (matched on condition, setting and
+    seed; NaN where ``timed`` lacks the scene).
+
+    Errors do not depend on the machine's load, timings do: a sweep over many scenes
+    may run in parallel (``--scheduler``) for its errors and take its speeds from a
+    serial run of the first scene of each condition.
+    """
+    key = ["condition", "setting", "seed"]
+    out = per_scene.copy()
+    at = pd.MultiIndex.from_frame(out[key])
+    for col in ("frames_per_s", "speed_noise"):
+        if col in timed:
+            out[col] = timed.set_index(key)[col].reindex(at).to_numpy()
+    if out["frames_per_s"].isna().all():
+        raise SystemExit("--speeds-from: no scene in common with --from-scenes")
+    return out
 
 
 def background_ratios(df: pd.DataFrame) -> pd.DataFrame:
@@ -291,12 +323,12 @@ def background_ratios(df: pd.DataFrame) -> pd.DataFrame:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--frames", type=int, default=150)
+    ap.add_argument("--frames", type=int, default=400)
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--out", default="benchmarks/out")
     ap.add_argument("--settings", nargs="*", default=list(SETTINGS),
                     help="settings to compare (the default is always included)")
-    ap.add_argument("--seeds", type=int, default=1,
+    ap.add_argument("--seeds", type=int, default=4,
                     help="scenes per condition; the table gives medians over them")
     ap.add_argument("--png", default=None,
                     help="also write the plot here (e.g. docs/images/tradeoffs.png)")
@@ -308,6 +340,9 @@ def main(argv=None) -> int:
     ap.add_argument("--from-scenes", default=None,
                     help="recompute the tables and fronts from a tradeoffs_per_scene.csv "
                          "instead of measuring")
+    ap.add_argument("--speeds-from", default=None,
+                    help="with --from-scenes: frames/s from this per-scene table instead "
+                         "(a serial run of some of the same scenes; the others get none)")
     args = ap.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -320,10 +355,14 @@ def main(argv=None) -> int:
             step = per_seed["setting"].map(
                 lambda k: SETTINGS[k].get("read", {}).get("step", 1))
             per_seed["frame_coverage"] = 1.0 / step
+        if args.speeds_from:
+            per_seed = with_speeds(per_seed, pd.read_csv(args.speeds_from))
         per_seed.to_csv(out / "tradeoffs_per_scene.csv", index=False)
         return report(per_seed, out, args.png)
-    settings = ["default", CONTROL,
-                *[k for k in args.settings if k not in ("default", CONTROL)]]
+    rest = [k for k in args.settings if k not in ("default", CONTROL)]
+    # the control half a round away from the default: their gap then includes what
+    # drifts within a round, not only between neighbours
+    settings = ["default", *rest[:len(rest) // 2], CONTROL, *rest[len(rest) // 2:]]
     jobs = [(ci + 100 * k, name, args.frames, args.repeat, settings)
             for k in range(args.seeds) for ci, name in enumerate(args.conditions)]
     if args.scheduler is None:
