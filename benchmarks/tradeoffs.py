@@ -289,9 +289,10 @@ def interleaved_speed(folder: Path, repeat: int, settings) -> dict[str, tuple[fl
             for k, t in times.items()}
 
 
-def with_speeds(per_scene: pd.DataFrame, timed: pd.DataFrame) -> pd.DataFrame:
-    """``per_scene`` with the frames/s of ``timed`` (matched on condition, setting and
-    seed; NaN where ``timed`` lacks the scene).
+def with_speeds(per_scene: pd.DataFrame, timed: list[pd.DataFrame]) -> pd.DataFrame:
+    """``per_scene`` with the best frames/s of the ``timed`` runs (matched on
+    condition, setting and seed; NaN where none has the scene): each is a best of
+    rounds, and their best is the best of all their rounds.
 
     Errors do not depend on the machine's load, timings do: a sweep over many scenes
     may run in parallel (``--scheduler``) for its errors and take its speeds from a
@@ -300,9 +301,9 @@ def with_speeds(per_scene: pd.DataFrame, timed: pd.DataFrame) -> pd.DataFrame:
     key = ["condition", "setting", "seed"]
     out = per_scene.copy()
     at = pd.MultiIndex.from_frame(out[key])
-    for col in ("frames_per_s", "speed_noise"):
-        if col in timed:
-            out[col] = timed.set_index(key)[col].reindex(at).to_numpy()
+    speeds = pd.concat([t.set_index(key)["frames_per_s"] for t in timed], axis=1)
+    out["frames_per_s"] = speeds.max(axis=1).reindex(at).to_numpy()
+    out["speed_noise"] = np.nan  # (the rounds' spread is in the timed runs' tables)
     if out["frames_per_s"].isna().all():
         raise SystemExit("--speeds-from: no scene in common with --from-scenes")
     return out
@@ -340,9 +341,10 @@ def main(argv=None) -> int:
     ap.add_argument("--from-scenes", default=None,
                     help="recompute the tables and fronts from a tradeoffs_per_scene.csv "
                          "instead of measuring")
-    ap.add_argument("--speeds-from", default=None,
-                    help="with --from-scenes: frames/s from this per-scene table instead "
-                         "(a serial run of some of the same scenes; the others get none)")
+    ap.add_argument("--speeds-from", nargs="+", default=None,
+                    help="with --from-scenes: frames/s from these per-scene tables instead "
+                         "(serial runs of some of the same scenes, the best of them; the "
+                         "others get none)")
     args = ap.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -356,7 +358,7 @@ def main(argv=None) -> int:
                 lambda k: SETTINGS[k].get("read", {}).get("step", 1))
             per_seed["frame_coverage"] = 1.0 / step
         if args.speeds_from:
-            per_seed = with_speeds(per_seed, pd.read_csv(args.speeds_from))
+            per_seed = with_speeds(per_seed, [pd.read_csv(f) for f in args.speeds_from])
         per_seed.to_csv(out / "tradeoffs_per_scene.csv", index=False)
         return report(per_seed, out, args.png)
     rest = [k for k in args.settings if k not in ("default", CONTROL)]
@@ -386,8 +388,9 @@ def main(argv=None) -> int:
 def report(per_seed: pd.DataFrame, out: Path, png=None) -> int:
     """Medians over the scenes, fronts per condition and jointly, tables and plots."""
     speed_tol = speed_resolution(per_seed)
-    print(f"timing resolution: {speed_tol:.1%} (the default against its second timing, "
-          f"largest gap over the scenes; floor {MIN_SPEED_RESOLUTION:.0%})")
+    print(f"timing resolution: {speed_tol:.1%} (the default against its second timing "
+          "and settings with identical scores, largest gap over the scenes; floor "
+          f"{MIN_SPEED_RESOLUTION:.0%})")
     per_seed = per_seed[per_seed["setting"] != CONTROL]
     numeric = per_seed.select_dtypes("number").columns.drop("seed")
     df = per_seed.groupby(["condition", "setting"], sort=False)[list(numeric)].median()
