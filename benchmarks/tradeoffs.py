@@ -3,8 +3,10 @@
     nice -n 10 python benchmarks/tradeoffs.py [--frames 400] [--repeat 3] [--seeds 4] \
         [--scheduler local] [--out benchmarks/out] [--png docs/images/tradeoffs.png]
 
-Conditions run one after another, or as dask tasks with ``--scheduler`` (each
-task times its settings against each other in its own process). For each
+Conditions run one after another, or as dask tasks with ``--scheduler`` for the
+errors only: timings of two workers at once are useless (the default against its
+second timing 27 % apart), so the fronts take their speeds from serial runs of
+some of the same scenes (``--from-scenes A.csv --speeds-from B.csv C.csv``). For each
 recording condition (pixel size 0.15-0.5 um, noise, 30 vs 300 fps) a
 virtual experiment with known truth is rendered (``rbcvision.synth``,
 parametric cells so that the benchmark does not wait for the simulator); each
@@ -20,17 +22,20 @@ The defaults must sit on the front.
 Frames/s is per CPU second of a serial run (one thread, ``process_time``): the
 machine is shared, and wall time on it moves with other jobs by more than the
 settings differ, CPU time much less; the best of ``--repeat`` rounds in which
-every setting runs once, interleaved, so that a change of load hits all settings
-alike (interference only adds time: the fastest round is the least disturbed; the
-medians of 8 rounds of one setting timed twice came out 6 % apart, their minima
-2 %). The timing's resolution is measured in the same run: ``default, timed
-again`` repeats the default's timing in every round, and speed differences count
-only beyond the largest gap between the two over all scenes (at least
-``MIN_SPEED_RESOLUTION``). Fixed costs per recording (background, channels, the
-optics' kernel per chunk) weigh more on a short clip than on a user's recording,
+every setting runs once, interleaved and each round starting further down the
+list, so that a change of load hits all settings alike (interference only adds
+time: the fastest round is the least disturbed; the medians of 8 rounds of one
+setting timed twice came out 6 % apart, their minima 2 %). The timing's resolution
+is measured in the same run (:func:`speed_resolution`): ``default, timed again``
+repeats the default's timing half a round after it, and speed differences count
+only beyond the largest gap over all scenes between the default and the timings
+of the same work (at least ``MIN_SPEED_RESOLUTION``). Fixed costs per recording
+(background, channels, the optics' kernel per chunk) weigh more on a short clip
+than on a user's recording,
 and per-frame costs less: on 200 frames the lone-cell fit came out 6 % slower, on
 the speed benchmark's 2,000 frames 21-29 %. Use ``--frames`` >= 400 for the fronts
-(the defaults with ``--scheduler local``: ~1 h on two cores).
+(the defaults: errors with ``--scheduler local`` ~50 min on two cores, speeds from
+``--seeds 1`` serial runs ~14 min each; docs/virtual_experiment.md).
 """
 
 from __future__ import annotations
