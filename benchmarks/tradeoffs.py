@@ -31,11 +31,11 @@ repeats the default's timing half a round after it, and speed differences count
 only beyond the largest gap over all scenes between the default and the timings
 of the same work (at least ``MIN_SPEED_RESOLUTION``). Fixed costs per recording
 (background, channels, the optics' kernel per chunk) weigh more on a short clip
-than on a user's recording,
-and per-frame costs less: on 200 frames the lone-cell fit came out 6 % slower, on
-the speed benchmark's 2,000 frames 21-29 %. Use ``--frames`` >= 400 for the fronts
-(the defaults: errors with ``--scheduler local`` ~50 min on two cores, speeds from
-``--seeds 1`` serial runs ~14 min each; docs/virtual_experiment.md).
+than on a user's recording, and per-frame costs less: on 200 frames the lone-cell
+fit came out 6 % slower, on the speed benchmark's 2,000 frames 21-29 %. Use
+``--frames`` >= 400 for the fronts (the defaults: errors with ``--scheduler local``
+~50 min on two cores, speeds from ``--seeds 1`` serial runs ~14 min each;
+docs/virtual_experiment.md).
 """
 
 from __future__ import annotations
@@ -256,7 +256,7 @@ def run_condition(job) -> list[dict]:
         speed = interleaved_speed(folder, repeat, settings)
         for row in rows:
             row["seed"] = seed
-            row["frames_per_s"], row["speed_noise"] = speed[row["setting"]]
+            row["frames_per_s"] = speed[row["setting"]]
             print(f"{name:22s} {row['setting']:24s} {row['frames_per_s']:8.0f} frames/s  "
                   f"recall {row['recall']:.3f}  centroid {row['centroid_err_um']:.3f}  "
                   f"length {row['length_err_um']:.3f}  gap {row['gap_err_um']:.3f} um",
@@ -264,9 +264,9 @@ def run_condition(job) -> list[dict]:
     return rows
 
 
-def interleaved_speed(folder: Path, repeat: int, settings) -> dict[str, tuple[float, float]]:
+def interleaved_speed(folder: Path, repeat: int, settings) -> dict[str, float]:
     """Frames per CPU second (serial runs) of every setting, the best of ``repeat``
-    interleaved rounds, and the rounds' relative half-range (for the record)."""
+    interleaved rounds (their noise: :func:`speed_resolution`)."""
     import time
     import warnings
 
@@ -290,8 +290,7 @@ def interleaved_speed(folder: Path, repeat: int, settings) -> dict[str, tuple[fl
             times[k].append(time.process_time() - t0)
             # frames of the recording covered (``every 2nd frame`` reads half of them)
             frames[k] = result.summary["frames_in_input"]
-    return {k: (frames[k] / float(np.min(t)), 0.5 * float(np.ptp(t)) / float(np.median(t)))
-            for k, t in times.items()}
+    return {k: frames[k] / float(np.min(t)) for k, t in times.items()}
 
 
 def with_speeds(per_scene: pd.DataFrame, timed: list[pd.DataFrame]) -> pd.DataFrame:
@@ -308,7 +307,6 @@ def with_speeds(per_scene: pd.DataFrame, timed: list[pd.DataFrame]) -> pd.DataFr
     at = pd.MultiIndex.from_frame(out[key])
     speeds = pd.concat([t.set_index(key)["frames_per_s"] for t in timed], axis=1)
     out["frames_per_s"] = speeds.max(axis=1).reindex(at).to_numpy()
-    out["speed_noise"] = np.nan  # (the rounds' spread is in the timed runs' tables)
     if out["frames_per_s"].isna().all():
         raise SystemExit("--speeds-from: no scene in common with --from-scenes")
     return out
