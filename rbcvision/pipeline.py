@@ -381,10 +381,11 @@ class _Run:
         depth = _PROCESS_QUEUE + 1 if worker is not None else _WORKERS if self.threads else 0
         jobs: deque = deque()
         ok = False
+        source = None
         try:
             prefetch = _PREFETCH_CHUNKS if self.threads else 0
-            chunks = _split_tail(rec.iter_chunks(chunk, prefetch=prefetch),
-                                 len(rec.frame_indices), chunk, rec.params.step)
+            source = rec.iter_chunks(chunk, prefetch=prefetch)
+            chunks = _split_tail(source, len(rec.frame_indices), chunk, rec.params.step)
             for start, frames in chunks:
                 t = self._time("read", t)
                 index = start + rec.params.step * np.arange(len(frames))
@@ -399,6 +400,10 @@ class _Run:
                 t = self._collect(jobs.popleft(), t, bar)
             ok = True
         finally:
+            if source is not None:
+                # joins the reader thread now: an exception's traceback would keep
+                # the generator, and the thread, alive for as long as it is held
+                source.close()
             if pool is not None:
                 pool.shutdown(wait=True, cancel_futures=True)
             if worker is not None:

@@ -270,9 +270,11 @@ def test_worker_errors_and_warnings_surface_here_and_leave_no_process(tmp_path, 
         res = pipeline.process_video(path, config=config, processes=True)
     assert res.summary["chunk_work_s"]["chunks_in_process"] > 0
     failing = True
-    with pytest.raises(RbcVisionError, match="chunk broken in the worker"):
+    with pytest.raises(RbcVisionError, match="chunk broken in the worker") as err:
         pipeline.process_video(path, config=config, processes=True)
     assert not _children()
+    # the traceback, still held here, must not keep the reader thread alive
+    assert err.value is not None and threading.active_count() == 1
 
 
 @pytest.mark.fork
@@ -289,9 +291,12 @@ def test_interrupt_ends_the_worker_process(tmp_path, monkeypatch):
         return real(self, job, t, bar)
 
     monkeypatch.setattr(pipeline._Run, "_collect", interrupted)
-    with pytest.raises(KeyboardInterrupt):
+    with warnings.catch_warnings(record=True) as caught, pytest.raises(KeyboardInterrupt):
+        warnings.simplefilter("always")
         pipeline.process_video(path, config=config, processes=True)
+    assert not [w for w in caught if "on threads instead" in str(w.message)]  # it forked
     assert not _children()
+    assert threading.active_count() == 1
 
 
 @pytest.mark.parametrize("n_frames, step", [(1000, 1), (700, 3), (64, 1), (10, 1)])
