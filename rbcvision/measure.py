@@ -45,6 +45,10 @@ class MeasureParams:
 
 
 _DESC_LEVELS = np.array([0.2, 0.35, 0.5, 0.65, 0.8])
+#: depth of the chords whose middles locate the ends across the axis (fraction of
+#: the length): deep enough to average the outline's noise over several pixels of a
+#: blunt nose, shallow enough to stay at a slipper's leaning tip
+_TIP_DEPTH = 0.06
 
 
 @njit(cache=True, nogil=True)
@@ -52,9 +56,12 @@ def _outline_stats(x, y, ox, oy, dx, dy, fracs):
     """Area centroid, channel coordinates, extents and axis-parallel crossings.
 
     Returns (cx, cy, area, s, off, length, width, front, rear, (tip_off, tail_off), rears,
-    fronts): offsets of the front-most / rear-most vertex from the centroid's;
-    ``rears``/``fronts`` are the rear-most / front-most crossings of the lines at
-    offsets ``min + fracs * width`` (relative to the centroid's s), NaN if missed.
+    fronts): offsets from the centroid's of the middles of the chords
+    ``_TIP_DEPTH * length`` behind the front-most / in front of the rear-most point
+    (where the ends sit across the axis: a blunt end's extreme vertex wanders along
+    it with the noise); ``rears``/``fronts`` are the rear-most / front-most crossings
+    of the lines at offsets ``min + fracs * width`` (relative to the centroid's s),
+    NaN if missed.
     """
     k = len(x)
     a2 = 0.0
@@ -78,8 +85,21 @@ def _outline_stats(x, y, ox, oy, dx, dy, fracs):
     smin, smax = su.min(), su.max()
     omin, omax = ou.min(), ou.max()
     width = omax - omin
-    tip_off = ou[np.argmax(su)] - off
-    tail_off = ou[np.argmin(su)] - off
+    depth = _TIP_DEPTH * (smax - smin)
+    tip_lo, tip_hi, tail_lo, tail_hi = np.inf, -np.inf, np.inf, -np.inf
+    for i in range(k):
+        j = (i + 1) % k
+        for end in range(2):
+            at = smax - depth if end == 0 else smin + depth
+            s0, s1 = su[i] - at, su[j] - at
+            if (s0 <= 0.0) != (s1 <= 0.0):
+                oc = ou[i] + s0 / (s0 - s1) * (ou[j] - ou[i])
+                if end == 0:
+                    tip_lo, tip_hi = min(tip_lo, oc), max(tip_hi, oc)
+                else:
+                    tail_lo, tail_hi = min(tail_lo, oc), max(tail_hi, oc)
+    tip_off = 0.5 * (tip_lo + tip_hi) - off
+    tail_off = 0.5 * (tail_lo + tail_hi) - off
     n_lv = len(fracs) + 1
     lv = np.empty(n_lv)
     lv[0] = off
@@ -186,9 +206,12 @@ def _descriptors(length, width, tips, rear, front):
         rear, front, tip = -front, -rear, tips[1]
     corners = 0.5 * (rear[0] + rear[-1])
     cup = (rear[2] - corners) / length
-    # slippers: one side of the rear trails longer, and the outline leans
+    # slippers: one side of the rear trails longer, and the outline leans (one side
+    # longer than the other, on two pairs of lines: their mean halves the noise of
+    # a deblended outline, whose parachutes otherwise lean by up to 0.08)
     rear_asym = abs(rear[0] - rear[-1]) / length
-    lean = abs((front[1] - rear[1]) - (front[3] - rear[3])) / length
+    lean = abs(0.5 * ((front[1] - rear[1]) - (front[3] - rear[3])
+                      + (front[0] - rear[0]) - (front[4] - rear[4]))) / length
     asym = max(rear_asym, lean, 0.5 * abs(tip) / width)
     return {"elongation": float(length / width), "cup": float(cup),
             "asymmetry": float(asym)}

@@ -918,7 +918,8 @@ class _Segmenter:
                                  (ox + 0.5 * (ww + 2 * pad - 1), oy + 0.5 * (hh + 2 * pad - 1)))
             pieces, tilted = [xy], False
             if self.p.split and ch is not None:
-                pieces, tilted = self._split(vals, xy, level, ch, (ox, oy))
+                pieces, tilted = self._split(vals, vals if ringlike else around, xy, level,
+                                             ch, (ox, oy))
             found.append((ch, pieces, tilted))
         if len(found) > 1:
             # specks beside a cell (a ring cell's dark spot) are not cells; "small"
@@ -996,9 +997,13 @@ class _Segmenter:
             return xy
         return _densify(hull, 1.0)
 
-    def _split(self, vals, xy, level, ch: Channel, origin):
+    def _split(self, vals, around, xy, level, ch: Channel, origin):
         """Split an outline at the narrowings of its width profile along ``ch``: the
-        pieces, and whether the cuts follow a tilted contact line (a slipper's)."""
+        pieces, and whether the cuts follow a tilted contact line (a slipper's).
+
+        ``vals`` is the region's crop (zeros outside it), ``around`` the same with the
+        pixels around the region as they are (what the outline was traced on).
+        """
         su, ou = _to_axis(xy, *ch.origin, *ch.direction)
         h, w = self.shape
         border = _ends_on_border(xy, su, h, w) if _on_border(xy, w, h) else (False, False)
@@ -1028,12 +1033,19 @@ class _Segmenter:
         py = ((np.arange(hh) + origin[1]) - ch.origin[1])[:, None]
         (dx, dy), (nx, ny) = ch.direction, ch.normal
         ps, po = px * dx + py * dy, px * nx + py * ny
-        vals = vals * _inside(xy - origin, vals.shape)  # this outline only, not its neighbours
+        skew = self.p.corner_max_skew
+        tilted = bool(rear[4] > skew and rear[2] < 0)
+        # Pieces cut across the axis (nested parachutes) keep their traced contours
+        # (adhering ones are not re-traced later): on the pixels around the region as
+        # they are, as the outline was; zeros below the threshold moved them with the
+        # noise (a parachute in a cluster came out leaning). Tilted cuts are re-traced
+        # (deblended) from these contours, which start better from the region alone.
+        src = vals if tilted else around
+        vals = src * _inside(xy - origin, vals.shape)  # this outline only, not its neighbours
         # junction curve: the free rear of the last cell, placed at each junction's
         # corners (the width minimum lies ~1 px behind them: the nose of the cell
         # behind keeps narrowing past the corners of the cell ahead)
         reach = self.p.corner_search_widths * float(np.ptp(ou))
-        skew = self.p.corner_max_skew
         # a fitted junction leaves the cell ahead at least a piece's length before
         # the next cut (or the outline's end): the leader's nose can match a rear
         _, wid = _width_profile(su, ou)
@@ -1054,7 +1066,6 @@ class _Segmenter:
         # hard mask left a staircase gap of up to ~0.5 px along the axis. Cuts across
         # the axis (cups, flat rears) keep the hard mask: on nested parachutes the
         # ramp made the gaps 0.07-0.1 um worse.
-        tilted = bool(rear[4] > skew and rear[2] < 0)
         if tilted:
             behind = [_ramp(ps - b, po, offs, depth)
                       for b, (_, offs, depth) in zip(bound, junctions, strict=True)]

@@ -36,11 +36,13 @@ from rbcvision.validate import match_detections, score_tables
 POOLED_SEEDS = (7, 17, 27, 37)
 
 
-def _scene(folder: Path, *, solution, dp_mbar, um, position_mm, seed) -> Path:
+def _scene(folder: Path, *, solution, dp_mbar, um, position_mm, seed, optics=None,
+           frames=50) -> Path:
     rec = {"solution": solution, "dp_mbar": dp_mbar, "position_mm": position_mm,
-           "frames": 50, "hematocrit_pct": 0.8, "seed": seed, "um_per_px": um,
+           "frames": frames, "hematocrit_pct": 0.8, "seed": seed, "um_per_px": um,
            "width_px": int(round(240 / um)), "height_px": int(round(22 / um))}
-    cfg = SynthConfig.from_dict({"recording": rec, "train": {"shapes": "parametric"}})
+    cfg = SynthConfig.from_dict({"recording": rec, "optics": optics or {},
+                                 "train": {"shapes": "parametric"}})
     write_experiment(run_experiment(cfg), folder)
     return folder
 
@@ -96,13 +98,34 @@ def test_nested_rouleaux_have_no_split_bias(tmp_path):
     assert abs(np.median(np.concatenate(shifts))) <= 0.06
 
 
+@pytest.mark.parametrize("seed", [21, 22])
+def test_noisy_rouleaux_keep_their_shape_labels(tmp_path, seed):
+    # 3x the read noise: the pieces of a rouleau traced on their region alone (zeros
+    # below the detection threshold) and a blunt nose located by its front-most vertex
+    # made 5 and 13 % of these scenes' parachutes in clusters slippers or "other" (now
+    # 0 and 2 %); the lone cells were right
+    _, truth, _, cells = _processed(tmp_path, solution="BS+Dex70", dp_mbar=100, fps=30.0,
+                                    um=0.25, position_mm=2.0, seed=seed,
+                                    optics={"noise": 0.024}, frames=120)
+    m = match_detections(truth, cells)
+    t = truth.iloc[m["truth_row"].to_numpy()].reset_index(drop=True)
+    r = cells.iloc[m["result_row"].to_numpy()].reset_index(drop=True)
+    whole = ~t["edge"].astype(bool).to_numpy()
+    stuck = whole & (t["cluster_n"] >= 2).to_numpy()
+    assert stuck.sum() >= 60 and (t["shape"] == "parachute").all()
+    right = (r["shape"] == t["shape"]).to_numpy()
+    assert right[whole & ~stuck].mean() >= 0.99
+    assert right[stuck].mean() >= 0.97
+
+
 def _bias(t, r, rows) -> float:
     return float(pd.Series((r["s_um"] - t["s_um"]).to_numpy()[rows]).median())
 
 
-def _processed(tmp_path, *, solution, dp_mbar, fps, um, position_mm, seed):
+def _processed(tmp_path, *, solution, dp_mbar, fps, um, position_mm, seed, optics=None,
+               frames=50):
     folder = _scene(tmp_path / "scene", solution=solution, dp_mbar=dp_mbar, um=um,
-                    position_mm=position_mm, seed=seed)
+                    position_mm=position_mm, seed=seed, optics=optics, frames=frames)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         res = process_video(folder / "recording.tif",

@@ -141,6 +141,10 @@ def test_cached_condition_is_reused_and_a_new_input_is_not(monkeypatch, tmp_path
     back = library.from_simulator("BS", 1390.0, points=96)
     assert _same(back, stored) and math.isnan(back.adhered_clearance_um)  # null -> NaN
     assert calls == []
+    # a label stored by an older classifier is the current classifier's on reading
+    write_json(dataclasses.replace(stored, shape="round").to_dict(),
+               library.cache_path("BS", 1390.0, points=96))
+    assert library.from_simulator("BS", 1390.0, points=96).shape == stored.shape != "round"
     library.from_simulator("BS", 1390.0, points=64)
     assert calls == [("BS", 1390.0, 64)]
     assert library.cache_path("BS", 1390.0, points=64).is_file()

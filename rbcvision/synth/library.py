@@ -15,7 +15,7 @@ import hashlib
 import json
 import math
 import os
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -233,7 +233,11 @@ def from_simulator(solution: str, v_mean_um_s: float, *, points: int = SIM_POINT
     """
     path = cache_path(solution, v_mean_um_s, points=points)
     if cache and path.is_file():
-        return Condition.from_dict(json.loads(path.read_text()))
+        cond = Condition.from_dict(json.loads(path.read_text()))
+        # labelled again: the label is the pipeline's classifier's (not part of the
+        # cache key), so a cached outline follows its changes without a new simulation
+        xy = np.stack([cond.outline_x_um, cond.outline_y_um], axis=1)
+        return replace(cond, shape=_label(xy))
     cond = _simulate_condition(solution, v_mean_um_s, points)
     if cache:
         from ..outputs import write_json
