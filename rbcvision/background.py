@@ -315,7 +315,7 @@ def background_from_samples(samples: np.ndarray, indices, *,
     # noise and motion statistics from up to 24 of the samples: plenty, and cheap
     some = np.unique(np.linspace(0, n - 1, min(n, 24)).round().astype(int))
     fg = bg.foreground(samples[some], 0, indices=indices[some])
-    bg.noise = _robust_std(fg)
+    bg.noise = _robust_std(fg) if n < 3 else _loo_noise(rows[::7], sub[some] / gain[some, None])
     # what moved, on lightly smoothed samples so that noisy cells come out whole
     smooth = ndi.gaussian_filter(fg, (0, 1.5, 1.5), truncate=3.0)
     cells = smooth > 5.0 * max(_robust_std(smooth), 1e-6)
@@ -327,6 +327,36 @@ def background_from_samples(samples: np.ndarray, indices, *,
     log.debug("background: %d samples, noise %.4g, cell size %.3g px", len(s), bg.noise,
               bg.cell_size_px)
     return bg
+
+
+def _loo_noise(rows: np.ndarray, samples: np.ndarray) -> float:
+    """Noise of a frame's contrast against the median of the *other* samples.
+
+    A sample's own contrast against a median it is part of is not a new frame's: the
+    median follows it (one sample of an odd number is the median), so that noise came
+    out 11 % low with 16 samples and 23 % with 8 (every condition of
+    benchmarks/tradeoffs.py), and the detection threshold moved with the number of
+    background samples. Leaving the sample out gives the noise of a frame not sampled
+    (against n - 1 samples instead of n: 0.3 % high at n = 16).
+
+    Parameters
+    ----------
+    rows : (P, n) float32
+        Each pixel's gain-normalised samples, sorted (a subset of the pixels).
+    samples : (m, P) float32
+        Some of those samples, gain-normalised, on the same pixels.
+    """
+    n = rows.shape[1]
+    k = (n - 1) // 2  # the middle (n odd) or the lower middle (n even) of all n
+    mid, up = rows[:, k], rows[:, k + 1]
+    if n % 2:  # the others' median: the mean of their two middles, by where x ranks
+        down = rows[:, k - 1]
+        med = np.where(samples > mid, 0.5 * (down + mid),
+                       np.where(samples < mid, 0.5 * (mid + up), 0.5 * (down + up)))
+    else:  # the others' median is rank k or k + 1 of all
+        med = np.where(samples > mid, mid, up)
+    floor = max(float(np.median(rows[:, k])) * 1e-3, 1e-12)
+    return _robust_std(1.0 - samples / np.maximum(med, floor))
 
 
 def _robust_std(x: np.ndarray) -> float:

@@ -74,8 +74,10 @@ class SegmentParams:
     """Refine outlines to sub-pixel edges (False: contours of the pixel mask)."""
     smooth_px: float = 1.0
     """Gaussian smoothing (sigma, px) of the foreground before thresholding."""
-    detect_sigma: float = 5.0
-    """Detection threshold in noise sigmas of the smoothed foreground."""
+    detect_sigma: float = 4.5
+    """Detection threshold in noise sigmas of the smoothed foreground. (5.0 until
+    2026-12-22, on a noise estimate 11 % low with the default 16 background samples:
+    the same threshold.)"""
     min_contrast: float = 0.02
     """Detection threshold floor, contrast units."""
     edge_level: float = 0.5
@@ -158,12 +160,13 @@ class SegmentParams:
     the fit lowered length errors wherever edges were wider than ~0.3 um (0.54 um at
     0.25 um/px: 0.31 -> 0.14 um; 0.31 um at 0.15 um/px: 0.09 -> 0.05 um; 0.37 um at
     0.35 um/px: 0.135 -> 0.072 um) and raised them by ~0.01 um at 0.21 um."""
-    min_contrast_to_noise: float = 4.0
+    min_contrast_to_noise: float = 3.5
     """Below this median cell contrast over the background noise (per pixel) the
     summary warns that the accuracy targets may not hold. Measured on the stress
-    sweeps (benchmarks/stress.py, 2 seeds): with less contrast adhering cells are
-    mis-split from 3.5-3.9 (3 errors in 60 pairs), with more noise from 2.3-2.4;
-    cells go missing from 2.0."""
+    sweeps (benchmarks/stress.py, 2 seeds; docs/virtual_experiment.md): with less
+    contrast adhering cells are mis-split from 3.1 (one seed of two; 3.3-4.5 hold),
+    with more noise from 2.4; cells go missing from 1.95. (4.0 until 2026-12-22, on a
+    noise estimate 11 % low.)"""
     max_edge_um: float = 0.72
     """Above this edge width (um) the summary warns: defocus biases lengths beyond what
     the outline fit corrects (targets hold up to 0.66 um, fail from 0.79 um in
@@ -845,8 +848,15 @@ def _smooth(fg, sigma):
 
 
 def _smoothed_noise(work, noise, sigma):
-    """Noise sigma of the smoothed foreground."""
-    if noise is not None and noise > 0:
+    """Noise sigma of the smoothed foreground (``noise`` None: measured on ``work``).
+
+    A measured noise of 0 is kept (the threshold is then ``min_contrast``): quantised
+    frames whose empty pixels repeat exactly from frame to frame have a robust spread
+    of 0, and the chunk's own spread, cells included, is no better a guess.
+    """
+    if noise is not None:
+        if noise <= 0:
+            return 0.0
         # white noise through a Gaussian of sigma s: std / (2 sqrt(pi) s)
         return float(noise) / (2 * math.sqrt(math.pi) * sigma) if sigma >= 0.5 else float(noise)
     v = work[:, ::3, ::3].ravel() if work.size else np.zeros(1, np.float32)

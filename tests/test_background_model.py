@@ -70,6 +70,20 @@ def test_drift_walls_dust_removed(tmp_path, n_windows):
     assert bg.cell_size_px == pytest.approx(12, rel=0.25)
 
 
+@pytest.mark.parametrize("n_samples", [8, 16, 64])
+def test_noise_is_that_of_a_frame_not_sampled(n_samples):
+    # the samples' own contrast against a median they are part of came out 11 % low
+    # with 16 samples and 23 % with 8; the detection threshold is set on this noise
+    frames, _ = _scene(160, drift=0.0, noise=20.0, seed=3)
+    pick = np.unique(np.linspace(0, len(frames) - 1, n_samples).round().astype(int))
+    bg = background_from_samples(frames[pick], pick)
+    rest = np.setdiff1d(np.arange(len(frames)), pick)
+    fg = bg.foreground(frames[rest], 0, indices=rest)
+    # the same robust spread (cells included) over the frames left out
+    spread = 1.4826 * np.median(np.abs(fg - np.median(fg)))
+    assert bg.noise == pytest.approx(spread, rel=0.03)
+
+
 def test_crowded_scene(tmp_path):
     # cells cover the axis ~60 % of the time: a plain median would keep them
     frames, masks = _scene(80, spacing=18.0, drift=0.0, seed=2)

@@ -336,3 +336,14 @@ def test_cell_touching_a_rouleau_only_at_the_threshold_is_kept(gap_um):
     # the leader itself: where the truth has it (one frame: no optics kernel to deblend)
     t, d = max(pairs, key=lambda p: p[0]["y"])
     assert math.hypot(d["x"] - t["x"], d["y"] - t["y"]) * um <= 0.2
+
+
+def test_a_measured_noise_of_zero_is_kept():
+    # quantised frames whose empty pixels repeat exactly have a robust spread of 0: the
+    # threshold is then the contrast floor, not the chunk's own spread (cells included)
+    from rbcvision.segment import _smoothed_noise
+
+    work = np.random.default_rng(0).normal(0, 0.02, (2, 40, 60)).astype(np.float32)
+    assert _smoothed_noise(work, 0.0, 1.0) == 0.0
+    assert _smoothed_noise(work, None, 1.0) == pytest.approx(0.02, rel=0.1)
+    assert _smoothed_noise(work, 0.02, 1.0) == pytest.approx(0.02 / (2 * np.sqrt(np.pi)))
