@@ -207,8 +207,8 @@ def _descriptors(length, width, tips, rear, front):
     corners = 0.5 * (rear[0] + rear[-1])
     cup = (rear[2] - corners) / length
     # slippers: one side of the rear trails longer, and the outline leans (one side
-    # longer than the other, on two pairs of lines: their mean halves the noise of
-    # a deblended outline, whose parachutes otherwise lean by up to 0.08)
+    # longer than the other, on two pairs of lines: over their mean, 99 % of the
+    # parachutes in clusters at 3x read noise lean by < 0.05, on one pair < 0.08)
     rear_asym = abs(rear[0] - rear[-1]) / length
     lean = abs(0.5 * ((front[1] - rear[1]) - (front[3] - rear[3])
                       + (front[0] - rear[0]) - (front[4] - rear[4]))) / length
