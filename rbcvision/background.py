@@ -74,7 +74,8 @@ class Background:
     image : (H, W) float32
         Median background in the recording's grey levels.
     noise : float
-        Robust standard deviation of the foreground over empty pixels (contrast units).
+        Robust standard deviation of the foreground of a frame that is not one of the
+        samples (contrast units; :func:`_loo_noise`).
     activity : (H, W) float32
         Fraction of the sampled frames in which something moved over each pixel.
     cell_size_px : float
@@ -315,7 +316,7 @@ def background_from_samples(samples: np.ndarray, indices, *,
     # noise and motion statistics from up to 24 of the samples: plenty, and cheap
     some = np.unique(np.linspace(0, n - 1, min(n, 24)).round().astype(int))
     fg = bg.foreground(samples[some], 0, indices=indices[some])
-    bg.noise = _robust_std(fg) if n < 3 else _loo_noise(rows[::7], sub[some] / gain[some, None])
+    bg.noise = _robust_std(fg) if n < 2 else _loo_noise(rows[::7], sub[some] / gain[some, None])
     # what moved, on lightly smoothed samples so that noisy cells come out whole
     smooth = ndi.gaussian_filter(fg, (0, 1.5, 1.5), truncate=3.0)
     cells = smooth > 5.0 * max(_robust_std(smooth), 1e-6)

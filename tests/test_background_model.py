@@ -131,3 +131,14 @@ def test_foreground_of_a_band_of_rows(tmp_path, per_frame_gain):
     np.testing.assert_array_equal(band[:, 15:45], full[:, 15:45])
     assert not band[:, :15].any() and not band[:, 45:].any()
     np.testing.assert_array_equal(bg.foreground(chunk, start, rows=(-5, H + 5)), full)
+
+
+@pytest.mark.parametrize("n", [2, 3, 4, 5, 16, 17])
+def test_leave_one_out_medians_from_the_sorted_samples(n):
+    # integer grey levels: ties everywhere; against medians of the others, brute force
+    from rbcvision.background import _loo_noise, _robust_std
+
+    x = np.random.default_rng(n).integers(90, 110, size=(n, 3000)).astype(np.float32)
+    others = np.stack([np.median(np.delete(x, i, axis=0), axis=0) for i in range(n)])
+    assert _loo_noise(np.sort(x.T, axis=1), x) == pytest.approx(_robust_std(1 - x / others),
+                                                                rel=1e-6)
