@@ -11,7 +11,8 @@ recording condition (pixel size 0.15-0.5 um, noise, 30 vs 300 fps) a
 virtual experiment with known truth is rendered (``rbcvision.synth``,
 parametric cells so that the benchmark does not wait for the simulator); each
 pipeline setting that trades speed for accuracy (background frames sampled,
-sub-pixel refinement, the outline fit, splitting of touching cells, frame skipping) processes
+sub-pixel refinement, the outline fit, splitting of touching cells, frame skipping, the
+crop to the channels) processes
 it. Prints a table of frames/s against every error and accuracy of ``rbcvision
 validate`` and, per condition, which settings lie on the Pareto front of
 (frames/s, centroid, length and gap errors, recall, precision, cluster size,
@@ -66,6 +67,7 @@ SETTINGS = {
     "3 re-tracings of close cells": {"segment": {"deblend_iterations": 3}},
     "no splitting": {"segment": {"split": False}},
     "every 2nd frame": {"read": {"step": 2}},
+    "no cropping to the channels": {"segment": {"crop_to_channels": False}},
     "no shape labels": {"measure": {"classify_shapes": False}},
 }
 

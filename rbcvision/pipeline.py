@@ -436,7 +436,7 @@ class _Run:
         h, w = shape
         b = _EMPTY_BLOCK
         y0, y1, x0, x1 = 0, h, 0, w
-        if self.found_channels:
+        if self.found_channels and self.config.segment.crop_to_channels:
             boxes = [_channel_box(c, shape, margin=4.0) for c in self.found_channels]
             y0, x0 = min(bx[0] for bx in boxes), min(bx[2] for bx in boxes)
             y1, x1 = max(bx[1] for bx in boxes), max(bx[3] for bx in boxes)

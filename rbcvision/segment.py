@@ -125,6 +125,11 @@ class SegmentParams:
     template, mirrored or not and moved across, is fitted to the union outline."""
     channel_margin_px: float = 3.0
     """Cells whose centroid lies this far outside a channel's walls still belong to it."""
+    crop_to_channels: bool = True
+    """Compute the foreground and detect cells only inside the channels (their box,
+    and a mask of their inside grown by ``channel_margin_px`` + 2 px); False: over the
+    whole frame, cells outside every channel kept with ``channel`` -1 (what the crop
+    saves: benchmarks/tradeoffs.py, ``no cropping to the channels``)."""
     correct_neighbours: bool = True
     """Correct the facing ends of nearly touching cells for each other's blur and halo
     (the half-contrast edge of a cell moves when a neighbour is within a few px)."""
@@ -252,7 +257,8 @@ def detect_cells(foreground: np.ndarray, start_index: int, channels, *,
     n, h, w = fg.shape
     counts = {"chunks": 1, "frames": n, "empty_frames": 0, "blobs": 0, "splits": 0,
               "corrected_pairs": 0, "fitted": 0, "fitted_alone_chunks": 0}
-    (y0, y1, x0, x1), inside = _region(channels, (h, w), segment.channel_margin_px)
+    (y0, y1, x0, x1), inside = _region(channels if segment.crop_to_channels else [],
+                                       (h, w), segment.channel_margin_px)
     work = _smooth(fg[:, y0:y1, x0:x1], segment.smooth_px)
     if inside is not None:
         work *= inside[y0:y1, x0:x1]
@@ -813,8 +819,10 @@ def detection_rows(channels, shape, params: SegmentParams | None = None) -> tupl
     """Image rows ``(first, stop)`` that :func:`detect_cells` reads for these channels
     (all rows without a channel): the foreground outside them is never looked at."""
     p = params or SegmentParams()
-    y0, y1, _, _ = _region(list(channels or []), shape, p.channel_margin_px)[0]
-    return (y0, y1) if channels else (0, shape[0])
+    if not (channels and p.crop_to_channels):
+        return 0, shape[0]
+    y0, y1, _, _ = _region(list(channels), shape, p.channel_margin_px)[0]
+    return y0, y1
 
 
 def _region(channels, shape, margin):

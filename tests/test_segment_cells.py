@@ -347,3 +347,20 @@ def test_a_measured_noise_of_zero_is_kept():
     assert _smoothed_noise(work, 0.0, 1.0) == 0.0
     assert _smoothed_noise(work, None, 1.0) == pytest.approx(0.02, rel=0.1)
     assert _smoothed_noise(work, 0.02, 1.0) == pytest.approx(0.02 / (2 * np.sqrt(np.pi)))
+
+
+def test_crop_to_channels_off_looks_at_the_whole_frame():
+    frames, truth, chans = _train(("parachute",), seed=5, n_frames=8)
+    frames = frames.copy()
+    top = 2                          # rows 2-11: 9 px and more outside the wall
+    speck = frames[3, top:top + 10, 400:424].astype(np.float32) * 0.6
+    frames[3, top:top + 10, 400:424] = speck.astype(frames.dtype)  # in one frame only
+    cropped, chs, _ = _segment(frames, chans)
+    whole, _, _ = _segment(frames, chans, segment=SegmentParams(crop_to_channels=False))
+    extra = whole[whole.channel < 0]
+    assert len(extra) == 1 and extra.frame.iloc[0] == 3 and not (cropped.channel < 0).any()
+    assert abs(extra.y.iloc[0] - (top + 4.5)) < 1.5
+    inside = whole[whole.channel >= 0].reset_index(drop=True)
+    assert len(inside) == len(cropped)                      # the channel's cells alike
+    np.testing.assert_allclose(inside[["x", "y", "length"]], cropped[["x", "y", "length"]],
+                               atol=1e-3)
