@@ -53,6 +53,9 @@ from scenes import make_scene, measure
 
 #: the default timed a second time in every round: the timing's own resolution
 CONTROL = "default, timed again"
+#: settings that find exactly the default's cells with other work (the whole frame
+#: instead of the channels): equal scores, and yet not a timing of the same work
+OTHER_WORK = ("no cropping to the channels",)
 
 SETTINGS = {
     "default": {},
@@ -149,7 +152,7 @@ def speed_resolution(per_scene: pd.DataFrame) -> float:
     """The largest relative speed gap over the scenes between the default and the
     timings of the same work: its second timing (``CONTROL``) and any setting whose
     scores equal the default's to the last digit (``lone cells fitted too`` where the
-    automatic fit is on anyway); at least ``MIN_SPEED_RESOLUTION``
+    automatic fit is on anyway; not those of ``OTHER_WORK``); at least ``MIN_SPEED_RESOLUTION``
     (``LEGACY_SPEED_RESOLUTION`` for a table without the control)."""
     if CONTROL not in set(per_scene["setting"]):
         return LEGACY_SPEED_RESOLUTION
@@ -158,7 +161,8 @@ def speed_resolution(per_scene: pd.DataFrame) -> float:
     gaps = [0.0]
     for _, scene in per_scene.groupby(["condition", "seed"]):
         base = scene[scene["setting"] == "default"].iloc[0]
-        same = scene[scene[scores].eq(base[scores]).all(axis=1)
+        same = scene[(scene[scores].eq(base[scores]).all(axis=1)
+                      & ~scene["setting"].isin(OTHER_WORK))
                      | (scene["setting"] == CONTROL)]
         gaps += list((same["frames_per_s"] / base["frames_per_s"] - 1).abs().dropna())
     return max(max(gaps), MIN_SPEED_RESOLUTION)
