@@ -69,6 +69,7 @@ SETTINGS = {
     "lone cells fitted too": {"segment": {"fit_alone": True}},
     "3 re-tracings of close cells": {"segment": {"deblend_iterations": 3}},
     "no splitting": {"segment": {"split": False}},
+    "watershed split": {"segment": {"split_method": "watershed"}},
     "every 2nd frame": {"read": {"step": 2}},
     "no cropping to the channels": {"segment": {"crop_to_channels": False}},
     "no shape labels": {"measure": {"classify_shapes": False}},

@@ -43,7 +43,7 @@ from typing import Literal
 import numpy as np
 import pandas as pd
 from numba import njit
-from scipy.ndimage import binary_fill_holes
+from scipy.ndimage import binary_fill_holes, distance_transform_edt, label, maximum_position
 
 from .edges import (
     blurred,
@@ -110,6 +110,14 @@ class SegmentParams:
 
     split: bool = True
     """Split touching cells at the narrowing of their union outline."""
+    split_method: Literal["notch", "watershed"] = "notch"
+    """How: ``"notch"``, at the width minima of the outline along its channel, cut along
+    the shape of the cluster's free rear placed at the corners of each junction (below);
+    ``"watershed"``, the textbook method: a watershed of the distance to the outline's
+    edge from its maxima that rise ``notch_depth`` x the widest half-width above their
+    saddles (the same dip) and lie ``min_piece_widths`` widths apart, cut along the
+    basins' pixel boundaries; it knows nothing of the axis or of how cells nest (what
+    that costs: benchmarks/tradeoffs.py, ``watershed split``)."""
     notch_depth: float = 0.1
     """Width dip (fraction of the widest width) that marks a contact between cells."""
     min_piece_widths: float = 0.45
@@ -199,6 +207,9 @@ class SegmentParams:
                 raise RbcVisionError(f"segment.{name} must be a positive number, got {value!r}")
         if self.fit_steps < 1:
             raise RbcVisionError(f"segment.fit_steps must be >= 1, got {self.fit_steps}")
+        if self.split_method not in ("notch", "watershed"):
+            raise RbcVisionError("segment.split_method must be \"notch\" or \"watershed\", "
+                                 f"got {self.split_method!r}")
         if self.deblend_iterations < 1 or not self.deblend_tol_px >= 0:
             raise RbcVisionError("segment.deblend_iterations must be >= 1 and "
                                  f"deblend_tol_px >= 0, got {self.deblend_iterations} and "
@@ -1022,6 +1033,8 @@ class _Segmenter:
         ``vals`` is the region's crop (zeros outside it), ``around`` the same with the
         pixels around the region as they are (what the outline was traced on).
         """
+        if self.p.split_method == "watershed":
+            return _watershed_pieces(around, xy, level, origin, self.p), False
         su, ou = _to_axis(xy, *ch.origin, *ch.direction)
         h, w = self.shape
         border = _ends_on_border(xy, su, h, w) if _on_border(xy, w, h) else (False, False)
@@ -1097,6 +1110,42 @@ class _Segmenter:
             if outs:
                 pieces.append(max(outs, key=lambda o: len(o)) + origin)
         return (pieces, tilted) if len(pieces) > 1 else ([xy], False)
+
+
+def _watershed_pieces(around, xy, level, origin, p: SegmentParams) -> list:
+    """Pieces of an outline split by a distance-transform watershed (``[xy]`` if it
+    has one basin): markers are the maxima of the distance to the edge of the
+    outline's pixel mask that stand ``notch_depth`` x its largest value above their
+    saddles (a width dip of ``notch_depth``, as the notch method asks), and each
+    basin's pixels, on the crop as traced, give its piece's contour. (Both libraries'
+    pieces, not the notch method's code: what a user would otherwise pick.)"""
+    from skimage.morphology import h_maxima
+    from skimage.segmentation import watershed
+
+    inside = _inside(xy - origin, around.shape) > 0
+    dist = distance_transform_edt(inside)
+    dmax = float(dist.max())
+    peaks, n = label(h_maxima(dist, p.notch_depth * dmax))
+    if n < 2:
+        return [xy]
+    # markers closer than a piece's shortest length (min_piece_widths x the widest
+    # width) are one cell's: the highest of them stands for it
+    at = np.array(maximum_position(dist, peaks, np.arange(1, n + 1)), float)
+    top = np.argsort([-dist[tuple(q.astype(int))] for q in at], kind="stable")
+    keep = []
+    for i in top:
+        if all(np.hypot(*(at[i] - at[j])) >= p.min_piece_widths * 2 * dmax for j in keep):
+            keep.append(i)
+    if len(keep) < 2:
+        return [xy]
+    peaks = np.where(np.isin(peaks, np.array(keep) + 1), peaks, 0)
+    basins = watershed(-dist, peaks, mask=inside)
+    pieces = []
+    for k in np.array(keep) + 1:
+        outs = _contours(around * (basins == k), level, p.min_area_px, subpixel=p.subpixel)
+        if outs:
+            pieces.append(max(outs, key=len) + origin)
+    return pieces if len(pieces) > 1 else [xy]
 
 
 @njit(cache=True, nogil=True)

@@ -136,6 +136,34 @@ def test_adhering_clusters_are_split(kind):
             assert len(set(near)) == 1
 
 
+@pytest.mark.parametrize(("kind", "max_length_um"), [("bullet", 0.2), ("slipper", 0.25)])
+def test_watershed_split_recovers_touching_cells(kind, max_length_um):
+    # the alternative split (segment.split_method = "watershed") on the adhering
+    # clusters above: no cell lost or made up, errors within the targets the notch split
+    # meets on these scenes (slippers' lengths: 0.21 um with either); nested parachutes
+    # are where it fails (cups filled by noses leave no dip: benchmarks/tradeoffs.py)
+    clusters = ((2, 0.025), (3, 0.1), (4, 0.3), (5, 0.05), (1, 0.0))
+    frames, truth, chans = _train((kind,), seed=2, clusters=clusters, n_frames=16)
+    det, chs, stats = _segment(frames, chans, segment=SegmentParams(split_method="watershed"))
+    pairs, missed, extra = _match(truth, det, frames.shape[-2:])
+    n_inner = int((~truth.edge).sum())
+    assert n_inner > 200 and missed <= 0.01 * n_inner and extra <= 0.01 * n_inner
+    assert stats["splits"] > 0
+    err = _errors(pairs, 0.25)
+    assert err["centroid"] <= 0.1
+    assert err["length"] <= max_length_um
+
+
+def test_split_method_is_checked():
+    from rbcvision.config import PipelineConfig
+    from rbcvision.errors import RbcVisionError
+
+    assert PipelineConfig.from_dict(
+        {"segment": {"split_method": "watershed"}}).segment.split_method == "watershed"
+    with pytest.raises(RbcVisionError, match="split_method"):
+        SegmentParams(split_method="voronoi")
+
+
 def test_hydrodynamic_gap_keeps_cells_apart():
     clusters = ((2, 1.0), (2, 2.5))
     frames, truth, chans = _train(("parachute",), seed=3, clusters=clusters, n_frames=8)
