@@ -43,7 +43,7 @@ from typing import Literal
 import numpy as np
 import pandas as pd
 from numba import njit
-from scipy.ndimage import binary_fill_holes, distance_transform_edt, label, maximum_position
+from scipy.ndimage import binary_fill_holes, label, maximum_position
 
 from .edges import (
     blurred,
@@ -1119,12 +1119,23 @@ def _watershed_pieces(around, xy, level, origin, p: SegmentParams) -> list:
     saddles (a width dip of ``notch_depth``, as the notch method asks), and each
     basin's pixels, on the crop as traced, give its piece's contour. (Both libraries'
     pieces, not the notch method's code: what a user would otherwise pick.)"""
+    import cv2
     from skimage.morphology import h_maxima
     from skimage.segmentation import watershed
 
-    inside = _inside(xy - origin, around.shape) > 0
-    dist = distance_transform_edt(inside)
+    mask = _inside(xy - origin, around.shape).astype(np.uint8)
+    dist = cv2.distanceTransform(mask, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+    inside = mask.view(bool)
     dmax = float(dist.max())
+    apart = p.min_piece_widths * 2 * dmax
+    # a second marker needs a local maximum that far from the highest one: most
+    # outlines (lone cells) have none, and skip the morphological reconstruction
+    # (~1 ms per outline, scikit-image's h_maxima)
+    local = (dist >= cv2.dilate(dist, np.ones((3, 3), np.uint8))) & inside
+    ys, xs = np.nonzero(local)
+    y0, x0 = np.unravel_index(int(np.argmax(dist)), dist.shape)
+    if not np.any(np.hypot(ys - y0, xs - x0) >= apart):
+        return [xy]
     peaks, n = label(h_maxima(dist, p.notch_depth * dmax))
     if n < 2:
         return [xy]
@@ -1134,7 +1145,7 @@ def _watershed_pieces(around, xy, level, origin, p: SegmentParams) -> list:
     top = np.argsort([-dist[tuple(q.astype(int))] for q in at], kind="stable")
     keep = []
     for i in top:
-        if all(np.hypot(*(at[i] - at[j])) >= p.min_piece_widths * 2 * dmax for j in keep):
+        if all(np.hypot(*(at[i] - at[j])) >= apart for j in keep):
             keep.append(i)
     if len(keep) < 2:
         return [xy]
