@@ -287,7 +287,10 @@ def background_from_samples(samples: np.ndarray, indices, *,
     gain = np.where(gain > 0, gain, 1.0).astype(np.float32)
     rows = np.sort((flat / gain[:, None]).T, axis=1)  # (P, n): each pixel's sorted samples
     b0 = _row_median(rows)
-    noise = _robust_std(1.0 - sub / gain[:, None] / np.maximum(b0[::7], floor))
+    # the input's grey-level step: an 8-bit camera's noise may be a grey level or less
+    level = _quantum(sub) / gain[:, None]
+    noise = _robust_std(1.0 - sub / gain[:, None] / np.maximum(b0[::7], floor),
+                        level / np.maximum(b0[::7], floor))
     # Contrast noise grows where the light is dim (walls).
     dim = np.sqrt(np.clip(np.median(b0) / np.maximum(b0, floor), 1.0, 100.0))
     ref = _reference(rows, b0, max(noise, 1e-6) * dim, params)
@@ -316,7 +319,8 @@ def background_from_samples(samples: np.ndarray, indices, *,
     # noise and motion statistics from up to 24 of the samples: plenty, and cheap
     some = np.unique(np.linspace(0, n - 1, min(n, 24)).round().astype(int))
     fg = bg.foreground(samples[some], 0, indices=indices[some])
-    bg.noise = _robust_std(fg) if n < 2 else _loo_noise(rows[::7], sub[some] / gain[some, None])
+    bg.noise = _robust_std(fg) if n < 2 else _loo_noise(rows[::7], sub[some] / gain[some, None],
+                                                        level[some])
     # what moved, on lightly smoothed samples so that noisy cells come out whole
     smooth = ndi.gaussian_filter(fg, (0, 1.5, 1.5), truncate=3.0)
     cells = smooth > 5.0 * max(_robust_std(smooth), 1e-6)
@@ -330,7 +334,7 @@ def background_from_samples(samples: np.ndarray, indices, *,
     return bg
 
 
-def _loo_noise(rows: np.ndarray, samples: np.ndarray) -> float:
+def _loo_noise(rows: np.ndarray, samples: np.ndarray, step=0.0) -> float:
     """Noise of a frame's contrast against the median of the *other* samples.
 
     A sample's own contrast against a median it is part of is not a new frame's: the
@@ -346,6 +350,8 @@ def _loo_noise(rows: np.ndarray, samples: np.ndarray) -> float:
         Each pixel's gain-normalised samples, sorted (a subset of the pixels).
     samples : (m, P) float32
         Some of those samples, gain-normalised, on the same pixels.
+    step : float or (m, 1) array
+        Their grey-level step (:func:`_quantum`, gain-normalised); 0: continuous.
     """
     n = rows.shape[1]
     k = (n - 1) // 2  # the middle (n odd) or the lower middle (n even) of all n
@@ -357,13 +363,61 @@ def _loo_noise(rows: np.ndarray, samples: np.ndarray) -> float:
     else:  # the others' median is rank k or k + 1 of all
         med = np.where(samples > mid, mid, up)
     floor = max(float(np.median(rows[:, k])) * 1e-3, 1e-12)
-    return _robust_std(1.0 - samples / np.maximum(med, floor))
+    med = np.maximum(med, floor)
+    return _robust_std(1.0 - samples / med, step / med)
 
 
-def _robust_std(x: np.ndarray) -> float:
-    v = x.ravel()[:: max(1, x.size // 300_000)]
-    med = np.median(v)
-    return float(_MAD * np.median(np.abs(v - med)))
+def _quantum(values: np.ndarray) -> float:
+    """The step between the values a recording's pixels take (1 for integer grey
+    levels, 257 for 8-bit data scaled to 16 bits, ~0 for continuous ones): the
+    smallest gap between distinct values of (a subset of) them."""
+    levels = np.unique(values.ravel()[:: max(1, values.size // 200_000)])
+    return float(np.diff(levels).min()) if len(levels) > 1 else 0.0
+
+
+def _robust_std(x: np.ndarray, step=None) -> float:
+    """Robust standard deviation (1.4826 x the median absolute deviation) of ``x``.
+
+    ``step`` (broadcast to ``x``; 0 or None: continuous values) is the gap between the
+    values each element can take (quantised frames: the grey level in contrast
+    units). Medians then count each value as spread evenly over its step (the
+    median of grouped data), since ties on a few levels make the plain median
+    jump from level to level: with 8-bit frames whose noise is 0.3-0.7 grey levels
+    the plain estimate was 0 (most differences exactly 0), with 1 level 45 % high,
+    with 2 levels 25 % low; spread over the steps, within 8 % of the spread of
+    frames not sampled from 0.4 levels on (tests/test_background_model.py). Below
+    that it stays at ~0.4 levels (a bound: the noise is less than the step).
+    """
+    stride = max(1, x.size // 300_000)
+    v = x.ravel()[::stride]
+    med = float(np.median(v))
+    mad = float(np.median(np.abs(v - med)))
+    wide = 0.0 if step is None else float(np.max(step))
+    if wide <= 0.01 * mad:  # continuous, or steps too fine to matter (< 0.5 %)
+        return _MAD * mad
+    # 100,000 values: the spread to ~0.3 % (its own sampling error)
+    stride = max(1, x.size // 100_000)
+    v = x.ravel()[::stride]
+    q = np.broadcast_to(step, x.shape).ravel()[::stride].astype(np.float64)
+    lo = v - 0.5 * q
+    q = np.maximum(q, 1e-12)  # (continuous elements: a step function)
+
+    def below(t):  # share of the spread values below t
+        return float(np.mean(np.clip((t - lo) / q, 0.0, 1.0)))
+
+    # grouping moves the median by at most half a step, the deviations' by a step
+    med = _bisect(below, med - wide, med + wide)
+    mad = _bisect(lambda t: below(med + t) - below(med - t), max(mad - wide, 0.0),
+                  mad + wide)
+    return _MAD * mad
+
+
+def _bisect(f, a: float, b: float, iters: int = 14) -> float:
+    """Where the increasing ``f`` crosses 1/2 in [a, b] (to ``(b - a) / 2**iters``)."""
+    for _ in range(iters):
+        mid = 0.5 * (a + b)
+        a, b = (mid, b) if f(mid) < 0.5 else (a, mid)
+    return 0.5 * (a + b)
 
 
 def _nearest_window(indices, centres):

@@ -869,9 +869,10 @@ def _smooth(fg, sigma):
 def _smoothed_noise(work, noise, sigma):
     """Noise sigma of the smoothed foreground (``noise`` None: measured on ``work``).
 
-    A measured noise of 0 is kept (the threshold is then ``min_contrast``): quantised
-    frames whose empty pixels repeat exactly from frame to frame have a robust spread
-    of 0, and the chunk's own spread, cells included, is no better a guess.
+    A measured noise of 0 is kept (the threshold is then ``min_contrast``): frames
+    whose empty pixels repeat exactly (rendered without noise; quantised ones read
+    ~0.4 grey levels at least, see ``background._robust_std``) have none, and the
+    chunk's own spread, cells included, is no better a guess.
     """
     if noise is not None:
         if noise <= 0:

@@ -133,6 +133,50 @@ def test_foreground_of_a_band_of_rows(tmp_path, per_frame_gain):
     np.testing.assert_array_equal(bg.foreground(chunk, start, rows=(-5, H + 5)), full)
 
 
+@pytest.mark.parametrize("sigma_levels", [0.4, 0.5, 0.7, 1.0, 1.5, 2.0, 3.0])
+def test_noise_of_quantised_frames(sigma_levels):
+    # 8-bit frames whose noise is about a grey level: the plain robust spread of
+    # differences on a few levels jumped from level to level (0 up to 0.7 levels,
+    # 37 % high at 1, 25 % low at 2); the threshold and the contrast to noise use it
+    rng = np.random.default_rng(int(10 * sigma_levels))
+    level = 150.0
+    frames = np.round(level + rng.normal(0, sigma_levels, (48, 64, 200))).astype(np.uint8)
+    pick = np.arange(0, 48, 3)  # the default 16 samples
+    bg = background_from_samples(frames[pick], pick)
+    rest = np.setdiff1d(np.arange(48), pick)
+    fg = bg.foreground(frames[rest], 0, indices=rest)
+    assert bg.noise == pytest.approx(np.std(fg), rel=0.1)
+
+
+def test_noise_below_a_grey_level_is_bounded_not_zero():
+    frames = np.round(150 + np.random.default_rng(2).normal(0, 0.2, (48, 64, 200)))
+    bg = background_from_samples(frames.astype(np.uint8)[::3], np.arange(0, 48, 3))
+    assert 0.3 / 150 <= bg.noise <= 0.5 / 150  # what the step lets one say
+
+
+def test_quantum_is_the_grey_level_step():
+    from rbcvision.background import _quantum
+
+    x = np.random.default_rng(0).normal(100, 3, 5000)
+    assert _quantum(np.round(x)) == 1.0
+    assert _quantum(np.round(x) * 257) == 257.0
+    assert _quantum(x) < 1e-2
+
+
+def test_grouped_spread_against_brute_force():
+    # the robust spread of quantised values spread over their steps, by bisection,
+    # against the median of many evenly spread copies of each value
+    from rbcvision.background import _robust_std
+
+    rng = np.random.default_rng(4)
+    x = np.round(rng.normal(0, 0.8, 4000))
+    q = np.full_like(x, 1.0)
+    spread = (x[:, None] + (np.arange(200) + 0.5)[None] / 200 - 0.5).ravel()
+    brute = 1.4826 * np.median(np.abs(spread - np.median(spread)))
+    assert _robust_std(x, q) == pytest.approx(brute, rel=0.01)
+    assert _robust_std(x) != pytest.approx(brute, rel=0.1)  # (plain: on a level)
+
+
 @pytest.mark.parametrize("n", [2, 3, 4, 5, 16, 17])
 def test_leave_one_out_medians_from_the_sorted_samples(n):
     # integer grey levels: ties everywhere; against medians of the others, brute force
@@ -142,3 +186,6 @@ def test_leave_one_out_medians_from_the_sorted_samples(n):
     others = np.stack([np.median(np.delete(x, i, axis=0), axis=0) for i in range(n)])
     assert _loo_noise(np.sort(x.T, axis=1), x) == pytest.approx(_robust_std(1 - x / others),
                                                                 rel=1e-6)
+    # and spread over the grey-level steps (1 level, in contrast units against them)
+    assert _loo_noise(np.sort(x.T, axis=1), x, 1.0) == pytest.approx(
+        _robust_std(1 - x / others, 1.0 / others), rel=1e-6)
