@@ -85,6 +85,9 @@ CONDITIONS = {
     # crowded: long adhering rouleaux fill much of the view (cells cover a pixel in
     # many of the background's samples)
     "crowded: Dex150, 10 mm": {"solution": "BS+Dex150", "position_mm": 10.0},
+    # a view 88 um high around the 12 um channel (the others: 22 um): what the crop to
+    # the channels saves, and the fixed costs that grow with the frame
+    "wide view: 88 um high": {"height_px": 352},
     # slipper rouleaux: adhering cells at both walls, true gaps just under the
     # adhesion threshold (where the outline fit and the pooled call matter most)
     "slipper rouleaux: Dex150, 1000 mbar, 0.3 um/px": {
