@@ -92,12 +92,15 @@ def test_chunked_recording_matches_whole_recording(tmp_path, client):
     assert (ct.sum(axis=1) == 1).all() and (ct.sum(axis=0) == 1).all()
     for col in ("first_frame", "last_frame", "n_frames", "channel"):
         assert (a["tracks"][col].to_numpy() == b["tracks"][col].to_numpy()).all()
-    # Each chunk has its own background and optics-kernel estimates (the outline fit
-    # goes through the kernel): measurements agree to a small tolerance.
+    # Each chunk has its own background, noise and optics-kernel estimates (the outline
+    # fit goes through the kernel): measurements agree to a small tolerance. (Velocity:
+    # 99th percentile 0.00089 px/frame while the 8-bit noise estimate sat on a grey
+    # level, identical in every chunk; 0.00100 since it follows each chunk's frames,
+    # x and length unchanged. 0.0015 is 0.025 % of the 6 px/frame, 1/40 of the target.)
     cells_a, cells_b = a["cells"], b["cells"]
     assert (cells_a["frame"].to_numpy() == cells_b["frame"].to_numpy()).all()
     for col, tol in (("x_px", 0.05), ("s_px", 0.05), ("length_px", 0.2),
-                     ("velocity_px_frame", 0.001)):
+                     ("velocity_px_frame", 0.0015)):
         assert np.nanpercentile(np.abs(cells_a[col] - cells_b[col]), 99) < tol, col
     # a short track's slope moves most (7 frames: 0.0062 px/frame, 0.1 % of its speed)
     for col, tol in (("x_px", 0.05), ("s_px", 0.05), ("length_px", 0.2),
