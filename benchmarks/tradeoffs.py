@@ -7,12 +7,12 @@ Conditions run one after another, or as dask tasks with ``--scheduler`` for the
 errors only: timings of two workers at once are useless (the default against its
 second timing 27 % apart), so the fronts take their speeds from serial runs of
 some of the same scenes (``--from-scenes A.csv --speeds-from B.csv C.csv``). For each
-recording condition (pixel size 0.15-0.5 um, noise, 30 vs 300 fps) a
+recording condition (pixel size 0.15-0.5 um, noise, 30 vs 300 fps, crowding, the view's height) a
 virtual experiment with known truth is rendered (``rbcvision.synth``,
 parametric cells so that the benchmark does not wait for the simulator); each
 pipeline setting that trades speed for accuracy (background frames sampled,
-sub-pixel refinement, the outline fit, splitting of touching cells, frame skipping, the
-crop to the channels) processes
+sub-pixel refinement, the outline fit, splitting of touching cells (off, or by the
+watershed instead of the notches), frame skipping, the crop to the channels) processes
 it. Prints a table of frames/s against every error and accuracy of ``rbcvision
 validate`` and, per condition, which settings lie on the Pareto front of
 (frames/s, centroid, length and gap errors, recall, precision, cluster size,
@@ -35,7 +35,7 @@ of the same work (at least ``MIN_SPEED_RESOLUTION``). Fixed costs per recording
 than on a user's recording, and per-frame costs less: on 200 frames the lone-cell
 fit came out 6 % slower, on the speed benchmark's 2,000 frames 21-29 %. Use
 ``--frames`` >= 400 for the fronts (the defaults: errors with ``--scheduler local``
-~50 min on two cores, speeds from ``--seeds 1`` serial runs ~14 min each;
+~50 min on two cores, speeds from ``--seeds 1`` serial runs ~17 min each;
 docs/virtual_experiment.md).
 """
 

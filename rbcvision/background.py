@@ -288,9 +288,9 @@ def background_from_samples(samples: np.ndarray, indices, *,
     rows = np.sort((flat / gain[:, None]).T, axis=1)  # (P, n): each pixel's sorted samples
     b0 = _row_median(rows)
     # the input's grey-level step: an 8-bit camera's noise may be a grey level or less
-    level = _quantum(sub) / gain[:, None]
+    grey_step = _quantum(sub) / gain[:, None]
     noise = _robust_std(1.0 - sub / gain[:, None] / np.maximum(b0[::7], floor),
-                        level / np.maximum(b0[::7], floor))
+                        grey_step / np.maximum(b0[::7], floor))
     # Contrast noise grows where the light is dim (walls).
     dim = np.sqrt(np.clip(np.median(b0) / np.maximum(b0, floor), 1.0, 100.0))
     ref = _reference(rows, b0, max(noise, 1e-6) * dim, params)
@@ -320,7 +320,7 @@ def background_from_samples(samples: np.ndarray, indices, *,
     some = np.unique(np.linspace(0, n - 1, min(n, 24)).round().astype(int))
     fg = bg.foreground(samples[some], 0, indices=indices[some])
     bg.noise = _robust_std(fg) if n < 2 else _loo_noise(rows[::7], sub[some] / gain[some, None],
-                                                        level[some])
+                                                        grey_step[some])
     # what moved, on lightly smoothed samples so that noisy cells come out whole
     smooth = ndi.gaussian_filter(fg, (0, 1.5, 1.5), truncate=3.0)
     cells = smooth > 5.0 * max(_robust_std(smooth), 1e-6)
@@ -383,7 +383,7 @@ def _robust_std(x: np.ndarray, step=None) -> float:
     units). Medians then count each value as spread evenly over its step (the
     median of grouped data), since ties on a few levels make the plain median
     jump from level to level: with 8-bit frames whose noise is 0.3-0.7 grey levels
-    the plain estimate was 0 (most differences exactly 0), with 1 level 45 % high,
+    the plain estimate was 0 (most differences exactly 0), with 1 level 37-45 % high,
     with 2 levels 25 % low; spread over the steps, within 8 % of the spread of
     frames not sampled from 0.4 levels on (tests/test_background_model.py). Below
     that it stays at ~0.4 levels (a bound: the noise is less than the step).

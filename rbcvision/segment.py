@@ -1118,8 +1118,8 @@ def _watershed_pieces(around, xy, level, origin, p: SegmentParams) -> list:
     has one basin): markers are the maxima of the distance to the edge of the
     outline's pixel mask that stand ``notch_depth`` x its largest value above their
     saddles (a width dip of ``notch_depth``, as the notch method asks), and each
-    basin's pixels, on the crop as traced, give its piece's contour. (Both libraries'
-    pieces, not the notch method's code: what a user would otherwise pick.)"""
+    basin's pixels, on the crop as traced, give its piece's contour. (OpenCV's and
+    scikit-image's pieces: the method a user would otherwise pick, as they would.)"""
     import cv2
     from skimage.morphology import h_maxima
     from skimage.segmentation import watershed
