@@ -1142,10 +1142,9 @@ def _watershed_pieces(around, xy, level, origin, p: SegmentParams) -> list:
         return [xy]
     # markers closer than a piece's shortest length (min_piece_widths x the widest
     # width) are one cell's: the highest of them stands for it
-    at = np.array(maximum_position(dist, peaks, np.arange(1, n + 1)), float)
-    top = np.argsort([-dist[tuple(q.astype(int))] for q in at], kind="stable")
+    at = np.array(maximum_position(dist, peaks, np.arange(1, n + 1)))
     keep = []
-    for i in top:
+    for i in np.argsort(-dist[at[:, 0], at[:, 1]], kind="stable"):
         if all(np.hypot(*(at[i] - at[j])) >= apart for j in keep):
             keep.append(i)
     if len(keep) < 2:

@@ -140,7 +140,7 @@ def test_adhering_clusters_are_split(kind):
 def test_watershed_split_recovers_touching_cells(kind, max_length_um):
     # the alternative split (segment.split_method = "watershed") on the adhering
     # clusters above: no cell lost or made up, errors within the targets the notch split
-    # meets on these scenes (slippers' lengths: 0.21 um with either); nested parachutes
+    # meets on these scenes (slippers' lengths: 0.20-0.22 um with either); nested parachutes
     # are where it fails (cups filled by noses leave no dip: benchmarks/tradeoffs.py)
     clusters = ((2, 0.025), (3, 0.1), (4, 0.3), (5, 0.05), (1, 0.0))
     frames, truth, chans = _train((kind,), seed=2, clusters=clusters, n_frames=16)
