@@ -10,9 +10,11 @@ one line on stderr and exit 2; ``--debug`` shows the traceback of anything.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib
 import logging
 import sys
+import warnings
 
 from . import __version__
 
@@ -71,7 +73,36 @@ def _configure_logging(args) -> None:
     tp.handlers[:] = []
     tp.setLevel(logging.WARNING)
     tp.propagate = True
-    logging.captureWarnings(True)
+    handler.addFilter(_Once())
+
+
+class _Once(logging.Filter):
+    """Pass each message once: a warning raised by the library is also one of the
+    summary's notes, which the command logs at the end; the user reads it once."""
+
+    def __init__(self):
+        super().__init__()
+        self.seen: set[str] = set()
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        text = record.getMessage().removeprefix("note: ")
+        if text in self.seen:
+            return False
+        self.seen.add(text)
+        return True
+
+
+@contextlib.contextmanager
+def _warnings_as_log_lines():
+    """Show Python warnings as one log line of their message: no file path, no source
+    line (the command's user did not write that code). Restored on the way out, so
+    the library never changes the global warnings machinery itself."""
+    def show(message, category, filename, lineno, file=None, line=None):
+        log.warning(" ".join(str(message).split()))
+
+    with warnings.catch_warnings():
+        warnings.showwarning = show
+        yield
 
 
 def main(argv=None) -> int:
@@ -82,7 +113,8 @@ def main(argv=None) -> int:
     from .errors import RbcVisionError
 
     try:
-        return int(args._module.run(args) or 0)
+        with _warnings_as_log_lines():
+            return int(args._module.run(args) or 0)
     except RbcVisionError as exc:
         if args.debug:
             raise
