@@ -4,12 +4,20 @@ A CSV with the columns ``path, um_per_px, fps`` and optionally ``solution,
 dp_mbar, position_mm, viscosity_mPas``. Relative paths are relative to the
 manifest's folder. Each recording's results live in ``<out>/<key>/`` where
 ``key`` is its path relative to the manifest without the extension, so two
-folders can each hold a ``rec.avi``.
+folders can each hold a ``rec.avi``; a path that is a symbolic link keeps the
+name it is listed under.
+
+The paper's media are ``BS``, ``BS+Dex70`` and ``BS+Dex150``, spelt in any case,
+with or without spaces and the ``BS+`` prefix (``Dex70``, ``bs + dex 150``,
+``dextran70``; ``buffer`` for BS). Any other medium is accepted where its row
+gives ``viscosity_mPas``.
 """
 
 from __future__ import annotations
 
 import math
+import os
+import re
 from pathlib import Path, PurePosixPath
 
 import pandas as pd
@@ -20,6 +28,20 @@ REQUIRED = ("path", "um_per_px", "fps")
 OPTIONAL = {"solution": "", "dp_mbar": math.nan, "position_mm": math.nan,
             "viscosity_mPas": math.nan}
 SOLUTIONS = ("BS", "BS+Dex70", "BS+Dex150")
+_ALIASES = {"bs": "BS", "buffer": "BS", "dex70": "BS+Dex70", "dex150": "BS+Dex150"}
+ACCEPTED = ("BS (buffer)", "BS+Dex70 (Dex70)", "BS+Dex150 (Dex150)")
+
+
+def canonical_solution(text: str) -> str | None:
+    """The paper's name of a medium spelt another way, or None if it is not one of them.
+
+    >>> canonical_solution("dex 70"), canonical_solution("BS + Dex150"), canonical_solution("PBS")
+    ('BS+Dex70', 'BS+Dex150', None)
+    """
+    key = re.sub(r"[\s_\-]", "", str(text).lower()).replace("dextran", "dex")
+    if key.startswith("bs+"):
+        key = key[3:]
+    return _ALIASES.get(key)
 
 
 def read_manifest(path) -> pd.DataFrame:
@@ -61,7 +83,7 @@ def read_manifest(path) -> pd.DataFrame:
                              f"expected at least {list(REQUIRED)}")
     if raw.empty:
         raise RbcVisionError(f"{path}: the manifest has no recordings")
-    base = path.resolve().parent
+    base = Path(os.path.abspath(path)).parent
     out = pd.DataFrame({"path": [str(_resolve(base, p, path, i)) for i, p in
                                  enumerate(raw["path"].str.strip())]})
     for col in ("um_per_px", "fps"):
@@ -73,9 +95,7 @@ def read_manifest(path) -> pd.DataFrame:
             out[col] = raw[col].str.strip()
         else:
             out[col] = _numbers(raw[col], col, path, positive=col == "viscosity_mPas")
-    bad = sorted(set(out["solution"]) - set(SOLUTIONS) - {""})
-    if bad:
-        raise RbcVisionError(f"{path}: unknown solution(s) {bad}; expected one of {SOLUTIONS}")
+    out["solution"] = _solutions(out, path)
     out["key"] = [_key(base, Path(p)) for p in out["path"]]
     dup = out["key"][out["key"].duplicated()].tolist()
     if dup:
@@ -84,11 +104,24 @@ def read_manifest(path) -> pd.DataFrame:
     return out
 
 
+def _solutions(out: pd.DataFrame, manifest: Path) -> pd.Series:
+    """The paper's media under their canonical names; others need their viscosity."""
+    canon = out["solution"].map(lambda s: canonical_solution(s) if s else "")
+    other = canon.isna()
+    bad = sorted(set(out.loc[other & out["viscosity_mPas"].isna(), "solution"]))
+    if bad:
+        raise RbcVisionError(
+            f"{manifest}: unknown solution(s) {bad} and no viscosity_mPas; accepted: "
+            f"{', '.join(ACCEPTED)}; for another medium add a viscosity_mPas column")
+    return canon.where(~other, out["solution"])
+
+
 def _resolve(base: Path, text: str, manifest: Path, row: int) -> Path:
     if not text:
         raise RbcVisionError(f"{manifest}: row {row + 2} has an empty path")
     p = Path(text).expanduser()
-    return (p if p.is_absolute() else base / p).resolve()
+    # abspath, not resolve: a symbolic link keeps its own name (and so its key)
+    return Path(os.path.abspath(p if p.is_absolute() else base / p))
 
 
 def _key(base: Path, p: Path) -> str:
