@@ -327,6 +327,20 @@ def score(truth_dir, result_dir, *, max_fraction: float = 0.5) -> dict:
                         um_per_px=um, max_fraction=max_fraction)
 
 
+def missed_targets(scores: dict) -> list[str]:
+    """The targets ``scores`` misses, one ``"metric value (target op limit)"`` each.
+
+    A metric that could not be measured (NaN: e.g. no pairs in the truth) misses nothing.
+    """
+    missed = []
+    for k, (op, lim) in TARGETS.items():
+        v = scores.get(k, math.nan)
+        if isinstance(v, float) and math.isfinite(v) and not (v >= lim if op == ">=" else
+                                                               v <= lim):
+            missed.append(f"{k} {v:.4g} (target {op} {lim:g})")
+    return missed
+
+
 def format_table(scores: dict) -> str:
     """A readable table of ``scores`` with the measurement issue's targets."""
     lines = [f"{'metric':<18} {'value':>10}  target", "-" * 38]
