@@ -1,9 +1,12 @@
 """Find the channels: walls, axis, orientation, several per view.
 
 Channel walls are the strongest straight features of the background image. The
-background is projected onto the normal of trial directions (near horizontal
-and near vertical, within ``max_tilt_deg``); the direction whose projection
-profile has the sharpest edges is the channel direction. In that profile the
+dominant direction of its edges (a histogram of gradient orientations weighted by
+the squared gradient) proposes the channel's direction at any angle; the
+background is projected onto the normal of trial directions (near that proposal
+and near the image axes, within ``max_tilt_deg`` of an axis, or every degree up to
+it when no direction dominates); the direction whose projection profile has the
+sharpest edges is the channel direction. In that profile the
 walls are dark bands; every bright gap bounded by walls on both sides is a
 candidate channel, kept if cells move through it (the background's activity
 map) and if it is no wider than a few cells (otherwise it is a wide chamber,
@@ -15,6 +18,7 @@ from __future__ import annotations
 
 import logging
 import math
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -30,8 +34,9 @@ log = logging.getLogger(__name__)
 class ChannelParams:
     """Parameters of this stage; every field is a TOML key of its table."""
 
-    max_tilt_deg: float = 5.0
-    """Largest tilt of a channel from the image axes that is searched for."""
+    max_tilt_deg: float = 45.0
+    """Largest tilt of a channel from the nearer image axis that is searched for, in
+    [0, 45] degrees (45: any angle). A channel found at the limit is reported."""
     orientation: str = "auto"
     """"auto", "horizontal" or "vertical"."""
     min_wall_contrast: float = 0.03
@@ -81,15 +86,18 @@ def find_channels(background, *, params: ChannelParams | None = None) -> list[Ch
     cell = float(getattr(background, "cell_size_px", np.nan))
     orientations = (("horizontal", "vertical") if params.orientation == "auto"
                     else (params.orientation,))
+    proposal = dominant_direction(image)
     best = None
     for orient in orientations:
         img = image if orient == "horizontal" else image.T
         act = activity if orient == "horizontal" else activity.T
-        angle, score = _coarse_angle(img, params.max_tilt_deg)
+        candidates = _candidate_tilts(proposal, orient, params.max_tilt_deg)
+        angle, score = _coarse_angle(img, candidates)
         if best is None or score > best[2]:
             best = (orient, img, score, angle, act)
     orient, img, _, angle, act = best
     angle = _refine_angle(img, angle, params.max_tilt_deg)
+    _report_limit(angle, proposal, params.max_tilt_deg)
     profile, n0, act_profile = _profile(img, angle, act)
     spans = _segment_darkness(img, angle, profile, n0)
     gaps = _bright_gaps(profile, params, noise, spans)
@@ -166,11 +174,87 @@ def _sharpness(img, angle_deg, step):
     return float(np.mean(np.diff(prof) ** 2))
 
 
-def _coarse_angle(img, max_tilt):
-    """Best tilt on a 1-degree grid and its sharpness (decides the orientation)."""
+#: whole degrees searched around each image axis whatever the proposal (today's
+#: channels are mostly aligned with the camera), and around the proposal
+_AXIS_TILTS, _PROPOSAL_REACH = 5, 2
+#: a direction "dominates" when its orientation histogram peak is this many times the
+#: histogram's median (round cells and noise spread over every angle)
+_MIN_PROMINENCE = 4.0
+
+
+def dominant_direction(image: np.ndarray) -> tuple[float, float]:
+    """Dominant direction of straight edges, degrees in (-90, 90], and its prominence.
+
+    Parameters
+    ----------
+    image : (H, W) ndarray
+        A background image (walls as dark bands).
+
+    Returns
+    -------
+    angle_deg : float
+        Direction along the edges, (cos a, sin a) in image x, y (y down); within
+        about 1 degree of the walls' (a proposal that the projection search refines).
+    prominence : float
+        Peak of the orientation histogram (1-degree bins, gradient-squared
+        weights) over its median; below ``_MIN_PROMINENCE`` no direction dominates.
+    """
+    img = ndi.gaussian_filter(np.asarray(image, np.float32), 1.5)
+    gy, gx = np.gradient(img)
+    weight = (gx * gx + gy * gy).ravel()
+    if not np.any(weight > 0):
+        return 0.0, 0.0
+    # orientation of the gradient (normal to the edge) folded onto [0, 180) degrees
+    normal = np.degrees(np.arctan2(gy, gx)).ravel() % 180.0
+    hist = np.bincount(np.minimum((normal + 0.5).astype(np.int64) % 180, 179), weight, 180)
+    hist = ndi.uniform_filter1d(hist, 3, mode="wrap")
+    i = int(np.argmax(hist))
+    prominence = float(hist[i] / max(np.median(hist), 1e-30))
+    # parabolic peak on the circular histogram
+    lo, mid, hi = hist[(i - 1) % 180], hist[i], hist[(i + 1) % 180]
+    den = lo - 2 * mid + hi
+    peak = i + (0.5 * (lo - hi) / den if den < 0 else 0.0)
+    angle = (peak + 90.0) % 180.0           # along the edge
+    return (angle - 180.0 if angle > 90.0 else angle), prominence
+
+
+def _tilt_in(orient: str, angle_deg: float) -> float:
+    """Tilt, in the (maybe transposed) image of ``orient``, of an image-space direction."""
+    if orient == "horizontal":
+        return (angle_deg + 90.0) % 180.0 - 90.0
+    return (90.0 - angle_deg + 90.0) % 180.0 - 90.0
+
+
+def _candidate_tilts(proposal, orient: str, max_tilt: float) -> np.ndarray:
+    """Whole-degree tilts to score for one orientation."""
+    if max_tilt <= 0:
+        return np.zeros(1)
+    angle, prominence = proposal
+    if prominence < _MIN_PROMINENCE:   # no dominant direction: every degree
+        return np.arange(-math.floor(max_tilt), math.floor(max_tilt) + 1.0)
+    tilts = set(np.arange(-_AXIS_TILTS, _AXIS_TILTS + 1.0))
+    t = round(_tilt_in(orient, angle))
+    tilts |= set(np.arange(t - _PROPOSAL_REACH, t + _PROPOSAL_REACH + 1.0))
+    return np.array(sorted(a for a in tilts if abs(a) <= max_tilt) or [0.0])
+
+
+def _report_limit(tilt: float, proposal, max_tilt: float) -> None:
+    """Say so when the search limit, not the image, decided the channel's tilt."""
+    angle, prominence = proposal
+    axis = min(("horizontal", "vertical"), key=lambda o: abs(_tilt_in(o, angle)))
+    wanted = abs(_tilt_in(axis, angle))
+    # the proposal is good to ~1 degree
+    if max_tilt < 45 and prominence >= _MIN_PROMINENCE and wanted > max_tilt + 1.0:
+        warnings.warn(f"the channel's walls run at {angle:.1f} deg, {wanted:.1f} deg from "
+                      f"the {axis} axis, beyond channel.max_tilt_deg = {max_tilt:g}: the "
+                      f"search stopped at {tilt:.1f} deg (raise max_tilt_deg, up to 45)",
+                      stacklevel=3)
+
+
+def _coarse_angle(img, angles):
+    """Best of the tilts ``angles`` (degrees) and its sharpness (decides the orientation)."""
     step = max(1, int(math.sqrt(img.size / 250_000)))  # subsample large frames
     norm = img / max(float(np.median(img)), 1e-12)
-    angles = np.arange(-max_tilt, max_tilt + 1e-9, 1.0) if max_tilt > 0 else np.zeros(1)
     scores = [_sharpness(norm, a, step) for a in angles]
     i = int(np.argmax(scores))
     return float(angles[i]), float(scores[i])

@@ -124,3 +124,29 @@ def test_forced_orientation():
     assert find_channels(bg, params=ChannelParams(orientation="vertical")) == []
     with pytest.raises(ValueError, match="orientation"):
         ChannelParams(orientation="diagonal")
+
+
+@pytest.mark.parametrize("angle", [8.0, -12.0, 30.0, 44.0, 60.0, -75.0, 90.0])
+def test_channels_at_any_angle(angle):
+    frames, true, d = _view((320, 320), [0.0], 20.0, angle)
+    bg = background_from_samples(frames, np.arange(len(frames)))
+    _check(find_channels(bg), true, d, 20.0)
+
+
+@pytest.mark.parametrize("angle, expected", [(33.0, 33.0), (-20.0, -20.0), (0.4, 0.4),
+                                             (80.0, 80.0), (-89.0, -89.0)])
+def test_dominant_direction(angle, expected):
+    from rbcvision.channel import dominant_direction
+
+    frames, _, _ = _view((320, 320), [0.0], 20.0, angle, cells=False, n_frames=3)
+    found, prominence = dominant_direction(np.median(frames, axis=0))
+    assert prominence > 4
+    assert (found - expected + 90) % 180 - 90 == pytest.approx(0, abs=1.0)
+
+
+def test_a_tilt_beyond_the_search_limit_is_reported():
+    frames, true, d = _view((320, 320), [0.0], 20.0, 12.0)
+    bg = background_from_samples(frames, np.arange(len(frames)))
+    with pytest.warns(UserWarning, match=r"12\.\d deg from the horizontal axis, beyond "
+                                         r"channel.max_tilt_deg = 5"):
+        find_channels(bg, params=ChannelParams(max_tilt_deg=5.0))
