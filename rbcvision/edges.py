@@ -10,7 +10,8 @@ the high corners always with ``fully_connected="high"``).
 
 Also the optics' model that the segmentation fits outlines through: the kernel
 measured on whole cells (:func:`kernel_from_cells`), outline coverage
-(:func:`coverage`) and predicted images (:func:`blurred`).
+(:func:`coverage`), predicted images (:func:`blurred`) and the step that moves an
+outline until its predicted image's contour lies on the frame's (:func:`fit_step`).
 """
 
 from __future__ import annotations
@@ -179,6 +180,24 @@ def find_closed_contours(img: np.ndarray, level: float) -> list[np.ndarray]:
         side of each contour is on its left when walked on screen.
     """
     return contour_loops(img, level)[0]
+
+
+def outer_contours(vals, level, min_area, *, subpixel=True, areas=False):
+    """Outer contours ``(K, 2)`` of ``x, y`` (crop coordinates) around values > level,
+    of at least ``min_area`` px^2 (and, with ``areas``, the list of their areas).
+
+    ``subpixel`` False: the contours of the pixel mask ``vals > level`` instead.
+
+    Holes (a ring-shaped cell's bright centre) are not cells: they wind the other
+    way (positive shoelace area here, outer contours negative) and are dropped.
+    """
+    img = vals if subpixel else (vals > level).astype(np.float32)
+    loops, area, _ = contour_loops(img, level if subpixel else 0.5)
+    keep = [(xy, -a) for xy, a in zip(loops, area.tolist(), strict=True)
+            if len(xy) >= 4 and -a >= min_area]
+    if not areas:
+        return [xy for xy, _ in keep]
+    return [xy for xy, _ in keep], [a for _, a in keep]
 
 
 # ---------------------------------------------------------------------------
@@ -402,3 +421,97 @@ def _spectrum(shape, sigmas, weights):
         gy, gx = np.exp(-0.5 * (yy / sg) ** 2), np.exp(-0.5 * (xx / sg) ** 2)
         ker += wt * np.outer(gy / gy.sum(), gx / gx.sum())
     return cv2.dft(ker.astype(np.float32))
+
+
+# ---------------------------------------------------------------------------
+# The outline fit: move an outline until its predicted image's contour is the frame's
+# ---------------------------------------------------------------------------
+#: how far (px) from a vertex the outline fit looks for the contours along its normal,
+#: and the most it moves a vertex in one step
+_FIT_REACH, _FIT_MOST = 3.0, 1.5
+#: segments either side of the last hit searched first
+_FIT_WINDOW = 6
+
+
+@njit(cache=True, nogil=True)
+def _ray_hit(px, py, nx, ny, poly, reach, lo, hi):
+    """Signed distance along ``(nx, ny)`` from ``(px, py)`` to the nearest crossing,
+    within ``reach``, of the segments ``lo .. hi - 1`` (indices modulo its length)
+    of closed polygon ``poly``, and that segment's index (NaN, -1 if none)."""
+    best, at = np.nan, -1
+    k = len(poly)
+    for n in range(lo, hi):
+        i = n % k
+        ax, ay = poly[i, 0], poly[i, 1]
+        ex, ey = poly[(i + 1) % k, 0] - ax, poly[(i + 1) % k, 1] - ay
+        den = nx * ey - ny * ex
+        if den == 0.0:
+            continue
+        qx, qy = ax - px, ay - py
+        u = (qx * ny - qy * nx) / den
+        if u < 0.0 or u >= 1.0:
+            continue
+        t = (qx * ey - qy * ex) / den
+        if abs(t) <= reach and not abs(t) >= abs(best):
+            best, at = t, i
+    return best, at
+
+
+@njit(cache=True, nogil=True)
+def _hit_along(px, py, nx, ny, poly, reach, last):
+    """:func:`_ray_hit` near segment ``last`` first (consecutive vertices of an
+    outline meet a contour that follows it at consecutive segments), then all."""
+    if last >= 0:
+        t, at = _ray_hit(px, py, nx, ny, poly, reach, last + len(poly) - _FIT_WINDOW,
+                         last + len(poly) + _FIT_WINDOW + 1)
+        if at >= 0:
+            return t, at
+    return _ray_hit(px, py, nx, ny, poly, reach, 0, len(poly))
+
+
+@njit(cache=True, nogil=True)
+def fit_step(outline, data, model):
+    """One step of the outline fit: each vertex moves along its normal by the distance
+    from the model's contour to the frame's (both traced at the same level).
+
+    ``outline``, ``data`` and ``model`` are closed ``(K, 2)`` float64 polygons in one
+    crop's px: the current outline, the frame's contour and its predicted image's.
+
+    Were the outline the true edge, its predicted image's contour would lie where the
+    frame's does; the offset between the two is the half-contrast contour's bias at
+    that vertex, so ``outline + (data - model)`` is the next estimate (the bias
+    varies slowly with the outline: two steps converge). Offsets are smoothed over
+    three vertices, capped at ``_FIT_MOST`` px; a vertex whose normal misses either
+    contour within ``_FIT_REACH`` stays. (No default arguments: numba dispatches calls
+    that omit them through its slow Python path, ~50 us each.)
+    """
+    reach, most = _FIT_REACH, _FIT_MOST
+    k = len(outline)
+    a2 = 0.0
+    for i in range(k):
+        j = (i + 1) % k
+        a2 += outline[i, 0] * outline[j, 1] - outline[j, 0] * outline[i, 1]
+    sign = 1.0 if a2 > 0 else -1.0
+    nrm = np.empty((k, 2))
+    move = np.zeros(k)
+    last_d = last_m = -1
+    for i in range(k):
+        tx = outline[(i + 1) % k, 0] - outline[i - 1, 0]
+        ty = outline[(i + 1) % k, 1] - outline[i - 1, 1]
+        norm = math.hypot(tx, ty)
+        if norm == 0.0:
+            nrm[i, 0] = nrm[i, 1] = 0.0
+            continue
+        nrm[i, 0], nrm[i, 1] = sign * ty / norm, -sign * tx / norm
+        d, last_d = _hit_along(outline[i, 0], outline[i, 1], nrm[i, 0], nrm[i, 1], data,
+                               reach, last_d)
+        md, last_m = _hit_along(outline[i, 0], outline[i, 1], nrm[i, 0], nrm[i, 1], model,
+                                reach, last_m)
+        if not (math.isnan(d) or math.isnan(md)):
+            move[i] = min(max(d - md, -most), most)
+    out = np.empty_like(outline)
+    for i in range(k):
+        dm = 0.25 * move[i - 1] + 0.5 * move[i] + 0.25 * move[(i + 1) % k]
+        out[i, 0] = outline[i, 0] + dm * nrm[i, 0]
+        out[i, 1] = outline[i, 1] + dm * nrm[i, 1]
+    return out

@@ -150,6 +150,36 @@ def line_crossings(su: np.ndarray, off: np.ndarray, at: float) -> np.ndarray:
     return np.sort(s0[hit] + t * (s1[hit] - s0[hit]))
 
 
+def outline_area(xy: np.ndarray) -> float:
+    """Unsigned shoelace area (px^2) of a closed outline ``(K, 2)``, no repeated vertex.
+
+    :func:`polygon_area`'s magnitude without its rolled copies (the segmentation
+    measures every traced outline); the two may differ in the last bits.
+    """
+    x, y = xy[:, 0], xy[:, 1]
+    return abs(0.5 * float(np.dot(x[:-1], y[1:]) - np.dot(x[1:], y[:-1])
+                           + x[-1] * y[0] - x[0] * y[-1]))
+
+
+def densify(xy: np.ndarray, step: float) -> np.ndarray:
+    """Closed polygon ``xy`` ``(K, 2)`` with vertices added so that edges are <= ``step`` long."""
+    nxt = np.roll(xy, -1, axis=0)
+    n = np.maximum(np.ceil(np.hypot(*(nxt - xy).T) / step).astype(int), 1)
+    t = np.concatenate([np.arange(k) / k for k in n])
+    i = np.repeat(np.arange(len(xy)), n)
+    return xy[i] + t[:, None] * (nxt[i] - xy[i])
+
+
+def outline_mask(xy: np.ndarray, shape) -> np.ndarray:
+    """Mask (float32, ``shape``) of the pixels within outline ``xy`` (crop px), grown by 1 px."""
+    import cv2
+
+    mask = np.zeros(shape, np.uint8)
+    pts = np.round(xy * 16).astype(np.int32)  # OpenCV's fixed point: 4 fractional bits
+    cv2.fillPoly(mask, [pts], 1, lineType=cv2.LINE_8, shift=4)
+    return cv2.dilate(mask, np.ones((3, 3), np.uint8)).astype(np.float32)
+
+
 def min_distance(a: np.ndarray, b: np.ndarray, ub: float = math.inf) -> float:
     """Smallest distance between two closed outlines ``(K, 2)`` and ``(L, 2)``.
 
@@ -288,3 +318,35 @@ def _intersect(a, b):
             if o3 * o4 < 0:
                 return True
     return False
+
+
+@njit(cache=True, nogil=True)
+def shift_clip(xy, ox, oy, w, h):
+    """``xy + (ox, oy)`` clipped to the extent of a ``(h, w)`` image (-0.5 .. size - 0.5)."""
+    out = np.empty_like(xy)
+    for i in range(len(xy)):
+        out[i, 0] = min(max(xy[i, 0] + ox, -0.5), w - 0.5)
+        out[i, 1] = min(max(xy[i, 1] + oy, -0.5), h - 0.5)
+    return out
+
+
+@njit(cache=True, nogil=True)
+def on_border(xy, w, h):
+    """Whether an outline reaches beyond the outermost pixel centres of a ``(h, w)`` image."""
+    for i in range(len(xy)):
+        if xy[i, 0] < 0 or xy[i, 1] < 0 or xy[i, 0] > w - 1 or xy[i, 1] > h - 1:
+            return True
+    return False
+
+
+@njit(cache=True, nogil=True)
+def to_axis_nb(xy, ox, oy, dx, dy):
+    """:meth:`Channel.to_axis` of an outline ``(K, 2)`` in one compiled pass (no
+    temporaries): ``(s, offset)`` for the axis through ``(ox, oy)`` along ``(dx, dy)``."""
+    s = np.empty(len(xy))
+    o = np.empty(len(xy))
+    for i in range(len(xy)):
+        px, py = xy[i, 0] - ox, xy[i, 1] - oy
+        s[i] = px * dx + py * dy
+        o[i] = px * dy - py * dx
+    return s, o
