@@ -7,11 +7,17 @@ from hypothesis import strategies as st
 
 from rbcvision.geometry import (
     Channel,
+    densify,
     horizontal_channel,
     line_crossings,
     min_distance,
+    on_border,
+    outline_area,
+    outline_mask,
     polygon_area,
     polygon_centroid,
+    shift_clip,
+    to_axis_nb,
 )
 
 angles = st.floats(-math.pi, math.pi, allow_nan=False)
@@ -86,3 +92,50 @@ def test_min_distance_of_disjoint_rectangles_with_collinear_edges(angle_deg):
     rot = np.array([[math.cos(t), -math.sin(t)], [math.sin(t), math.cos(t)]])
     assert min_distance(a @ rot.T, b @ rot.T) == pytest.approx(0.5, abs=1e-9)
     assert min_distance(a @ rot.T, (a + (1.0, 0.5)) @ rot.T) == 0.0
+
+
+@settings(max_examples=30, deadline=None)
+@given(coords, coords, st.floats(1, 80), st.floats(1, 80))
+def test_outline_area_is_the_polygon_area_magnitude(cx, cy, a, b):
+    for xy in (ellipse(cx, cy, a, b, n=60), ellipse(cx, cy, a, b, n=60)[::-1]):
+        assert outline_area(xy) == pytest.approx(abs(polygon_area(xy)), rel=1e-9, abs=1e-9)
+
+
+def test_densify_keeps_the_outline_and_shortens_its_edges():
+    square = np.array([[0.0, 0.0], [10.0, 0.0], [10.0, 4.0], [0.0, 4.0]])
+    dense = densify(square, 1.0)
+    assert len(dense) == 10 + 4 + 10 + 4
+    edges = np.hypot(*(np.roll(dense, -1, axis=0) - dense).T)
+    assert edges.max() <= 1.0 + 1e-12
+    assert polygon_area(dense) == pytest.approx(polygon_area(square), abs=1e-12)
+    assert np.array_equal(dense[[0, 10, 14, 24]], square)   # the corners kept, in order
+
+
+def test_outline_mask_covers_the_outline_grown_by_a_pixel():
+    xy = ellipse(20.0, 15.0, 8.0, 5.0)
+    mask = outline_mask(xy, (30, 40))
+    assert mask.dtype == np.float32 and set(np.unique(mask)) <= {0.0, 1.0}
+    yy, xx = np.mgrid[0:30, 0:40]
+    r = ((xx - 20.0) / 8.0) ** 2 + ((yy - 15.0) / 5.0) ** 2
+    assert mask[r <= 1.0].all()                      # every pixel inside
+    assert not mask[((xx - 20.0) / 10.5) ** 2 + ((yy - 15.0) / 7.5) ** 2 > 1.0].any()
+
+
+def test_shift_clip_and_on_border():
+    xy = np.array([[-3.0, 2.0], [5.0, 2.0], [5.0, 12.0], [-3.0, 12.0]])
+    out = shift_clip(xy, 1.0, -1.0, 20, 10)
+    assert np.array_equal(out, [[-0.5, 1.0], [6.0, 1.0], [6.0, 9.5], [-0.5, 9.5]])
+    assert on_border(out, 20, 10)
+    assert not on_border(np.array([[0.0, 0.0], [19.0, 0.0], [19.0, 9.0]]), 20, 10)
+    assert on_border(np.array([[0.0, 0.0], [19.01, 0.0], [19.0, 9.0]]), 20, 10)
+
+
+@settings(max_examples=30, deadline=None)
+@given(angles, coords, coords)
+def test_to_axis_nb_is_channel_to_axis(theta, ox, oy):
+    ch = Channel(0, (ox, oy), (math.cos(theta), math.sin(theta)), 10.0, 100.0)
+    xy = ellipse(ox + 5.0, oy - 3.0, 9.0, 4.0, n=50)
+    s, off = to_axis_nb(xy, *ch.origin, *ch.direction)
+    s_ref, off_ref = ch.to_axis(xy[:, 0], xy[:, 1])
+    np.testing.assert_allclose(s, s_ref, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(off, off_ref, rtol=0, atol=1e-9)
