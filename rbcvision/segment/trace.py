@@ -68,40 +68,13 @@ class RegionTracer:
         ys, xs = sl
         hh, ww = ys.stop - ys.start, xs.stop - xs.start
         vals = _region_crop(img, lab_img, lab, ys.start, xs.start, hh, ww, pad)
-        interior = _interior_contrast(vals, self.p.core_px)
-        if interior > 0:
-            c = float(interior)
-            self.contrast_seen.append(c)
-        elif self.contrast_seen:
-            c = float(np.median(self.contrast_seen[-50:]))
-        else:  # small and first: its brightest pixels are the closest to the interior
-            inner = vals[_region_crop(np.ones_like(img), lab_img, lab, ys.start, xs.start,
-                                      hh, ww, pad) > 0]
-            c = float(np.partition(inner, int(0.9 * (inner.size - 1)))[int(0.9 * (inner.size - 1))])
+        interior, c = self._contrast(vals, img, lab_img, lab, ys.start, xs.start, pad)
         level = self.p.edge_level * c
         ox, oy = xs.start - pad + self.x0, ys.start - pad + self.y0
         # traced with the pixels around the region (below the threshold) as they are:
         # zeros there would pull the contour in where the edge is steep (~0.1 px)
         around = _open_crop(img, lab_img, lab, ys.start, xs.start, hh, ww, pad)
-        outlines, areas = outer_contours(around, level, self.p.min_area_px,
-                                         subpixel=self.p.subpixel, areas=True)
-        ringlike = bool(self.p.fill_rings and outlines
-                        and sum(areas) < self.p.ring_cover * np.count_nonzero(vals))
-        if ringlike:
-            # (an absorbing cell's outline covers most of its region: no ring check)
-            ring = self._ring_core(vals, level, outlines)
-            if ring is not None:
-                # a ring-shaped cell (dark rim, bright centre: real bright-field cells)
-                # is one cell, but its half-contrast outline is only the crescent where
-                # the rim is darkest: the region's inside (its closed, filled mask less
-                # a rim-wide band) counts as above the level, so the outline follows
-                # the rim's outer edge all round
-                vals = np.where(ring, np.maximum(vals, np.float32(2 * level)), vals)
-                outlines, areas = outer_contours(vals, level, self.p.min_area_px,
-                                                 subpixel=self.p.subpixel, areas=True)
-            else:  # a rim pale below the threshold: only its crescent shows
-                outlines = [self._unwrap(o) for o in outlines]
-                areas = [outline_area(o) for o in outlines]
+        vals, outlines, areas, ringlike = self._outlines(vals, around, level)
         h, w = self.shape
         found = []
         placed = [shift_clip(xy, ox, oy, w, h) for xy in outlines]
@@ -129,6 +102,47 @@ class RegionTracer:
                           blob=blob, cut=len(pieces) > 1, tilted=tilted,
                           border=bool(on_border(piece, w, h)), ring=ringlike, level=level)
                 for ch, pieces, tilted in found for piece in pieces]
+
+    def _contrast(self, vals, img, lab_img, lab, y0, x0, pad):
+        """The region's interior contrast (:func:`_interior_contrast`, NaN or <= 0 if it
+        has no core) and the contrast its outline is traced at."""
+        interior = _interior_contrast(vals, self.p.core_px)
+        if interior > 0:
+            c = float(interior)
+            self.contrast_seen.append(c)
+        elif self.contrast_seen:
+            c = float(np.median(self.contrast_seen[-50:]))
+        else:  # small and first: its brightest pixels are the closest to the interior
+            hh, ww = vals.shape[0] - 2 * pad, vals.shape[1] - 2 * pad
+            inner = vals[_region_crop(np.ones_like(img), lab_img, lab, y0, x0, hh, ww,
+                                      pad) > 0]
+            c = float(np.partition(inner, int(0.9 * (inner.size - 1)))[int(0.9 * (inner.size - 1))])
+        return interior, c
+
+    def _outlines(self, vals, around, level):
+        """The region's outer outlines at ``level`` (crop px) and their areas, ring cells
+        filled: ``(vals, outlines, areas, ringlike)``, ``vals`` with a ring's inside
+        raised above the level."""
+        outlines, areas = outer_contours(around, level, self.p.min_area_px,
+                                         subpixel=self.p.subpixel, areas=True)
+        ringlike = bool(self.p.fill_rings and outlines
+                        and sum(areas) < self.p.ring_cover * np.count_nonzero(vals))
+        if ringlike:
+            # (an absorbing cell's outline covers most of its region: no ring check)
+            ring = self._ring_core(vals, level, outlines)
+            if ring is not None:
+                # a ring-shaped cell (dark rim, bright centre: real bright-field cells)
+                # is one cell, but its half-contrast outline is only the crescent where
+                # the rim is darkest: the region's inside (its closed, filled mask less
+                # a rim-wide band) counts as above the level, so the outline follows
+                # the rim's outer edge all round
+                vals = np.where(ring, np.maximum(vals, np.float32(2 * level)), vals)
+                outlines, areas = outer_contours(vals, level, self.p.min_area_px,
+                                                 subpixel=self.p.subpixel, areas=True)
+            else:  # a rim pale below the threshold: only its crescent shows
+                outlines = [self._unwrap(o) for o in outlines]
+                areas = [outline_area(o) for o in outlines]
+        return vals, outlines, areas, ringlike
 
     def _ring_core(self, vals, level, outlines):
         """The inside of a ring cell's region (bool mask), or None if it is not one.
