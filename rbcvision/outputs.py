@@ -1,208 +1,25 @@
 """Writing results so that nothing half-written is ever left behind.
 
-Every file goes to a temporary name in the same folder and is renamed into
-place (``os.replace`` is atomic on POSIX). :class:`AtomicDir` stages a whole
-result folder and moves it into place only when every file is written.
+The functions live in :mod:`rbcvision.files`, the generic bottom layer; this
+module re-exports them so that ``from rbcvision.outputs import write_table``
+(and the rest) keeps working.
 """
 
 from __future__ import annotations
 
-import contextlib
-import json
-import math
-import os
-import shutil
-import tempfile
-from pathlib import Path
+from .files import (
+    FORMATS,
+    VERSIONED,
+    AtomicDir,
+    atomic_path,
+    dumps_json,
+    find_table,
+    read_table,
+    table_path,
+    versions,
+    write_json,
+    write_table,
+)
 
-import numpy as np
-import pandas as pd
-
-from . import contracts
-from .errors import RbcVisionError
-
-FORMATS = ("parquet", "csv")
-
-
-def _tmp_path(path: Path) -> Path:
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
-    return Path(tmp)
-
-
-@contextlib.contextmanager
-def atomic_path(path):
-    """Yield a temporary path that becomes ``path`` when the block succeeds."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = _tmp_path(path)
-    try:
-        yield tmp
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
-
-
-def _json_default(obj):
-    if isinstance(obj, np.integer):
-        return int(obj)
-    if isinstance(obj, np.floating):
-        return None if not np.isfinite(obj) else float(obj)
-    if isinstance(obj, np.bool_):
-        return bool(obj)
-    if isinstance(obj, np.ndarray):
-        return obj.tolist()
-    if isinstance(obj, Path):
-        return str(obj)
-    raise TypeError(f"cannot write {type(obj).__name__} to JSON")
-
-
-def _finite(obj):
-    """Replace NaN and infinities by None so the JSON is standard."""
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None
-    if isinstance(obj, dict):
-        return {k: _finite(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [_finite(v) for v in obj]
-    return obj
-
-
-def dumps_json(obj) -> str:
-    """Serialise ``obj`` as standard JSON (NaN becomes null)."""
-    return json.dumps(_finite(obj), indent=2, default=_json_default, allow_nan=False)
-
-
-def write_json(obj, path) -> Path:
-    """Write ``obj`` as JSON to ``path`` atomically."""
-    path = Path(path)
-    with atomic_path(path) as tmp:
-        tmp.write_text(dumps_json(obj) + "\n")
-    return path
-
-
-#: Packages whose versions are written next to every output.
-VERSIONED = ("numpy", "scipy", "pandas", "opencv-python-headless", "scikit-image", "trackpy",
-             "numba", "tifffile", "av", "pyarrow")
-
-
-def versions(*extra: str) -> dict:
-    """Versions of rbcvision, Python and its packages (plus ``extra`` distributions)."""
-    import platform
-    from importlib import metadata
-
-    from . import __version__
-
-    out = {"rbcvision": __version__, "python": platform.python_version(),
-           "platform": platform.platform()}
-    for name in (*VERSIONED, *extra):
-        try:
-            out[name] = metadata.version(name)
-        except metadata.PackageNotFoundError:
-            out[name] = None
-    return out
-
-
-def table_path(folder, name: str, fmt: str = "parquet") -> Path:
-    """Path of table ``name`` in ``folder`` for format ``fmt``."""
-    _check_format(fmt)
-    return Path(folder) / f"{name}.{fmt}"
-
-
-def write_table(df: pd.DataFrame, path, fmt: str | None = None) -> Path:
-    """Write ``df`` to ``path`` (Parquet or CSV, from ``fmt`` or the suffix) atomically."""
-    path = Path(path)
-    fmt = fmt or path.suffix.lstrip(".")
-    _check_format(fmt)
-    with atomic_path(path) as tmp:
-        if fmt == "parquet":
-            df.to_parquet(tmp, index=False)
-        else:
-            df.to_csv(tmp, index=False)
-    return path
-
-
-def read_table(path, name: str | None = None) -> pd.DataFrame:
-    """Read a CSV or Parquet table; with ``name``, conform it to that schema.
-
-    Raises
-    ------
-    RbcVisionError
-        If the file is missing, empty, not a table, or lacks schema columns.
-    """
-    path = Path(path)
-    if not path.is_file():
-        raise RbcVisionError(f"no such table file: {path}")
-    suffix = path.suffix.lower()
-    try:
-        if suffix == ".parquet":
-            df = pd.read_parquet(path)
-        elif suffix in (".csv", ".txt"):
-            df = pd.read_csv(path)
-        else:
-            raise RbcVisionError(f"{path}: expected a .csv or .parquet file, got {suffix!r}")
-    except RbcVisionError:
-        raise
-    except Exception as exc:  # pandas/pyarrow raise many types for a corrupt file
-        raise RbcVisionError(f"{path}: cannot read as a table ({exc.__class__.__name__}: "
-                             f"{str(exc).splitlines()[0] if str(exc) else 'empty'})") from None
-    if name is not None:
-        df = contracts.conform(df, name, strict=True)
-    return df
-
-
-def find_table(folder, name: str) -> Path:
-    """Path of table ``name`` in ``folder``, whichever format it was written in."""
-    for fmt in FORMATS:
-        p = table_path(folder, name, fmt)
-        if p.is_file():
-            return p
-    raise RbcVisionError(f"no {name}.parquet or {name}.csv in {folder}")
-
-
-def _check_format(fmt: str) -> None:
-    if fmt not in FORMATS:
-        raise RbcVisionError(f"unknown table format {fmt!r}; expected one of {FORMATS}")
-
-
-class AtomicDir:
-    """Stage files for ``final`` in a hidden sibling folder; publish them together.
-
-    Use as a context manager: ``with AtomicDir(out) as stage: write into stage``.
-    On success every staged file is moved into ``final`` (one ``os.replace``
-    each, ``summary.json``-like files last if listed in ``last``); on an
-    exception the stage is removed and ``final`` is left as it was.
-    """
-
-    def __init__(self, final, *, last=("summary.json",)):
-        self.final = Path(final)
-        self.last = tuple(last)
-        self.stage: Path | None = None
-
-    def __enter__(self) -> Path:
-        self.final.parent.mkdir(parents=True, exist_ok=True)
-        if self.final.exists() and not self.final.is_dir():
-            raise RbcVisionError(f"output {self.final} exists and is not a folder")
-        self.stage = Path(tempfile.mkdtemp(prefix=f".{self.final.name}.partial-",
-                                           dir=self.final.parent))
-        return self.stage
-
-    def __exit__(self, exc_type, exc, tb):
-        try:
-            if exc_type is None:
-                self._publish()
-        finally:
-            shutil.rmtree(self.stage, ignore_errors=True)
-        return False
-
-    def _publish(self) -> None:
-        if not self.final.exists():
-            os.replace(self.stage, self.final)
-            return
-        entries = sorted(self.stage.iterdir(), key=lambda p: p.name in self.last)
-        for src in entries:
-            dst = self.final / src.name
-            if dst.is_dir() and not dst.is_symlink():
-                shutil.rmtree(dst)
-            os.replace(src, dst)
+__all__ = ["FORMATS", "VERSIONED", "AtomicDir", "atomic_path", "dumps_json", "find_table",
+           "read_table", "table_path", "versions", "write_json", "write_table"]

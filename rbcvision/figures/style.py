@@ -12,7 +12,7 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from ..outputs import atomic_path
+from ..files import atomic_path
 
 #: Single-column width of the paper's journal, inches.
 COLUMN_IN = 3.4

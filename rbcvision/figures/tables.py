@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from ..outputs import atomic_path, write_table
+from ..files import atomic_path, write_table
 
 #: file label -> (statistics key, caption)
 TABLES = {

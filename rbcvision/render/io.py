@@ -35,7 +35,7 @@ def write_recording(frames: np.ndarray, path, *, um_per_px: float | None = None,
     Path
         The recording.
     """
-    from ..outputs import atomic_path, write_json
+    from ..files import atomic_path, write_json
 
     path = Path(path)
     frames = np.asarray(frames)

@@ -17,8 +17,8 @@ import pandas as pd
 
 from .. import contracts
 from ..calibration import Calibration
+from ..files import table_path, write_json, write_table
 from ..geometry import Channel, line_crossings, polygon_area, polygon_centroid
-from ..outputs import table_path, write_json, write_table
 
 #: columns of the internal (pixel) truth detections, as the segment/measure stages give
 DETECTION_COLUMNS = ("frame", "x", "y", "channel", "s", "offset", "length", "width", "area",

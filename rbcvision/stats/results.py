@@ -15,7 +15,7 @@ import pandas as pd
 
 from .. import contracts
 from ..errors import RbcVisionError
-from ..outputs import find_table, read_table
+from ..files import find_table, read_table
 
 META = ("key", "solution", "dp_mbar", "position_mm", "viscosity_mPas")
 #: Positions (mm from the entrance) pooled for lengths, gaps and shapes, as in the paper.

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
-from ..outputs import AtomicDir
+from ..files import AtomicDir
 from .config import SynthConfig
 from .library import ADHERING_GAP_UM, Condition, from_simulator, parametric
 from .train import TrainParams, advance, entrance_train
