@@ -12,9 +12,10 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
+from . import shapes as _shapes
 from .errors import RbcVisionError
+from .shapes import SHAPES
 
-SHAPES = ("parachute", "slipper", "bullet", "round", "other")
 CLUSTER_KINDS = ("single", "hydrodynamic", "adhering", "mixed")
 
 # name -> (dtype, description). Order is the column order of the written table.
@@ -33,7 +34,7 @@ CELLS = {
     "cluster": ("int64", "cluster id within the frame and channel, -1 if none (outside "
                 "every channel, or cut by the image border)"),
     "cluster_n": ("int64", "cells in that cluster; 1 = single, -1 if in none"),
-    "shape": ("string", "parachute, slipper, bullet, round or other"),
+    "shape": ("string", _shapes.describe(SHAPES)),
     # pixel twins: usable without calibration
     "s_px": ("float64", "s_um in pixels"),
     "offset_px": ("float64", "offset_um in pixels"),

@@ -26,6 +26,7 @@ import numpy as np
 from numba import njit
 
 from .geometry import Channel
+from .shapes import BULLET, OTHER, PARACHUTE, ROUND, SLIPPER
 
 
 @dataclass(frozen=True)
@@ -167,7 +168,7 @@ def measure_cell(xy: np.ndarray, channel: Channel | None, *,
         desc = _descriptors(length, width, tip, rears, fronts)
         out["shape"] = classify_shape(desc, params=params)
     else:
-        out["shape"] = "other"
+        out["shape"] = OTHER
     return out
 
 
@@ -229,15 +230,16 @@ def classify_shape(desc: dict, *, params: MeasureParams | None = None) -> str:
     """
     p = params or MeasureParams()
     e, cup, asym = desc["elongation"], desc["cup"], desc["asymmetry"]
+    # tried in shapes.CLASSIFICATION_ORDER: the first test that passes labels the cell
     if not all(math.isfinite(v) for v in (e, cup, asym)):
-        return "other"
+        return OTHER
     if asym > p.asym_min:
-        return "slipper"
+        return SLIPPER
     if cup > p.cup_min:
-        return "parachute"
+        return PARACHUTE
     if e < p.round_max_elongation:
-        return "round"
+        return ROUND
     if e >= p.bullet_min_elongation:
-        return "bullet"
-    return "other"
+        return BULLET
+    return OTHER
 

@@ -42,9 +42,9 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from .contracts import SHAPES
 from .errors import RbcVisionError
-from .outputs import find_table, read_table
+from .files import find_table, read_table
+from .shapes import KINDS
 
 #: the accuracy targets of the measurement-pipeline issue (for the readable table)
 TARGETS = {
@@ -181,7 +181,7 @@ def _shape_acc(t: pd.DataFrame, r: pd.DataFrame) -> float:
     shape is one of the labels (NaN without shapes on either side)."""
     if "shape" not in t or "shape" not in r:
         return math.nan
-    known = t["shape"].isin([k for k in SHAPES if k != "other"]).to_numpy()
+    known = t["shape"].isin(KINDS).to_numpy()
     same = (t["shape"].to_numpy() == r["shape"].to_numpy())[known]
     return _ratio(int(same.sum()), len(same))
 

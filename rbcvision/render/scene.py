@@ -28,6 +28,7 @@ import pandas as pd
 from ..calibration import Calibration
 from ..errors import RbcVisionError
 from ..geometry import Channel, polygon_centroid
+from ..shapes import BULLET, OTHER, PARACHUTE, SLIPPER
 from .io import spec_to_dict, write_recording  # noqa: F401  (re-exported)
 from .optics import Microscope, Optics
 from .shapes import CellShape, default_shape, place_cluster
@@ -218,7 +219,7 @@ class _Placed:
         same_k = len({len(o) for o in outs}) == 1
         self.stack = np.stack(self.local) if same_k else None
         self.ids = np.arange(first_id, first_id + len(outs))
-        self.kinds = [sh.kind if isinstance(sh, CellShape) else "other" for sh in group.shapes]
+        self.kinds = [sh.kind if isinstance(sh, CellShape) else OTHER for sh in group.shapes]
         self.v_px_frame = group.velocity_um_s / um_per_px / fps
         self.s0_px = group.s0_um / um_per_px
         lo = min(o[:, 0].min() for o in self.local)
@@ -389,7 +390,7 @@ def render_cells(spec: SceneSpec, cells: pd.DataFrame, *, seed: int = 0, frames_
         s_c = np.array([polygon_centroid(o)[0] for o in local])
         v_px = _track_velocity(cells["particle"].to_numpy(), frame, s_c)
     kinds = cells["shape"].astype(str).to_numpy() if "shape" in cells else \
-        np.full(len(cells), "other")
+        np.full(len(cells), OTHER)
     groups = cells["group"].to_numpy(np.int64) if "group" in cells else \
         np.full(len(cells), -1)
     exposure_frames = spec.optics.exposure_s * spec.fps
@@ -491,7 +492,7 @@ def render_single_frame(outlines_um, *, shape=(88, 240), um_per_px: float = 0.25
         off = (c[1] + o[:, 1]) / um_per_px
         xy = np.stack(ch.from_axis(s, off), 1)
         outs.append(xy)
-        rows.append({"frame": 0, **measure_outline(xy, ch), "channel": 0, "shape": "other",
+        rows.append({"frame": 0, **measure_outline(xy, ch), "channel": 0, "shape": OTHER,
                      "blob": 0, "outline": xy, "particle": i, "velocity": 0.0, "group": 0,
                      "edge": not _inside(xy, shape[1], shape[0])})
     walls = wall_polygons(ch, cs, um_per_px) if channel is not None and cs.wall_um > 0 else []
@@ -510,7 +511,7 @@ TRAIN_KINDS = ("single", "hydrodynamic", "adhering", "cluster3")
 
 def random_train(rng: np.random.Generator, *, view_length_um: float, duration_s: float,
                  velocity_um_s: float, channel: int = 0,
-                 mix: dict | None = None, kinds=("parachute",), adhering_kinds=None,
+                 mix: dict | None = None, kinds=(PARACHUTE,), adhering_kinds=None,
                  spacing_um: tuple[float, float] = (25.0, 60.0),
                  hydro_gap_um: tuple[float, float] = (1.0, 3.0),
                  adhering_gap_um: tuple[float, float] = (0.025, 0.3),
@@ -568,7 +569,7 @@ def random_train(rng: np.random.Generator, *, view_length_um: float, duration_s:
         return sh.scaled(f)
 
     def offset(kind):
-        base = {"slipper": 1.5 * rng.choice((-1, 1))}.get(kind, 0.0)
+        base = {SLIPPER: 1.5 * rng.choice((-1, 1))}.get(kind, 0.0)
         return base + offset_sd_um * rng.standard_normal()
 
     groups = []
@@ -608,16 +609,16 @@ def random_train(rng: np.random.Generator, *, view_length_um: float, duration_s:
 PRESETS = {
     # base solution at 100 mbar: parachutes and hydrodynamic pairs
     "bs_30fps": {"fps": 30.0, "velocity_um_s": 1390.0, "flow": 1, "exposure_s": 2e-4,
-                 "kinds": ("parachute",), "adhering_kinds": None,
+                 "kinds": (PARACHUTE,), "adhering_kinds": None,
                  "mix": {"single": 0.6, "hydrodynamic": 0.4}},
     # dextran at 50 mbar: half the pairs adhering (nested parachutes and bullets)
     "dex_30fps": {"fps": 30.0, "velocity_um_s": 900.0, "flow": 1, "exposure_s": 2e-4,
-                  "kinds": ("parachute",), "adhering_kinds": ("parachute", "bullet"),
+                  "kinds": (PARACHUTE,), "adhering_kinds": (PARACHUTE, BULLET),
                   "mix": {"single": 0.5, "hydrodynamic": 0.2, "adhering": 0.2,
                           "cluster3": 0.1}},
     # 1000 mbar: off-axis slippers, flow right to left, short exposure
     "fast_300fps": {"fps": 300.0, "velocity_um_s": 15750.0, "flow": -1, "exposure_s": 5e-5,
-                    "kinds": ("slipper",), "adhering_kinds": None,
+                    "kinds": (SLIPPER,), "adhering_kinds": None,
                     "mix": {"single": 0.6, "hydrodynamic": 0.4}},
 }
 

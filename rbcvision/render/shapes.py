@@ -30,11 +30,9 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from ..contracts import SHAPES
 from ..errors import RbcVisionError
 from ..geometry import polygon_area, polygon_centroid
-
-KINDS = tuple(k for k in SHAPES if k != "other")
+from ..shapes import KINDS, PARACHUTE, RENDER_DEFAULTS
 
 
 @dataclass(frozen=True)
@@ -47,7 +45,7 @@ class CellShape:
         Truth label: ``parachute``, ``slipper``, ``bullet`` or ``round``.
     """
 
-    kind: str = "parachute"
+    kind: str = PARACHUTE
     length_um: float = 7.0
     """Extent along the axis (flow direction)."""
     width_um: float = 5.6
@@ -99,23 +97,11 @@ class CellShape:
                        width_um=self.width_um * factor)
 
 
-_DEFAULTS = {
-    # axis-symmetric, convex front, concave rear cup
-    "parachute": {"length_um": 7.0, "width_um": 5.6, "front_flatness": 2.0,
-                  "rear_flatness": 2.6, "cup": 0.85},
-    # off-axis, asymmetric and leaning; a shallower cup on the longer side
-    "slipper": {"length_um": 8.0, "width_um": 4.8, "front_flatness": 2.0, "rear_flatness": 2.0,
-                "cup": 0.8, "asymmetry": 0.45, "tilt_deg": 14.0, "front_fraction": 0.45},
-    # elongated with a flat rear (adhering cells in dextran)
-    "bullet": {"length_um": 8.2, "width_um": 4.0, "front_flatness": 2.2, "rear_flatness": 6.0,
-               "cup": 0.15, "front_fraction": 0.55},
-    # a disc seen from above
-    "round": {"length_um": 6.0, "width_um": 6.0, "front_flatness": 2.0, "rear_flatness": 2.0,
-              "cup": 0.0},
-}
+#: RBC-like fields of each kind: the renderer's defaults in the shape vocabulary.
+_DEFAULTS = RENDER_DEFAULTS
 
 
-def default_shape(kind: str = "parachute", **overrides) -> CellShape:
+def default_shape(kind: str = PARACHUTE, **overrides) -> CellShape:
     """RBC-like :class:`CellShape` of ``kind`` with any field overridden."""
     if kind not in _DEFAULTS:
         raise RbcVisionError(f"shape kind must be one of {list(_DEFAULTS)}, got {kind!r}")

@@ -21,12 +21,12 @@ import numpy as np
 import pandas as pd
 
 from ..errors import RbcVisionError
+from ..shapes import LETTERS
 from .peaks import PeakFitParams, fit_peaks
 from .results import META, group_mode, passing_clusters
 
 GROUP = ["solution", "dp_mbar"]
 PAIR_CLASSES = ("PP", "PR", "PS", "SS", "SP", "Other")
-_LETTER = {"parachute": "P", "slipper": "S", "round": "R"}
 
 
 @dataclass(frozen=True)
@@ -258,7 +258,7 @@ def pair_shape_classes(cells: pd.DataFrame, clusters: pd.DataFrame) -> pd.DataFr
 
 
 def _pair_class(front, back) -> str:
-    cls = _LETTER.get(str(front), "?") + _LETTER.get(str(back), "?")
+    cls = LETTERS.get(str(front), "?") + LETTERS.get(str(back), "?")
     return cls if cls in PAIR_CLASSES else "Other"
 
 

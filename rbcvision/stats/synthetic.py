@@ -14,14 +14,17 @@ import numpy as np
 import pandas as pd
 
 from .. import contracts
-from ..outputs import write_table
+from ..files import write_table
+from ..shapes import BULLET, BY_LETTER, OTHER, PARACHUTE, SLIPPER
 from .peaks import sample_mixture
 
 #: Frame geometry of the synthetic recordings: a horizontal channel, flow to the right.
 CHANNEL_X0_PX, CHANNEL_Y_PX, FRAME_SHAPE = 10.0, 24.0, (48, 200)
-_SHAPES_OF_CLASS = {"PP": ("parachute", "parachute"), "PR": ("parachute", "round"),
-                    "PS": ("parachute", "slipper"), "SS": ("slipper", "slipper"),
-                    "SP": ("slipper", "parachute"), "Other": ("bullet", "other")}
+#: Front and back labels of each pair class (the letters of shapes.LETTERS); "Other"
+#: pairs a bullet with an unlabelled cell.
+_SHAPES_OF_CLASS = {**{c: (BY_LETTER[c[0]], BY_LETTER[c[1]]) for c in ("PP", "PR", "PS", "SS",
+                                                                       "SP")},
+                    "Other": (BULLET, OTHER)}
 
 
 @dataclass(frozen=True)
@@ -104,7 +107,7 @@ def recording_tables(rec: SyntheticRecording, *, seed: int = 0) -> dict[str, pd.
         side = rng.choice([-1.0, 1.0]) * rec.offset_um
         offsets = side + rng.normal(0, 0.3, n)
         shapes = list(_SHAPES_OF_CLASS[cls]) if cls else []
-        shapes += list(rng.choice(["parachute", "slipper"], n - len(shapes)))
+        shapes += list(rng.choice([PARACHUTE, SLIPPER], n - len(shapes)))
         ids = np.arange(particle, particle + n)
         particle += n
         for j in range(k_frames):

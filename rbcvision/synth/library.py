@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import RbcVisionError
+from ..shapes import PARACHUTE, SLIPPER
 from .train import PairLaw
 
 #: Twice the Lennard-Jones zero-force distance: a simulated pair with a smaller
@@ -109,7 +110,7 @@ def parametric(solution: str, v_mean_um_s: float) -> Condition:
     from ..render.shapes import default_shape
 
     fast = v_mean_um_s > 5000
-    kind = "slipper" if fast else "parachute"
+    kind = SLIPPER if fast else PARACHUTE
     xy = default_shape(kind).outline(64)
     rate_scale = 0.004 * v_mean_um_s  # um/s per um of gap mismatch
     gaps = np.array([0.0, 0.5, 1, 2, 3, 4, 6, 8, 11, 15])
@@ -240,7 +241,7 @@ def from_simulator(solution: str, v_mean_um_s: float, *, points: int = SIM_POINT
         return replace(cond, shape=_label(xy))
     cond = _simulate_condition(solution, v_mean_um_s, points)
     if cache:
-        from ..outputs import write_json
+        from ..files import write_json
 
         write_json(cond.to_dict(), path)
     return cond
