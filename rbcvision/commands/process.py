@@ -2,7 +2,10 @@
 
 
 def add_arguments(p):
-    p.add_argument("video", help="AVI/MP4 file, multi-page TIFF, or a folder of PNG/TIFF frames")
+    # the formats are named by the readers (rbcvision.reading.describe_formats), which
+    # `--help` does not import: it stays free of numpy and FFmpeg
+    p.add_argument("video", help="the recording: a video file, a TIFF stack or a folder of "
+                   "images (a missing or unreadable one lists the formats)")
     p.add_argument("--out", required=True, help="folder for the output tables")
     p.add_argument("--um-per-px", type=float, default=None, help="pixel size in micrometres")
     p.add_argument("--fps", type=float, default=None, help="frame rate in frames per second")
@@ -23,12 +26,12 @@ def run(args):
     from ..config import PipelineConfig
     from ..errors import RbcVisionError
     from ..pipeline import process_video, resolve_calibration
+    from ..reading import describe_formats
 
     log = logging.getLogger("rbcvision.process")
     video = Path(args.video)
     if not video.exists():
-        raise RbcVisionError(f"no such recording: {video}; give an AVI/MP4, TIFF or a folder "
-                             "of frames")
+        raise RbcVisionError(f"no such recording: {video}; give {describe_formats()}")
     if args.viscosity_mpas is not None and not (
             math.isfinite(args.viscosity_mpas) and args.viscosity_mpas > 0):
         raise RbcVisionError(f"--viscosity-mpas must be a positive number, got "
