@@ -171,6 +171,31 @@ def _check_format(fmt: str) -> None:
         raise RbcVisionError(f"unknown table format {fmt!r}; expected one of {FORMATS}")
 
 
+def markdown_table(df: pd.DataFrame, *, digits: int = 3) -> str:
+    """A GitHub-flavoured Markdown table (floats to ``digits`` significant digits)."""
+    def fmt(v):
+        if isinstance(v, float | np.floating):
+            if not np.isfinite(v):
+                return ""
+            if v == round(v) and abs(v) < 1e6:
+                return str(int(v))
+            return f"{v:.{digits}g}"
+        return str(v).replace("|", "\\|")
+
+    head = "| " + " | ".join(map(str, df.columns)) + " |"
+    rule = "|" + "|".join("---" for _ in df.columns) + "|"
+    body = ["| " + " | ".join(fmt(v) for v in row) + " |" for row in df.itertuples(index=False)]
+    return "\n".join([head, rule, *body]) + "\n"
+
+
+def write_markdown(text: str, path) -> Path:
+    """Write ``text`` (Markdown, or any text) to ``path`` atomically."""
+    path = Path(path)
+    with atomic_path(path) as tmp:
+        tmp.write_text(text)
+    return path
+
+
 class AtomicDir:
     """Stage files for ``final`` in a hidden sibling folder; publish them together.
 

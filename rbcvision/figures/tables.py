@@ -5,10 +5,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import numpy as np
-import pandas as pd
+from ..files import markdown_table, write_markdown, write_table
 
-from ..files import atomic_path, write_table
+__all__ = ["FIGURE_DATA", "TABLES", "markdown_table", "write_markdown", "write_tables"]
 
 #: file label -> (statistics key, caption)
 TABLES = {
@@ -28,30 +27,6 @@ FIGURE_DATA = {
     "macro_shape_clas": ("macro_shape_clas", "hydro_share"),
     "pure_hydro_clas_shape": ("pure_hydro_clas_shape", "shape_class_share"),
 }
-
-
-def markdown_table(df: pd.DataFrame, *, digits: int = 3) -> str:
-    """A GitHub-flavoured Markdown table (floats to ``digits`` significant digits)."""
-    def fmt(v):
-        if isinstance(v, float | np.floating):
-            if not np.isfinite(v):
-                return ""
-            if v == round(v) and abs(v) < 1e6:
-                return str(int(v))
-            return f"{v:.{digits}g}"
-        return str(v).replace("|", "\\|")
-
-    head = "| " + " | ".join(map(str, df.columns)) + " |"
-    rule = "|" + "|".join("---" for _ in df.columns) + "|"
-    body = ["| " + " | ".join(fmt(v) for v in row) + " |" for row in df.itertuples(index=False)]
-    return "\n".join([head, rule, *body]) + "\n"
-
-
-def write_markdown(text: str, path) -> Path:
-    path = Path(path)
-    with atomic_path(path) as tmp:
-        tmp.write_text(text)
-    return path
 
 
 def write_tables(stats: dict, out) -> list[Path]:

@@ -159,7 +159,7 @@ def write_report(stats: dict, path, *, title: str = "rbcvision beside Claveria e
     notes : sequence of str
         Lines added under "Notes" (run time, what was skipped...).
     """
-    from ..figures.tables import markdown_table, write_markdown
+    from ..files import markdown_table, write_markdown
 
     path = Path(path)
     parts = [f"# {title}\n"]
