@@ -27,13 +27,14 @@ def run(args):
     import sys
 
     from ..batch import BatchParams, run_batch
+    from ..batch.tasks import import_distributed
     from ..errors import RbcVisionError
 
     if args.workers is not None and args.workers < 1:
         raise RbcVisionError(f"--workers must be at least 1, got {args.workers}")
     if args.verbose < 2:  # dask's INFO lines (workers starting, closing) drown ours
-        with contextlib.suppress(ImportError):
-            import distributed  # noqa: F401  (its import sets its loggers' levels)
+        with contextlib.suppress(RbcVisionError):  # its import sets its loggers' levels
+            import_distributed()
         logging.getLogger("distributed").setLevel(logging.WARNING)
     params = BatchParams(retries=args.retries, fmt=args.format, split_frames=args.split_frames,
                          chunk_overlap=args.chunk_overlap)
