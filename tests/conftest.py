@@ -17,14 +17,6 @@ def pytest_collection_modifyitems(items):
     items.sort(key=lambda item: item.get_closest_marker("fork") is None)
 
 
-@pytest.fixture
-def shared_dir() -> Path:
-    """The ``../shared`` folder beside the checkout (skips the test if absent)."""
-    if not SHARED.is_dir():
-        pytest.skip("../shared is not present in this checkout")
-    return SHARED
-
-
 @pytest.fixture(scope="session")
 def fourslits() -> Path:
     """The real bright-field clip ``../shared/real/rbcdataset_fourslits`` (skips if absent)."""

@@ -84,7 +84,7 @@ def test_noise_is_that_of_a_frame_not_sampled(n_samples):
     assert bg.noise == pytest.approx(spread, rel=0.03)
 
 
-def test_crowded_scene(tmp_path):
+def test_crowded_scene():
     # cells cover the axis ~60 % of the time: a plain median would keep them
     frames, masks = _scene(80, spacing=18.0, drift=0.0, seed=2)
     assert masks[:, 30, :].mean() > 0.55
@@ -93,7 +93,7 @@ def test_crowded_scene(tmp_path):
     _check(fg, masks, 0.25, 5 / 1000)
 
 
-def test_few_frames(tmp_path):
+def test_few_frames():
     frames, masks = _scene(5, seed=3, drift=0.0)
     # cells move 7 px/frame and are 12 px wide: each pixel is free in >= 3 of 5 frames
     bg = background_from_samples(frames, np.arange(5))

@@ -46,7 +46,7 @@ def test_console_script_runs():
     assert out.stdout.startswith("rbcvision ")
 
 
-def test_usage_errors_exit_2(capsys):
+def test_usage_errors_exit_2():
     with pytest.raises(SystemExit) as exc:
         main(["no-such-command"])
     assert exc.value.code == 2

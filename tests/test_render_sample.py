@@ -1,6 +1,5 @@
 """sample_data/ is what pipelines/make_sample_data.py writes, and it is a sound clip."""
 
-import hashlib
 import importlib.util
 import json
 from pathlib import Path
@@ -22,15 +21,37 @@ def _load_script():
     return mod
 
 
-def _md5(p: Path) -> str:
-    return hashlib.md5(p.read_bytes()).hexdigest()
+def _json(path: Path):
+    return json.loads(path.read_text())
+
+
+def _close(new, old, rel=1e-9) -> bool:
+    """Same JSON values, floats to ``rel`` (their last bits follow the maths library)."""
+    if isinstance(old, dict):
+        return isinstance(new, dict) and new.keys() == old.keys() and all(
+            _close(new[k], old[k], rel) for k in old)
+    if isinstance(old, list):
+        return isinstance(new, list) and len(new) == len(old) and all(
+            _close(a, b, rel) for a, b in zip(new, old, strict=True))
+    if isinstance(old, float):
+        return isinstance(new, int | float) and new == pytest.approx(old, rel=rel)
+    return new == old
 
 
 def test_sample_data_is_regenerated_exactly(tmp_path):
+    import tifffile
+
     mod = _load_script()
     assert mod.main(["--out", str(tmp_path)]) == 0
-    for name in (CLIP.name, CLIP.with_suffix(".json").name, "truth/truth.json"):
-        assert _md5(tmp_path / name) == _md5(SAMPLE / name), f"{name} is stale: rerun the script"
+    # the decoded frames, not the file's bytes (those depend on the compressor's version);
+    # rounding to grey levels may flip a level where the rendered value sits on a half
+    new, old = tifffile.imread(tmp_path / CLIP.name), tifffile.imread(CLIP)
+    assert new.shape == old.shape and new.dtype == old.dtype
+    diff = np.abs(new.astype(np.int16) - old.astype(np.int16))
+    assert diff.max() <= 1 and (diff > 0).mean() < 1e-4, f"{CLIP.name} is stale: rerun the script"
+    for name in (CLIP.with_suffix(".json").name, "truth/truth.json"):
+        assert _close(_json(tmp_path / name), _json(SAMPLE / name)), \
+            f"{name} is stale: rerun the script"
     for name in ("cells", "pairs", "clusters", "tracks"):
         new = pd.read_csv(tmp_path / "truth" / f"{name}.csv")
         old = pd.read_csv(SAMPLE / "truth" / f"{name}.csv")
