@@ -104,3 +104,22 @@ def test_measured_outlines_get_their_label(um):
             right[k] = right.get(k, 0) + (r.shape == k)
     for k in KINDS:
         assert right[k] >= 0.9 * total[k], (k, right, total)
+
+
+def test_the_labels_come_from_one_vocabulary():
+    from rbcvision import contracts, shapes
+    from rbcvision.stats.statistics import PAIR_CLASSES
+
+    assert contracts.SHAPES == shapes.SHAPES
+    assert set(shapes.CLASSIFICATION_ORDER) == set(KINDS) == set(shapes.SHAPES) - {"other"}
+    # every label the classifier can give, over descriptors on and around its thresholds
+    p = MeasureParams()
+    grid = [math.nan, 0.0, p.cup_min, p.asym_min, p.round_max_elongation,
+            p.bullet_min_elongation, 0.5, 2.0]
+    given = {classify_shape({"elongation": e, "cup": c, "asymmetry": a}, params=p)
+             for e in grid for c in grid for a in grid}
+    assert given == set(shapes.SHAPES)
+    # pair classes are spelt in the vocabulary's letters, one letter per label
+    assert len(set(shapes.LETTERS.values())) == len(shapes.LETTERS)
+    assert all(c == "Other" or set(c) <= set(shapes.BY_LETTER) for c in PAIR_CLASSES)
+    assert all(default_shape(k).kind == k for k in KINDS)
