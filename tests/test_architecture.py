@@ -29,7 +29,7 @@ BASE = {"errors", "files", "params", "calibration", "geometry", "shapes", "contr
 READING = {"reading"}
 #: The image-processing stages.
 STAGES = {"channel", "background", "segment", "edges", "measure", "link", "flow", "clusters",
-          "quality"}
+          "quality", "fragments"}
 #: Composing the stages into a run, and what is written beside its tables.
 COMPOSE = {"pipeline", "config", "outputs", "overlay"}
 #: Reading the output tables: statistics, figures, scoring against truth.

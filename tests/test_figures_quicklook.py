@@ -64,7 +64,7 @@ def test_uncalibrated_tables_use_pixels_and_empty_ones_say_so(tmp_path):
 
 
 def test_write_quicklook_from_a_result_folder(tmp_path):
-    from rbcvision.outputs import write_table
+    from rbcvision.files import write_table
 
     for name, df in zip(contracts.TABLES, _tables(np.random.default_rng(2)), strict=True):
         write_table(df, tmp_path / f"{name}.parquet")

@@ -17,7 +17,7 @@ import numpy as np
 import pandas as pd
 
 from ..errors import RbcVisionError
-from ..outputs import atomic_path, find_table, read_table
+from ..files import atomic_path, find_table, read_table
 from .style import COLUMN_IN, new_figure, styled
 
 #: Colours of the gap histogram (the cluster kinds of the overlay, matplotlib's cycle).
