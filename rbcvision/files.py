@@ -11,6 +11,8 @@ it into place only when every file is written.
 from __future__ import annotations
 
 import contextlib
+import fnmatch
+import functools
 import json
 import math
 import os
@@ -27,17 +29,56 @@ from .errors import RbcVisionError
 FORMATS = ("parquet", "csv")
 
 
+@functools.lru_cache(maxsize=1)
+def _umask() -> int:
+    """The process's umask, read without setting it (``os.umask`` changes it, which
+    another thread could observe)."""
+    with contextlib.suppress(OSError, ValueError):
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("Umask:"):
+                return int(line.split()[1], 8)
+    old = os.umask(0o022)   # no /proc: the portable way, restored at once
+    os.umask(old)
+    return old
+
+
+def _as_created(path: Path, *, folder: bool = False) -> None:
+    """Give a temporary file or folder the permissions ``open``/``mkdir`` would have:
+    ``mkstemp``/``mkdtemp`` make them private (0600/0700) whatever the umask."""
+    os.chmod(path, (0o777 if folder else 0o666) & ~_umask())
+
+
+def _cannot_write(where: Path, exc: OSError) -> RbcVisionError:
+    """One line naming the user's folder (not our temporary name) and the reason."""
+    reason = exc.strerror or exc.__class__.__name__
+    return RbcVisionError(f"cannot write into {where}: {reason}")
+
+
+def _make_parent(path: Path) -> None:
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise _cannot_write(path.parent, exc) from None
+
+
 def _tmp_path(path: Path) -> Path:
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    except OSError as exc:
+        raise _cannot_write(path.parent, exc) from None
     os.close(fd)
+    _as_created(Path(tmp))
     return Path(tmp)
 
 
 @contextlib.contextmanager
 def atomic_path(path):
-    """Yield a temporary path that becomes ``path`` when the block succeeds."""
+    """Yield a temporary path that becomes ``path`` when the block succeeds.
+
+    The file gets the permissions of a newly created file under the umask.
+    """
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
+    _make_parent(path)
     tmp = _tmp_path(path)
     try:
         yield tmp
@@ -200,22 +241,44 @@ class AtomicDir:
     """Stage files for ``final`` in a hidden sibling folder; publish them together.
 
     Use as a context manager: ``with AtomicDir(out) as stage: write into stage``.
-    On success every staged file is moved into ``final`` (one ``os.replace``
-    each, ``summary.json``-like files last if listed in ``last``); on an
-    exception the stage is removed and ``final`` is left as it was.
+    On an exception the stage is removed and ``final`` is left as it was. On
+    success the staged files replace ``final``'s:
+
+    - ``final`` absent, or holding only entries that match ``owns`` (the files
+      this kind of output writes, e.g. an earlier run's): the whole stage takes
+      its place (two renames), so no file of the earlier run is left beside the
+      new ones;
+    - otherwise (a folder with the user's own files too): each staged file is
+      moved in (one ``os.replace`` each, those listed in ``last`` last) and the
+      earlier entries matching ``owns`` that this run did not write are removed.
+
+    Parameters
+    ----------
+    final : str or Path
+        The folder to publish.
+    last : sequence of str
+        Names moved in last (e.g. ``summary.json``: its presence marks a whole result).
+    owns : sequence of str, optional
+        Glob patterns of the entries this kind of output writes; default none (an
+        earlier run's files are kept unless overwritten, the old behaviour).
     """
 
-    def __init__(self, final, *, last=("summary.json",)):
+    def __init__(self, final, *, last=("summary.json",), owns=()):
         self.final = Path(final)
         self.last = tuple(last)
+        self.owns = tuple(owns)
         self.stage: Path | None = None
 
     def __enter__(self) -> Path:
-        self.final.parent.mkdir(parents=True, exist_ok=True)
+        _make_parent(self.final)
         if self.final.exists() and not self.final.is_dir():
             raise RbcVisionError(f"output {self.final} exists and is not a folder")
-        self.stage = Path(tempfile.mkdtemp(prefix=f".{self.final.name}.partial-",
-                                           dir=self.final.parent))
+        try:
+            self.stage = Path(tempfile.mkdtemp(prefix=f".{self.final.name}.partial-",
+                                               dir=self.final.parent))
+        except OSError as exc:
+            raise _cannot_write(self.final.parent, exc) from None
+        _as_created(self.stage, folder=True)
         return self.stage
 
     def __exit__(self, exc_type, exc, tb):
@@ -226,9 +289,20 @@ class AtomicDir:
             shutil.rmtree(self.stage, ignore_errors=True)
         return False
 
+    def _owned(self, name: str) -> bool:
+        return any(fnmatch.fnmatchcase(name, pattern) for pattern in self.owns)
+
     def _publish(self) -> None:
         if not self.final.exists():
             os.replace(self.stage, self.final)
+            return
+        earlier = list(self.final.iterdir())
+        if self.owns and all(self._owned(p.name) for p in earlier):
+            old = Path(tempfile.mkdtemp(prefix=f".{self.final.name}.old-",
+                                        dir=self.final.parent))
+            os.replace(self.final, old / "out")
+            os.replace(self.stage, self.final)
+            shutil.rmtree(old, ignore_errors=True)
             return
         entries = sorted(self.stage.iterdir(), key=lambda p: p.name in self.last)
         for src in entries:
@@ -236,3 +310,10 @@ class AtomicDir:
             if dst.is_dir() and not dst.is_symlink():
                 shutil.rmtree(dst)
             os.replace(src, dst)
+        written = {p.name for p in entries}
+        for stale in earlier:
+            if self._owned(stale.name) and stale.name not in written:
+                if stale.is_dir() and not stale.is_symlink():
+                    shutil.rmtree(stale)
+                else:
+                    stale.unlink()

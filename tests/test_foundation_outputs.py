@@ -1,4 +1,5 @@
 import json
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -57,3 +58,63 @@ def test_corrupt_tables_give_clear_errors(tmp_path, content, match):
 def test_missing_table(tmp_path):
     with pytest.raises(RbcVisionError, match="no such table"):
         read_table(tmp_path / "none.csv")
+
+
+def test_files_and_folders_get_the_umask_permissions(tmp_path):
+    import os
+    import stat
+
+    old = os.umask(0o027)
+    try:
+        from rbcvision.files import _umask
+
+        _umask.cache_clear()
+        out = tmp_path / "res"
+        with AtomicDir(out) as stage:
+            write_json({"a": 1}, stage / "summary.json")
+        path = write_json({"b": 2}, tmp_path / "single.json")
+    finally:
+        os.umask(old)
+        _umask.cache_clear()
+    assert stat.S_IMODE(out.stat().st_mode) == 0o750
+    assert stat.S_IMODE((out / "summary.json").stat().st_mode) == 0o640
+    assert stat.S_IMODE(path.stat().st_mode) == 0o640
+
+
+def test_a_rerun_replaces_the_earlier_outputs_as_a_whole(tmp_path):
+    out = tmp_path / "res"
+    owns = ("*.parquet", "*.csv", "summary.json", "overlay.png")
+    with AtomicDir(out, owns=owns) as stage:
+        for name in ("cells.parquet", "overlay.png", "summary.json"):
+            (stage / name).write_text("first")
+    with AtomicDir(out, owns=owns) as stage:
+        for name in ("cells.csv", "summary.json"):
+            (stage / name).write_text("second")
+    assert sorted(p.name for p in out.iterdir()) == ["cells.csv", "summary.json"]
+    assert (out / "summary.json").read_text() == "second"
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]
+
+
+def test_a_rerun_keeps_the_users_own_files(tmp_path):
+    out = tmp_path / "res"
+    out.mkdir()
+    (out / "notes.txt").write_text("mine")
+    (out / "cells.parquet").write_text("earlier run")
+    with AtomicDir(out, owns=("*.parquet", "*.csv", "summary.json")) as stage:
+        (stage / "cells.csv").write_text("new")
+        (stage / "summary.json").write_text("new")
+    assert sorted(p.name for p in out.iterdir()) == ["cells.csv", "notes.txt", "summary.json"]
+
+
+@pytest.mark.parametrize("where", ["dir", "file"])
+def test_an_unwritable_place_is_one_line_naming_it(tmp_path, where):
+    target = Path("/proc/nope") if where == "dir" else Path("/proc/nope/x.json")
+    with pytest.raises(RbcVisionError) as err:
+        if where == "dir":
+            with AtomicDir(target):
+                pass
+        else:
+            write_json({}, target)
+    text = str(err.value)
+    assert text.startswith("cannot write into /proc") and "partial" not in text
+    assert ".tmp" not in text and "Errno" not in text
