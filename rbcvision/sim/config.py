@@ -11,8 +11,8 @@ import math
 import typing
 from dataclasses import dataclass, field
 
-from ..config import dumps_toml, load_toml, params_from_dict, params_to_dict
 from ..errors import RbcVisionError
+from ..params import dumps_toml, load_toml, params_from_dict, params_to_dict
 
 # (eta_out in mPa s, epsilon in uJ/m^2) of the paper's solutions
 SOLUTIONS = {"BS": (1.0, 0.0), "BS+Dex70": (1.67, 4.8), "BS+Dex150": (1.80, 12.0)}
