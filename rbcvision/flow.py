@@ -40,6 +40,24 @@ AMBIGUOUS_PEAK_RATIO = 0.98
 
 
 @dataclass(frozen=True)
+class FlowParams:
+    """Settings of the flow estimate; every field is a TOML key of its ``[flow]`` table."""
+
+    max_fraction: float = 0.45
+    """Largest displacement per frame searched, as a fraction of the channel length in
+    view; in (0, 1)."""
+    pairs: int = 400
+    """Consecutive frame pairs with cells combined per channel (>= 2)."""
+
+    def __post_init__(self):
+        if not 0 < self.max_fraction < 1:
+            raise RbcVisionError(
+                f"flow.max_fraction must be in (0, 1), got {self.max_fraction!r}")
+        if isinstance(self.pairs, bool) or not isinstance(self.pairs, int) or self.pairs < 2:
+            raise RbcVisionError(f"flow.pairs must be an integer >= 2, got {self.pairs!r}")
+
+
+@dataclass(frozen=True)
 class ChannelFlow:
     """Displacement per frame in one channel.
 
@@ -396,3 +414,41 @@ def orient_channels(channels, flow: dict[int, ChannelFlow]):
         if f is not None:
             new_flow[ch.id] = f
     return out, new_flow, flipped
+
+
+def orient_detections(detections, channels, flipped: set):
+    """Detections' channel coordinates moved to the channels :func:`orient_channels` reversed.
+
+    Parameters
+    ----------
+    detections : DataFrame
+        With ``channel``, ``s``, ``offset``, ``front`` and ``rear`` (px) in the
+        channels as found.
+    channels : sequence of Channel
+        The oriented channels (their ``length_px``).
+    flipped : set of int
+        Ids of the reversed channels (from :func:`orient_channels`).
+
+    Returns
+    -------
+    DataFrame
+        ``detections`` itself when nothing is reversed, else a copy where, in the
+        reversed channels, ``s`` is ``L - s``, ``offset`` changes sign and ``front``
+        and ``rear`` swap (``L - rear``, ``L - front``).
+    """
+    if not flipped or len(detections) == 0:
+        return detections
+    det = detections.copy()
+    lengths = {c.id: c.length_px for c in channels}
+    for cid in flipped:
+        m = det["channel"].to_numpy() == cid
+        if not m.any():
+            continue
+        L = lengths[cid]
+        front = det.loc[m, "front"].to_numpy(float, copy=True)
+        rear = det.loc[m, "rear"].to_numpy(float, copy=True)
+        det.loc[m, "s"] = L - det.loc[m, "s"].to_numpy(float, copy=True)
+        det.loc[m, "offset"] = -det.loc[m, "offset"].to_numpy(float, copy=True)
+        det.loc[m, "front"] = L - rear
+        det.loc[m, "rear"] = L - front
+    return det

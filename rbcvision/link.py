@@ -32,7 +32,12 @@ from .errors import RbcVisionError
 
 @dataclass(frozen=True)
 class LinkParams:
-    """Parameters of this stage; every field is a TOML key of its table."""
+    """Settings of the linking; every field is a TOML key of its ``[link]`` table.
+
+    Only what linking reads: the flow estimate's settings are
+    :class:`rbcvision.flow.FlowParams`, the limits of the summary's warnings
+    :class:`rbcvision.quality.QualityParams`.
+    """
 
     memory: int = 1
     """Frames a cell may vanish for and keep its id."""
@@ -54,11 +59,6 @@ class LinkParams:
     around the predicted position (cells in a cluster are about one length apart)."""
     offset_search_fraction: float = 0.4
     """Search range across the axis, as a fraction of the median cell width."""
-    flow_max_fraction: float = 0.45
-    """Largest displacement per frame searched by the flow estimate, as a fraction
-    of the channel length in view."""
-    flow_pairs: int = 400
-    """Consecutive frame pairs with cells that the flow estimate combines per channel."""
     stitch_fraction: float = 0.25
     """After linking, a track that starts where another ended (within ``memory`` + 1
     frames) continues it when the gap, bridged with the tracks' fitted velocities,
@@ -67,16 +67,6 @@ class LinkParams:
     free_search_fraction: float = 0.9
     """Cells outside every channel (a wide chamber: no flow axis to de-flow along)
     are linked in x, y with this fraction of the median cell size as search range."""
-    min_frames_in_view: float = 3.0
-    """A channel whose cells cross the view in fewer frames than this is flagged:
-    tracks are too short for reliable linking and velocities."""
-    flow_min_peak: float = 0.3
-    """A flow estimate whose correlation peak is below this is flagged as
-    unreliable (measured: >= 0.8 for every linkable scene, <= 0.03 when cells
-    move further than the view per frame and the estimate aliases)."""
-    max_single_frame_share: float = 0.5
-    """If more than this share of at least 10 tracks last one frame, the summary
-    says the cells could not be linked (displacement per frame too large)."""
 
     def __post_init__(self):
         if not isinstance(self.memory, int) or self.memory < 0:
@@ -85,19 +75,10 @@ class LinkParams:
             raise RbcVisionError(f"link.velocity_window must be an integer >= 2 (frames), "
                                  f"got {self.velocity_window!r}")
         for name in ("search_fraction", "offset_search_fraction", "stitch_fraction",
-                     "free_search_fraction", "min_frames_in_view"):
+                     "free_search_fraction"):
             value = getattr(self, name)
             if not math.isfinite(value) or value <= 0:
                 raise RbcVisionError(f"link.{name} must be a positive number, got {value!r}")
-        if not 0 < self.flow_max_fraction < 1:
-            raise RbcVisionError(
-                f"link.flow_max_fraction must be in (0, 1), got {self.flow_max_fraction!r}")
-        if self.flow_pairs < 2:
-            raise RbcVisionError(f"link.flow_pairs must be >= 2, got {self.flow_pairs!r}")
-        for name in ("flow_min_peak", "max_single_frame_share"):
-            value = getattr(self, name)
-            if not 0 <= value <= 1:
-                raise RbcVisionError(f"link.{name} must lie in [0, 1], got {value!r}")
 
 
 @contextlib.contextmanager

@@ -338,12 +338,11 @@ class _Run:
     def _stream(self, rec):
         from .flow import FlowEstimator
 
-        link = self.config.link
+        flow = self.config.flow
         h, w = rec.shape
         chunk = int(max(4, min(self.config.read.chunk_frames, _CHUNK_BYTES // (4 * h * w))))
         self.flow_est = FlowEstimator(self.found_channels, (h, w),
-                                      max_fraction=link.flow_max_fraction,
-                                      max_pairs=link.flow_pairs)
+                                      max_fraction=flow.max_fraction, max_pairs=flow.pairs)
         self._setup_empty_test((h, w))
         self.detect_stats: dict = {}
         self.work_s: dict[str, float] = {}   # per-chunk work, on whichever thread
@@ -553,41 +552,13 @@ class _Run:
 
     def _finalise_flow(self):
         from .flow import orient_channels
+        from .quality import flow_notes
 
         flow = self.flow_est.result()
         self.flow_raw = flow
         self.channels, self.flow, self.flipped = orient_channels(self.found_channels, flow)
-        for ch in self.channels:
-            f = self.flow.get(ch.id)
-            if f is None or not f.measured:
-                self.notes.append(f"channel {ch.id}: no flow measured (no frame pair with "
-                                  "cells); orientation as found, linking without prediction")
-                continue
-            if f.peak < self.config.link.flow_min_peak:
-                self.notes.append(
-                    f"channel {ch.id}: the flow estimate is unreliable (correlation peak "
-                    f"{f.peak:.2f} < {self.config.link.flow_min_peak}): cells may move further "
-                    "than the view per frame; displacement per frame too large to link, "
-                    "velocities not trustworthy (record at a higher frame rate)")
-            elif f.at_limit:
-                self.notes.append(
-                    f"channel {ch.id}: the flow peak sits at the edge of the search "
-                    f"({self.config.link.flow_max_fraction:.0%} of the view per frame): cells "
-                    "may move further than measured; too fast to link reliably (record at a "
-                    "higher frame rate or raise link.flow_max_fraction)")
-            elif f.displacement_px > 0 and ch.length_px / f.displacement_px \
-                    < self.config.link.min_frames_in_view:
-                self.notes.append(
-                    f"channel {ch.id}: cells move {f.displacement_px:.0f} px per frame and "
-                    f"cross the {ch.length_px:.0f}-px view in "
-                    f"{ch.length_px / f.displacement_px:.1f} frames: too fast to link reliably "
-                    "(record at a higher frame rate)")
-            if f.ambiguous:
-                self.notes.append(
-                    f"channel {ch.id}: the flow is ambiguous: {f.displacement_px:.1f} and "
-                    f"{f.second_peak_px:.1f} px per frame fit about as well (second correlation "
-                    f"peak {f.second_peak:.2f} of the first: alike cells evenly spaced); "
-                    "velocities and links may be off by one spacing per frame")
+        self.notes += flow_notes(self.channels, self.flow, params=self.config.quality,
+                                 max_fraction=self.config.flow.max_fraction)
         self.flow_est = None
 
     def _flush_pending(self):
@@ -662,51 +633,18 @@ class _Run:
 
     def _check_tracks(self):
         """Flag a recording whose cells could not be followed from frame to frame."""
-        tracks = self.tracks_px
-        if len(tracks) < 10:
-            return
-        single = float((tracks["n_frames"] == 1).mean())
-        if single > self.config.link.max_single_frame_share:
-            self.notes.append(
-                f"{single:.0%} of the {len(tracks)} tracks are a single frame: displacement "
-                "per frame too large to link (or cells lost between frames); velocities and "
-                "cluster tracks are not trustworthy")
+        from .quality import track_notes
+
+        self.notes += track_notes(self.tracks_px, params=self.config.quality)
 
     def _check_image(self) -> dict:
-        """The image's quality (summary ``image_quality``); warn where it is too poor.
+        """The image's quality (summary ``image_quality``); warn where it is too poor."""
+        from .quality import image_notes, image_quality
 
-        The limits (``segment.min_contrast_to_noise``, ``max_edge_um``, ``max_edge_px``) are
-        where the accuracy targets stop holding on the stress sweeps of
-        benchmarks/stress.py: too much noise or too little contrast miss faint cells
-        and mis-split adhering ones; too much defocus biases lengths.
-        """
-        st, p = self.detect_stats, self.config.segment
-        contrast = _ratio(st.get("contrast_sum", 0.0), st.get("contrast_cells", 0))
-        noise = self.background.noise
-        cnr = contrast / noise if noise > 0 else math.nan
-        edge_px = _ratio(st.get("edge_px_sum", 0.0), st.get("edge_cells", 0))
-        edge_um = edge_px * self.calibration.um_per_px if self.calibration.spatial else math.nan
-        chunks = st.get("chunks", 0)
-        quality = {"cell_contrast": contrast, "noise": noise, "contrast_to_noise": cnr,
-                   "edge_width_px": edge_px, "edge_width_um": edge_um,
-                   "cells_measured": int(st.get("edge_cells", 0)),
-                   "lone_cells_fitted_share": (st.get("fitted_alone_chunks", 0) / chunks
-                                               if chunks else 0.0)}
-        if not st.get("contrast_cells", 0) and self.frames_read:
-            self.notes.append(
-                f"no cell with a measurable interior contrast was detected: an empty "
-                f"recording, or cells too faint for the noise ({noise:.3f} per pixel)")
-        elif cnr < p.min_contrast_to_noise:
-            self.notes.append(
-                f"low contrast to noise: cells {contrast:.3f} over noise {noise:.3f} per pixel "
-                f"= {cnr:.1f} < {p.min_contrast_to_noise}: faint cells may be missed and "
-                "adhering cells mis-split (the accuracy targets may not hold)")
-        if edge_um > p.max_edge_um or edge_px > p.max_edge_px:
-            self.notes.append(
-                f"blurred image (defocus?): cell edges {edge_px:.1f} px = {edge_um:.2f} um wide "
-                f"(25-75 % rise; limits {p.max_edge_px} px, {p.max_edge_um} um): lengths "
-                "biased beyond what the outline fit corrects, close cells merged (the "
-                "accuracy targets may not hold)")
+        st = self.detect_stats
+        quality = image_quality(st, self.background.noise, self.calibration.um_per_px)
+        self.notes += image_notes(quality, contrast_cells=st.get("contrast_cells", 0),
+                                  frames_read=self.frames_read, params=self.config.quality)
         return quality
 
     # --- outputs --------------------------------------------------------
@@ -1088,10 +1026,6 @@ def _touches_border(det: pd.DataFrame, shape, margin_px: float = 1.0) -> np.ndar
     hi = np.maximum.reduceat(xy, start, axis=0)
     return ((lo[:, 0] < margin_px - 0.5) | (lo[:, 1] < margin_px - 0.5)
             | (hi[:, 0] > w - 0.5 - margin_px) | (hi[:, 1] > h - 0.5 - margin_px))
-
-
-def _ratio(total: float, count: int) -> float:
-    return total / count if count else math.nan
 
 
 def _concat(parts: list) -> pd.DataFrame:

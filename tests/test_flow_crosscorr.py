@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from rbcvision.errors import RbcVisionError
-from rbcvision.flow import estimate_flow, orient_channels
+from rbcvision.flow import FlowParams, estimate_flow, orient_channels, orient_detections
 from rbcvision.geometry import Channel, horizontal_channel
 
 
@@ -78,6 +78,37 @@ def test_bad_input_refused():
         estimate_flow(np.zeros((10, 10)), [ch])
     with pytest.raises(RbcVisionError):
         estimate_flow(np.zeros((2, 10, 10)), [ch], max_fraction=1.5)
+
+
+def test_flow_params_refuse_nonsense():
+    for bad in ({"max_fraction": 1.2}, {"max_fraction": 0.0}, {"pairs": 1}, {"pairs": 2.5}):
+        with pytest.raises(RbcVisionError, match="flow."):
+            FlowParams(**bad)
+
+
+def test_detections_follow_their_reversed_channel():
+    # detections measured in the channel as found, then the channel reversed by the
+    # flow: their s, offset, front and rear are those of the same points in the new frame
+    import pandas as pd
+
+    rng = np.random.default_rng(5)
+    ch = horizontal_channel(0, 44.0, 12.0, 480)
+    other = horizontal_channel(1, 70.0, 12.0, 480)
+    x, y = rng.uniform(20, 460, 6), 44.0 + rng.uniform(-8, 8, 6)
+    s, off = ch.to_axis(x, y)
+    det = pd.DataFrame({"channel": [0, 0, 0, 1, 1, 0], "s": s, "offset": off,
+                        "front": s + 12.0, "rear": s - 9.0, "x": x, "y": y})
+    assert orient_detections(det, [ch, other], set()) is det
+    flipped = ch.reversed()
+    out = orient_detections(det, [flipped, other], {0})
+    mine = det["channel"].to_numpy() == 0
+    s2, off2 = flipped.to_axis(x, y)
+    np.testing.assert_allclose(out["s"][mine], s2[mine], atol=1e-9)
+    np.testing.assert_allclose(out["offset"][mine], off2[mine], atol=1e-9)
+    np.testing.assert_allclose(out["front"][mine], s2[mine] + 9.0, atol=1e-9)
+    np.testing.assert_allclose(out["rear"][mine], s2[mine] - 12.0, atol=1e-9)
+    pd.testing.assert_frame_equal(out[~mine], det[~mine])      # the other channel as it was
+    assert det["s"].to_numpy() == pytest.approx(s)             # the input is not changed
 
 
 def test_chunked_accumulation_matches_one_call_and_stops_when_full():

@@ -1,8 +1,9 @@
 import dataclasses
+import warnings
 
 import pytest
 
-from rbcvision.config import PipelineConfig, params_from_dict
+from rbcvision.config import MOVED_KEYS, PipelineConfig, params_from_dict
 from rbcvision.errors import RbcVisionError
 
 
@@ -29,7 +30,42 @@ def test_every_stage_table_is_written_with_every_default():
     for name, params in data.items():
         stage = getattr(PipelineConfig(), name)
         optional = {f.name for f in dataclasses.fields(stage) if getattr(stage, f.name) is None}
-        assert set(params) | optional == {f.name for f in dataclasses.fields(stage)}, name
+        # a field that moved to another table is written there only
+        moved = {key for table, key in MOVED_KEYS if table == name}
+        fields = {f.name for f in dataclasses.fields(stage)}
+        assert set(params) | optional == fields - moved, name
+
+
+@pytest.mark.parametrize("old, new", sorted(MOVED_KEYS.items()))
+def test_moved_keys_are_read_from_their_old_table_with_a_note(tmp_path, old, new):
+    value = 0.25 if old[1] != "flow_pairs" else 50
+    path = tmp_path / "c.toml"
+    path.write_text(f"[{old[0]}]\n{old[1]} = {value}\n")
+    with pytest.warns(FutureWarning, match=rf"\[{old[0]}\] {old[1]} is now "
+                                           rf"\[{new[0]}\] {new[1]}") as rec:
+        cfg = PipelineConfig.from_toml(path)
+    assert len(rec) == 1
+    assert getattr(getattr(cfg, new[0]), new[1]) == value
+    assert cfg == PipelineConfig.from_dict({new[0]: {new[1]: value}})
+    path.write_text(cfg.to_toml())          # written in the new table: read without a note
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert PipelineConfig.from_toml(path) == cfg
+    path.write_text(f"[{old[0]}]\n{old[1]} = {value}\n[{new[0]}]\n{new[1]} = {value}\n")
+    with pytest.raises(RbcVisionError, match="same setting"):
+        PipelineConfig.from_toml(path)
+
+
+def test_config_tables_are_typed():
+    import typing
+
+    default = PipelineConfig()
+    classes = {f.name: type(getattr(default, f.name)) for f in dataclasses.fields(default)}
+    hints = typing.get_type_hints(PipelineConfig,
+                                  localns={c.__name__: c for c in classes.values()})
+    assert hints == classes      # each table's annotation is its settings class
+    with pytest.raises(RbcVisionError, match="config.flow must be a FlowParams"):
+        PipelineConfig(flow={"max_fraction": 0.3})
 
 
 @pytest.mark.parametrize("text, match", [

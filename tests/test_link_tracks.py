@@ -139,8 +139,6 @@ def test_params_refuse_nonsense():
         LinkParams(memory=-1)
     with pytest.raises(RbcVisionError):
         LinkParams(search_fraction=0)
-    with pytest.raises(RbcVisionError):
-        LinkParams(flow_max_fraction=1.2)
 
 
 def test_linking_chunk_by_chunk_gives_the_whole_tables_tracks():

@@ -13,6 +13,7 @@ from rbcvision.config import PipelineConfig
 from rbcvision.edges import coverage
 from rbcvision.errors import RbcVisionError
 from rbcvision.pipeline import process_video
+from rbcvision.quality import QualityParams
 from rbcvision.render import ChannelSpec, Optics, SceneSpec, render_recording, write_recording
 from rbcvision.render.scene import random_train
 from rbcvision.segment import SegmentParams, detect_cells, edge_width_px
@@ -60,7 +61,7 @@ def runs(tmp_path_factory):
 def test_a_good_recording_has_no_quality_warning(runs):
     q = runs["good"]["image_quality"]
     assert not _quality_notes(runs["good"])
-    assert q["contrast_to_noise"] > SegmentParams().min_contrast_to_noise
+    assert q["contrast_to_noise"] > QualityParams().min_contrast_to_noise
     # 0.9 px blur and the 1 px smoothing: 1.35 px, the halo narrows the rise (~0.9 px)
     assert 0.6 <= q["edge_width_px"] <= 1.35 and q["edge_width_um"] < 0.3
     assert q["lone_cells_fitted_share"] == 0.0 and q["cells_measured"] >= 20
@@ -87,13 +88,18 @@ def test_defocus_is_flagged_and_lone_cells_are_fitted(runs):
 
 def test_the_limits_are_the_config_s(runs):
     # the same recordings inside looser limits: no warning, the same measured quality
-    loose = PipelineConfig.from_dict({"segment": {"min_contrast_to_noise": 1.5,
+    loose = PipelineConfig.from_dict({"quality": {"min_contrast_to_noise": 1.5,
                                                   "max_edge_um": 2.0, "max_edge_px": 10.0}})
     for name in ("noisy", "blurred"):
         summary = process_video(runs[f"{name} path"], config=loose).summary
         assert not _quality_notes(summary), name
         assert summary["image_quality"] == pytest.approx(runs[name]["image_quality"],
                                                          nan_ok=True)
+    # the limits' old place, [segment], is still read (with a note naming the new one)
+    with pytest.warns(FutureWarning, match=r"\[quality\] max_edge_px"):
+        old = PipelineConfig.from_dict({"segment": {"min_contrast_to_noise": 1.5,
+                                                    "max_edge_um": 2.0, "max_edge_px": 10.0}})
+    assert old == loose
 
 
 def test_an_empty_view_says_no_cell_was_measured(tmp_path):
@@ -151,10 +157,20 @@ def test_fit_alone_edge_um_sets_where_auto_fits():
 @pytest.mark.parametrize("kwargs, match", [
     ({"fit_alone": "sometimes"}, "fit_alone"),
     ({"fit_alone_edge_um": 0.0}, "fit_alone_edge_um"),
+])
+def test_segment_params_are_validated(kwargs, match):
+    with pytest.raises(RbcVisionError, match=match):
+        SegmentParams(**kwargs)
+
+
+@pytest.mark.parametrize("kwargs, match", [
     ({"min_contrast_to_noise": -1.0}, "min_contrast_to_noise"),
     ({"max_edge_um": math.nan}, "max_edge_um"),
     ({"max_edge_px": 0.0}, "max_edge_px"),
+    ({"min_frames_in_view": 0.0}, "min_frames_in_view"),
+    ({"flow_min_peak": 1.5}, "flow_min_peak"),
+    ({"max_single_frame_share": -0.1}, "max_single_frame_share"),
 ])
 def test_quality_params_are_validated(kwargs, match):
     with pytest.raises(RbcVisionError, match=match):
-        SegmentParams(**kwargs)
+        QualityParams(**kwargs)

@@ -15,9 +15,9 @@ from scipy.spatial import cKDTree
 
 from rbcvision import contracts
 from rbcvision.pipeline import process_video
+from rbcvision.quality import QualityParams
 from rbcvision.render import ChannelSpec, SceneSpec, render_recording, write_recording
 from rbcvision.render.scene import random_train
-from rbcvision.segment import SegmentParams
 
 SCENES = {
     "A": {"um": 0.25, "fps": 30.0, "v": 1390.0, "w": 960, "flow": 1, "n": 150,
@@ -187,7 +187,7 @@ def test_no_image_quality_warning_on_the_target_scenes(scored):
     # the scenes where the targets hold lie inside the image-quality envelope
     name, res, *_ = scored
     q = res.summary["image_quality"]
-    limits = SegmentParams()
+    limits = QualityParams()
     assert q["contrast_to_noise"] > limits.min_contrast_to_noise, (name, q)
     assert q["edge_width_um"] < limits.max_edge_um, (name, q)
     assert not [n for n in res.summary["notes"] if "contrast to noise" in n or "blurred" in n]
