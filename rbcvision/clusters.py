@@ -7,6 +7,15 @@ Criterion (Claveria et al. 2016 after Tomaiuolo et al. 2012): two consecutive
 cells of one channel, sorted along the axis, belong to one cluster when the
 axial distance between their centroids is at most ``length_factor`` times the
 mean axial length of the two. Clusters are the chains this builds.
+
+Two steps, in the pipeline's order:
+
+1. :func:`find_clusters`, per frame (before linking, on the detections with their
+   outlines): clusters, pairs, surface gaps and each frame's adhesion call;
+2. :func:`track_clusters`, over the tracks (once the cells are linked): the pairs'
+   particles, adhesion called on a pair's gap pooled over its frames
+   (:func:`pool_adhesion`) and each cluster followed across frames
+   (:func:`cluster_tracks`).
 """
 
 from __future__ import annotations
@@ -77,7 +86,7 @@ def empty_clusters() -> pd.DataFrame:
 
 def find_clusters(detections: pd.DataFrame, channels, *, params: ClusterParams = ClusterParams(),
                   calibration=None):
-    """Group consecutive cells of each channel into clusters; measure pairs.
+    """Step 1, per frame: group consecutive cells of each channel into clusters; measure pairs.
 
     Parameters
     ----------
@@ -394,6 +403,41 @@ def pool_adhesion(pairs: pd.DataFrame, clusters: pd.DataFrame, frames: int) -> N
     adh = pairs.groupby(key)["adhering"].sum()
     count = adh.reindex(pd.MultiIndex.from_frame(clusters[key])).fillna(0).to_numpy()
     clusters["kind"] = pd.array(_kinds(clusters["n"].to_numpy(), count), dtype="string")
+
+
+def track_clusters(cells: pd.DataFrame, pairs: pd.DataFrame, clusters: pd.DataFrame, *,
+                   params: ClusterParams = ClusterParams()):
+    """Step 2: the clusters of :func:`find_clusters` over the tracks of their cells.
+
+    Parameters
+    ----------
+    cells : DataFrame
+        The linked cells: the rows :func:`find_clusters` returned (same index
+        labels, which ``pairs``' ``front_index``/``back_index`` name) with
+        ``particle`` (track id, -1 unlinked).
+    pairs : DataFrame
+        The pairs table of :func:`find_clusters` (its particles are replaced).
+    clusters : DataFrame
+        The clusters table of :func:`find_clusters`.
+    params : ClusterParams
+        ``adhesion_frames``, the frames a pair's gap is pooled over.
+
+    Returns
+    -------
+    pairs : DataFrame
+        A copy with ``front_particle`` and ``back_particle`` from ``cells`` and
+        ``adhering`` called on the pooled gap.
+    clusters : DataFrame
+        A copy with ``kind`` from the pooled calls and ``cluster_track``.
+    """
+    pairs, clusters = pairs.copy(), clusters.copy()
+    if len(pairs):
+        particle = cells["particle"]
+        pairs["front_particle"] = particle.reindex(pairs["front_index"]).to_numpy()
+        pairs["back_particle"] = particle.reindex(pairs["back_index"]).to_numpy()
+        pool_adhesion(pairs, clusters, params.adhesion_frames)
+    clusters["cluster_track"] = cluster_tracks(cells, clusters)
+    return pairs, clusters
 
 
 def cluster_tracks(cells: pd.DataFrame, clusters: pd.DataFrame) -> np.ndarray:

@@ -17,6 +17,7 @@ from rbcvision.background import estimate_background
 from rbcvision.calibration import Calibration
 from rbcvision.config import PipelineConfig
 from rbcvision.errors import RbcVisionError
+from rbcvision.pipeline import executor, run
 from rbcvision.reading import ReadParams, open_recording
 from rbcvision.render import SceneSpec, render_recording, write_recording
 from rbcvision.render.scene import random_train
@@ -37,7 +38,7 @@ def test_threads_give_the_same_tables_as_serial(tmp_path, monkeypatch):
     # small chunks: several in flight, the flow finalised mid-stream
     config = PipelineConfig(read=ReadParams(chunk_frames=6))
     serial = pipeline.process_video(path, config=config, threads=False)
-    monkeypatch.setattr(pipeline, "_PREFETCH_CHUNKS", 2)  # two chunks decoded ahead
+    monkeypatch.setattr(executor, "_PREFETCH_CHUNKS", 2)  # two chunks decoded ahead
     threaded = pipeline.process_video(path, config=config, threads=True)
     assert len(serial.cells) > 50
     for name in ("cells", "pairs", "clusters", "tracks"):
@@ -171,13 +172,13 @@ def test_worker_process_without_shared_slots_pickles_the_frames(tmp_path, monkey
     config = PipelineConfig(read=ReadParams(chunk_frames=5))
     serial = pipeline.process_video(path, config=config, threads=False)
     sizes = []
-    real = pipeline._ChunkProcess
+    real = executor._ChunkProcess
 
-    def tiny_slots(run, slot_bytes):
+    def tiny_slots(work, context, slot_bytes):
         sizes.append(slot_bytes)
-        return real(run, 16)
+        return real(work, context, 16)
 
-    monkeypatch.setattr(pipeline, "_ChunkProcess", tiny_slots)
+    monkeypatch.setattr(executor, "_ChunkProcess", tiny_slots)
     proc = pipeline.process_video(path, config=config, processes=True)
     assert sizes == [5 * 88 * 480 * 8]
     assert proc.summary["chunk_work_s"]["chunks_in_process"] > 0
@@ -195,17 +196,17 @@ def test_process_switch_auto_true_false(tmp_path, monkeypatch):
         res = pipeline.process_video(path, config=config, **kw)
         return res.summary["chunk_work_s"].get("chunks_in_process", 0) > 0
 
-    assert pipeline._WORKERS == 2          # the auto mode below needs two cores
+    assert executor._WORKERS == 2          # the auto mode below needs two cores
     assert not used()                      # auto: 24 frames < _PROCESS_MIN_FRAMES
     assert not used(processes=False)
     assert not used(threads=False, processes=True)   # batch workers never fork
     assert used(processes=True)
-    monkeypatch.setattr(pipeline, "_PROCESS_MIN_FRAMES", 20)
-    monkeypatch.setattr(pipeline._CpuProbe, "idle_cores", lambda self: 1.0)
+    monkeypatch.setattr(executor, "_PROCESS_MIN_FRAMES", 20)
+    monkeypatch.setattr(executor.CpuProbe, "idle_cores", lambda self: 1.0)
     assert used()                          # auto: enough frames, the other core idle
     # auto on a machine that other jobs keep busy: serial (a second process or thread
     # would only split this session's share of the CPU), same tables
-    monkeypatch.setattr(pipeline._CpuProbe, "idle_cores", lambda self: 0.2)
+    monkeypatch.setattr(executor.CpuProbe, "idle_cores", lambda self: 0.2)
     busy = pipeline.process_video(path, config=config)
     assert busy.summary["parallel"] == {"mode": "serial", "idle_cores": 0.2}
     serial = pipeline.process_video(path, config=config, threads=False)
@@ -223,16 +224,16 @@ def test_process_falls_back_to_threads_with_one_warning(tmp_path, monkeypatch):
     config = PipelineConfig(read=ReadParams(chunk_frames=6))
     want = pipeline.process_video(path, config=config, threads=False)
 
-    def broken(run, slot_bytes):
+    def broken(work, context, slot_bytes):
         raise OSError("no more processes")
 
-    monkeypatch.setattr(pipeline, "_ChunkProcess", broken)
+    monkeypatch.setattr(executor, "_ChunkProcess", broken)
     with pytest.warns(UserWarning, match="did not start.*on threads instead") as rec:
         got = pipeline.process_video(path, config=config, processes=True)
     assert sum("processes=True" in str(w.message) for w in rec) == 1
     pd.testing.assert_frame_equal(got.cells, want.cells, check_exact=True)
-    monkeypatch.setattr(pipeline, "_PROCESS_MIN_FRAMES", 20)
-    monkeypatch.setattr(pipeline._CpuProbe, "idle_cores", lambda self: 1.0)
+    monkeypatch.setattr(executor, "_PROCESS_MIN_FRAMES", 20)
+    monkeypatch.setattr(executor.CpuProbe, "idle_cores", lambda self: 1.0)
     with warnings.catch_warnings():
         warnings.simplefilter("error")     # auto mode falls back silently
         pipeline.process_video(path, config=config)
@@ -241,11 +242,11 @@ def test_process_falls_back_to_threads_with_one_warning(tmp_path, monkeypatch):
     other = threading.Thread(target=stop.wait)
     other.start()
     try:
-        assert "other thread" in pipeline._fork_unsafe()
+        assert "other thread" in executor._fork_unsafe()
     finally:
         stop.set()
         other.join()
-    assert pipeline._fork_unsafe() is None
+    assert executor._fork_unsafe() is None
 
 
 @pytest.mark.fork
@@ -281,7 +282,7 @@ def test_worker_errors_and_warnings_surface_here_and_leave_no_process(tmp_path, 
 def test_interrupt_ends_the_worker_process(tmp_path, monkeypatch):
     path = _clip(tmp_path, n_frames=36)
     config = PipelineConfig(read=ReadParams(chunk_frames=6))
-    real = pipeline._Run._collect
+    real = run._Collector.collect
     calls = []
 
     def interrupted(self, job, t, bar=None):
@@ -290,7 +291,7 @@ def test_interrupt_ends_the_worker_process(tmp_path, monkeypatch):
             raise KeyboardInterrupt
         return real(self, job, t, bar)
 
-    monkeypatch.setattr(pipeline._Run, "_collect", interrupted)
+    monkeypatch.setattr(run._Collector, "collect", interrupted)
     with warnings.catch_warnings(record=True) as caught, pytest.raises(KeyboardInterrupt):
         warnings.simplefilter("always")
         pipeline.process_video(path, config=config, processes=True)
@@ -308,7 +309,7 @@ def test_tail_chunks_are_halved_and_cover_every_frame_once(n_frames, step):
         for a in range(0, n_frames, chunk):
             yield int(index[a]), index[a:a + chunk]
 
-    out = list(pipeline._split_tail(read(), n_frames, chunk, step))
+    out = list(executor.split_tail(read(), n_frames, chunk, step))
     got = np.concatenate([frames for _, frames in out])
     np.testing.assert_array_equal(got, index)               # all frames, in order, once
     assert all(start == frames[0] for start, frames in out)  # starts are input indices
@@ -324,7 +325,7 @@ def test_tail_chunks_are_halved_and_cover_every_frame_once(n_frames, step):
 
 
 def test_cpu_probe_counts_idle_cores():
-    probe = pipeline._CpuProbe()
+    probe = executor.CpuProbe()
     t = time.perf_counter()
     while time.perf_counter() - t < 0.3:   # keep one core busy
         pass

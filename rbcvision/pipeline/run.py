@@ -1,0 +1,448 @@
+"""The stage order: from a recording to the output tables.
+
+::
+
+    reading -> background -> channel -> [per chunk: foreground -> empty-frame test
+    -> detect (segment + measure)]  (work.py, on whichever core: executor.py)
+    -> [in order: flow (first chunks) -> orient channels and detections
+    -> clusters per frame -> link] -> clusters over tracks -> public tables
+
+Frames are streamed in chunks sized to a fixed memory budget, so peak memory
+does not grow with the video's length (only the tables do). The flow is
+measured on the first chunks; their detections wait (with their outlines) until
+the channels are oriented, after which each chunk is reduced to table rows and
+its outlines are dropped. The chunks' work runs on the cores the executor finds
+(:mod:`rbcvision.pipeline.executor`) while this thread adds the flow, clusters
+and links the chunks in order (the results are those of a serial run).
+Everything inside is in pixels and frames; :mod:`rbcvision.pipeline.tables`
+converts to physical units with the one :class:`~rbcvision.calibration.Calibration`.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections import deque
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from .. import contracts
+from ..calibration import Calibration
+from ..errors import RbcVisionError
+from . import diagnostics, executor
+from .calibration import resolve_calibration
+from .empty import EmptyTest
+from .tables import public_cells, public_clusters, public_pairs, public_tracks
+from .work import ChunkContext, chunk_work, touches_border
+
+# Foreground bytes per chunk (float32); bounds memory whatever the frame size.
+_CHUNK_BYTES = 48 * 2**20
+# The flow is finalised after this many frames at most, even if not every channel
+# has all its pairs, so that buffered detections stay bounded.
+_FLOW_MAX_FRAMES = 1024
+# Detections with outlines kept for the overlay.
+_OVERLAY_FRAMES = 60
+
+
+@dataclass
+class ProcessResult:
+    """The tables of one recording (public contract columns) and its summary.
+
+    Attributes
+    ----------
+    cells, pairs, clusters, tracks : DataFrame
+        The output tables (:mod:`rbcvision.contracts`), in physical units where
+        the calibration allows, with ``_px`` twins.
+    summary : dict
+        What ``summary.json`` holds.
+    channels : list of Channel
+        The channels, oriented with the flow (``s`` increases downstream).
+    detections : DataFrame
+        The first frames' detections in pixels with their outlines (for overlays).
+    """
+
+    cells: pd.DataFrame
+    pairs: pd.DataFrame
+    clusters: pd.DataFrame
+    tracks: pd.DataFrame
+    summary: dict
+    channels: list
+    detections: pd.DataFrame = field(default_factory=pd.DataFrame, repr=False)
+    read_params: object = field(default=None, repr=False)
+
+    def write(self, out_dir, *, fmt: str = "parquet", overlay: bool = False) -> Path:
+        """Write the four tables, ``summary.json`` and ``config.toml`` atomically.
+
+        Parameters
+        ----------
+        out_dir : str or Path
+            Output folder (created; files in it are replaced only once all are written).
+        fmt : {"parquet", "csv"}
+            Table format.
+        overlay : bool
+            Also write ``overlay.png``, an annotated strip of processed frames.
+
+        Returns
+        -------
+        Path
+            ``out_dir``.
+        """
+        from ..outputs import AtomicDir, dumps_json, table_path, write_table
+        from ..params import dumps_toml
+
+        if fmt not in ("parquet", "csv"):
+            raise RbcVisionError(f"unknown table format {fmt!r}; expected 'parquet' or 'csv'")
+        t0 = time.perf_counter()
+        out_dir = Path(out_dir)
+        with AtomicDir(out_dir) as stage:
+            for name in contracts.TABLES:
+                write_table(getattr(self, name), table_path(stage, name, fmt), fmt)
+            if overlay:
+                from ..overlay import write_overlay
+
+                write_overlay(self, stage / "overlay.png")
+            summary = dict(self.summary)
+            summary["timings_s"] = dict(summary.get("timings_s", {}),
+                                        write=time.perf_counter() - t0)
+            summary["outputs"] = {"format": fmt, "overlay": bool(overlay)}
+            (stage / "config.toml").write_text(dumps_toml(summary.get("config", {})))
+            (stage / "summary.json").write_text(dumps_json(summary) + "\n")
+        return out_dir
+
+
+def process_video(path, *, calibration: Calibration | None = None, config=None,
+                  viscosity_mPas: float | None = None, progress: bool = False,
+                  threads: bool = True, processes: bool | None = None) -> ProcessResult:
+    """Run every stage on one recording and return its tables.
+
+    Parameters
+    ----------
+    path : str or Path
+        AVI/MP4, multi-page TIFF or a folder of PNG/TIFF frames.
+    calibration : Calibration, optional
+        Pixel size and frame rate; default
+        :func:`~rbcvision.pipeline.calibration.resolve_calibration` (sidecar, then
+        file metadata). Without a pixel size the ``_um`` columns are NaN.
+    config : PipelineConfig, optional
+        Parameters of every stage (default: the documented defaults).
+    viscosity_mPas : float, optional
+        Viscosity of the suspending medium, for the capillary number.
+    progress : bool
+        Show a tqdm bar over the frames (the CLI turns it on).
+    threads : bool
+        Decode in a reader thread and compute chunks (foreground, empty test,
+        detections) in a pool of worker threads, one per core up to two, while
+        this thread clusters them (same results as a serial run). Turn off where
+        other processes already use every core, e.g. one batch worker per core.
+    processes : bool, optional
+        With ``threads``, compute chunks also in a second, forked worker
+        process (the detection holds the GIL, so threads cannot share it out);
+        same results. ``None`` (default): when there are two cores, at least
+        300 frames, no other thread in this process
+        (forking then is safe) and the other core was idle while the
+        background was estimated; with the machine busy (other sessions'
+        jobs: Linux shares the CPU per session, so a second process of ours
+        only splits our share) the chunks are computed serially instead,
+        which is then faster (summary ``parallel``). ``True``: whenever possible, with a warning
+        where it is not (no 'fork' on the platform, other threads running, a
+        daemonic process), falling back to threads. ``False``: threads only.
+        Ignored without ``threads`` (batch workers must never fork).
+
+    Returns
+    -------
+    ProcessResult
+    """
+    from ..background import estimate_background
+    from ..channel import find_channels
+    from ..quality import image_notes, image_quality, track_notes
+    from ..reading import open_recording
+
+    config = _validate(config, viscosity_mPas, processes)
+    path = Path(path)
+    timer, notes = _Timer(), []
+    t = time.perf_counter()
+    with open_recording(path, params=config.read) as rec:
+        n_input, shape, bit_depth = rec.n_frames, rec.shape, rec.bit_depth
+        if calibration is None:
+            calibration = resolve_calibration(path, metadata=rec.metadata_calibration)
+        t = timer.lap("open", t)
+        probe = executor.CpuProbe()   # how busy the machine is while we use one core
+        background = estimate_background(rec, params=config.background)
+        t = timer.lap("background", t)
+        found = find_channels(background, params=config.channel)
+        timer.lap("channels", t)
+        col = _stream(path, rec, background, found, calibration, config, timer, notes,
+                      threads=threads, processes=processes, idle_cores=probe.idle_cores(),
+                      progress=progress)
+        info = diagnostics.RecordingInfo(path, n_input, shape, bit_depth, rec.truncated_at)
+    notes += diagnostics.truncation_notes(info, col.frames_read)
+    linked, pairs_px, clusters_px, tracks_px, t = _link_and_cluster(col, config, notes, timer)
+    notes += track_notes(tracks_px, params=config.quality)
+    quality = image_quality(col.detect_stats, background.noise, calibration.um_per_px)
+    notes += image_notes(quality, contrast_cells=col.detect_stats.get("contrast_cells", 0),
+                         frames_read=col.frames_read, params=config.quality)
+    t = timer.lap("clusters", t)
+
+    notes += diagnostics.calibration_notes(calibration)
+    cells = public_cells(linked, calibration)
+    pairs = public_pairs(pairs_px, calibration)
+    clusters = public_clusters(clusters_px, calibration)
+    tracks = public_tracks(tracks_px, calibration)
+    timer.lap("tables", t)
+    summary = diagnostics.summary(
+        info=info, calibration=calibration, cells=cells, clusters=clusters, tracks=tracks,
+        viscosity_mPas=viscosity_mPas, frames_read=col.frames_read, skipped=col.skipped,
+        channels=col.channels, flipped=col.flipped, flow=col.flow, timings=timer.timings,
+        work_s=col.work_s, parallel=col.parallel, quality=quality, notes=notes,
+        config=config)
+    overlay = _concat(col.overlay_parts) if col.overlay_parts else pd.DataFrame()
+    if len(overlay):
+        cols = ["particle", "cluster", "cluster_n"]
+        overlay = overlay.drop(columns=cols, errors="ignore").join(linked[cols])
+    return ProcessResult(cells, pairs, clusters, tracks, summary, list(col.channels),
+                         overlay, config.read)
+
+
+def _validate(config, viscosity_mPas, processes):
+    """The config (defaults if None), checked with the other arguments."""
+    from ..config import PipelineConfig
+
+    config = config or PipelineConfig()
+    if not isinstance(config, PipelineConfig):
+        raise RbcVisionError(f"config must be a PipelineConfig, got {type(config).__name__}")
+    if viscosity_mPas is not None and not (math.isfinite(viscosity_mPas) and viscosity_mPas > 0):
+        raise RbcVisionError(f"viscosity must be a positive number of mPa s, got "
+                             f"{viscosity_mPas!r}")
+    if processes not in (None, True, False):
+        raise RbcVisionError(f"processes must be True, False or None (auto), got "
+                             f"{processes!r}")
+    return config
+
+
+class _Timer:
+    """Seconds per stage on the collecting thread (summary ``timings_s``)."""
+
+    def __init__(self):
+        self.timings: dict[str, float] = {}
+
+    def lap(self, stage: str, t0: float) -> float:
+        """Add the time since ``t0`` to ``stage``; return now."""
+        now = time.perf_counter()
+        self.timings[stage] = self.timings.get(stage, 0.0) + now - t0
+        return now
+
+    def add(self, stage: str, seconds: float) -> None:
+        self.timings[stage] = self.timings.get(stage, 0.0) + seconds
+
+
+def _stream(path: Path, rec, background, found: list, calibration: Calibration, config,
+            timer: _Timer, notes: list, *, threads: bool, processes: bool | None,
+            idle_cores: float | None, progress: bool) -> _Collector:
+    """Every chunk through the work and, in order, through flow, clusters and linking."""
+    from ..flow import FlowEstimator
+
+    h, w = rec.shape
+    chunk = int(max(4, min(config.read.chunk_frames, _CHUNK_BYTES // (4 * h * w))))
+    flow_est = FlowEstimator(found, (h, w), max_fraction=config.flow.max_fraction,
+                             max_pairs=config.flow.pairs)
+    context = ChunkContext(background, found, config.segment, config.measure,
+                           calibration.um_per_px, EmptyTest.of(found, (h, w), config.segment))
+    t = time.perf_counter()
+    ex = executor.ChunkExecutor(chunk_work, context, threads=threads, processes=processes,
+                                n_frames=len(rec.frame_indices), slot_bytes=chunk * h * w * 8,
+                                idle_cores=idle_cores)
+    col = _Collector(found, (h, w), flow_est, config, calibration, timer, notes,
+                     threaded=ex.mode != "serial", parallel=ex.parallel)
+    t = timer.lap("process_start", t) if ex.mode == "process" else t
+    bar = _progress_bar(len(rec.frame_indices)) if progress else None
+    # "read" and "detect" time only this thread's waits for the reader and the workers.
+    jobs: deque = deque()
+    ok = False
+    source = None
+    try:
+        source = rec.iter_chunks(chunk, prefetch=ex.prefetch)
+        chunks = executor.split_tail(source, len(rec.frame_indices), chunk, rec.params.step)
+        for start, frames in chunks:
+            t = timer.lap("read", t)
+            index = start + rec.params.step * np.arange(len(frames))
+            # the flow needs the foreground only until it is final (decided in order
+            # at collection; a chunk sent before then keeps it just in case)
+            jobs.append(ex.submit(frames, index, keep_fg=col.channels is None))
+            del frames
+            while len(jobs) > ex.depth:
+                t = col.collect(jobs.popleft(), t, bar)
+        while jobs:
+            t = col.collect(jobs.popleft(), t, bar)
+        ok = True
+    finally:
+        if source is not None:
+            # joins the reader thread now: an exception's traceback would keep
+            # the generator, and the thread, alive for as long as it is held
+            source.close()
+        ex.close(abort=not ok)
+        if ex.mode == "process":
+            col.work_s["chunks_in_process"] = ex.chunks_in_process
+    if bar is not None:
+        bar.close()
+    if col.channels is None:
+        col.finalise_flow()
+        t = timer.lap("flow", t)
+    col.flush()
+    timer.lap("clusters", t)
+    if col.frames_read == 0:
+        raise RbcVisionError(f"{path}: no frame could be read")
+    # Frames without cells: dropped by the cheap test, or found empty by the segmenter.
+    col.skipped["empty_frames"] = (col.skipped["cheap_test"]
+                                   + int(col.detect_stats.get("empty_frames", 0)))
+    return col
+
+
+class _Collector:
+    """The chunks' results in order: flow until final, then orient, cluster and link.
+
+    Detections wait (with their outlines) until the flow is final and the
+    channels are oriented; each chunk is then clustered frame by frame, fed to
+    the streaming linker and reduced to table rows.
+    """
+
+    def __init__(self, found: list, shape, flow_est, config, calibration: Calibration,
+                 timer: _Timer, notes: list, *, threaded: bool, parallel: dict):
+        self.found, self.shape, self.flow_est = found, shape, flow_est
+        self.config, self.calibration, self.timer, self.notes = config, calibration, timer, notes
+        self.threaded, self.parallel = threaded, parallel
+        self.channels: list | None = None     # oriented, once the flow is final
+        self.flow: dict = {}
+        self.flipped: set = set()
+        self.pending: list[pd.DataFrame] = []
+        self.linker = None                    # TrackLinker, from the first flush on
+        self.parts: dict[str, list] = {"cells": [], "pairs": [], "clusters": []}
+        self.overlay_parts: list[pd.DataFrame] = []
+        self.frames_read = 0
+        self.next_row = 0
+        self.detect_stats: dict = {}
+        self.work_s: dict[str, float] = {}    # per-chunk work, on whichever thread
+        self.skipped = {"empty_frames": 0, "single_cell_pairs": 0, "cheap_test": 0}
+
+    def collect(self, job, t: float, bar=None) -> float:
+        """Wait for a chunk's results, then add its flow, number, buffer and flush them."""
+        res = executor.ChunkExecutor.result(job)
+        t = self.timer.lap("detect", t)
+        for key, v in res.work_s.items():   # work done, on whichever thread
+            self.work_s[key] = self.work_s.get(key, 0.0) + v
+        if not self.threaded:   # serial: the waits are the work
+            self.timer.timings["detect"] -= res.work_s["foreground"] + res.work_s["empty_test"]
+            for key in ("foreground", "empty_test"):
+                self.timer.add(key, res.work_s[key])
+        index = res.index
+        self.frames_read += len(index)
+        if self.channels is None:
+            self.flow_est.add(res.fg, index)
+            t = self.timer.lap("flow", t)
+        res.fg = None
+        self.skipped["cheap_test"] += int(len(res.keep) - res.keep.sum())
+        for key, v in res.stats.items():
+            self.detect_stats[key] = self.detect_stats.get(key, 0) + v
+        det = res.det
+        if len(det):
+            det["frame"] = index[res.keep][det["frame"].to_numpy(np.int64)]
+        det.index = pd.RangeIndex(self.next_row, self.next_row + len(det))
+        self.next_row += len(det)
+        self.pending.append(det)
+        if self.channels is None and (self.flow_est.full
+                                      or self.frames_read >= _FLOW_MAX_FRAMES):
+            self.finalise_flow()
+            t = self.timer.lap("flow", t)
+        if self.channels is not None:
+            self.flush()
+            t = self.timer.lap("clusters", t)
+        if bar is not None:
+            bar.update(len(index))
+        return t
+
+    def finalise_flow(self):
+        """The flow from the frames so far; orient the channels with it."""
+        from ..flow import orient_channels
+        from ..quality import flow_notes
+
+        self.channels, self.flow, self.flipped = orient_channels(self.found,
+                                                                 self.flow_est.result())
+        self.notes += flow_notes(self.channels, self.flow, params=self.config.quality,
+                                 max_fraction=self.config.flow.max_fraction)
+        self.flow_est = None
+
+    def flush(self):
+        """Orient, cluster, link and shrink the buffered detections (drop outlines)."""
+        from ..clusters import find_clusters
+        from ..flow import orient_detections
+        from ..link import TrackLinker
+
+        if self.linker is None and self.pending:
+            # the search ranges come from the cells seen until the flow was final
+            ref = _concat([d[["channel", "x", "y", "length", "width", "area"]]
+                           for d in self.pending])
+            self.linker = TrackLinker(self.channels, self.flow, params=self.config.link,
+                                      reference=ref)
+        for det in self.pending:
+            det = orient_detections(det, self.channels, self.flipped)
+            det["edge"] = touches_border(det, self.shape)
+            if len(self.overlay_parts) < _OVERLAY_FRAMES and len(det):
+                frames = np.unique(det["frame"])
+                take = frames[:_OVERLAY_FRAMES - sum(p["frame"].nunique()
+                                                     for p in self.overlay_parts)]
+                self.overlay_parts.append(det[det["frame"].isin(take)].copy())
+            if self.channels:
+                cells, pairs, clusters = find_clusters(det, self.channels,
+                                                       params=self.config.clusters,
+                                                       calibration=self.calibration)
+                self.skipped["single_cell_pairs"] += int((clusters["n"] == 1).sum())
+            else:
+                cells = det.assign(cluster=-1, cluster_n=-1)
+                pairs = clusters = None
+            cells = cells.drop(columns=["outline"], errors="ignore")
+            # linked now, while the workers detect the next chunks (frames in order)
+            self.linker.add(cells)
+            self.parts["cells"].append(cells)
+            if pairs is not None:
+                self.parts["pairs"].append(pairs)
+                self.parts["clusters"].append(clusters)
+        self.pending = []
+
+
+def _link_and_cluster(col: _Collector, config, notes: list, timer: _Timer):
+    """The tracks of the linked cells, and the clusters followed over them (pixels)."""
+    from ..clusters import empty_clusters, empty_pairs, track_clusters
+    from ..link import link_tracks, summarize_tracks, with_tracks
+
+    t = time.perf_counter()
+    cells = _concat(col.parts["cells"])
+    if not col.channels:
+        notes.append(diagnostics.no_channel_note())
+    if col.linker is None:
+        linked = link_tracks(cells, col.channels, col.flow, params=config.link)
+    else:
+        linked = with_tracks(cells, col.linker.particles(), col.channels)
+        notes += diagnostics.dense_frames_note(col.linker.dense_frames)
+    t = timer.lap("link", t)
+    pairs = _concat(col.parts["pairs"]) if col.parts["pairs"] else empty_pairs()
+    clusters = (_concat(col.parts["clusters"]) if col.parts["clusters"]
+                else empty_clusters())
+    pairs, clusters = track_clusters(linked, pairs, clusters, params=config.clusters)
+    return linked, pairs, clusters, summarize_tracks(linked), t
+
+
+def _concat(parts: list) -> pd.DataFrame:
+    """Row-wise concatenation that keeps the schema of empty parts."""
+    parts = [p for p in parts if p is not None]
+    nonempty = [p for p in parts if len(p)]
+    if not nonempty:
+        return parts[0].iloc[:0].copy() if parts else pd.DataFrame()
+    return pd.concat(nonempty) if len(nonempty) > 1 else nonempty[0].copy()
+
+
+def _progress_bar(total: int):
+    from tqdm import tqdm
+
+    return tqdm(total=total, unit="frame", desc="process", leave=False)
