@@ -10,7 +10,8 @@ when they are each other's most frequent match. Tracks are therefore not cut at
 chunk borders.
 
 After stitching, what depends on whole tracks is recomputed from the merged
-rows with the pipeline's own functions: the per-track velocity (line fit of
+rows (back in the stages' columns, :func:`rbcvision.pipeline.tables.internal_cells`)
+with the stages' own functions: the per-track velocity (line fit of
 ``s`` on frame, :func:`rbcvision.link.track_velocity`), the tracks table
 (:func:`rbcvision.link.summarize_tracks`) and ``cluster_track``
 (:func:`rbcvision.clusters.cluster_tracks`). Per-frame quantities (cells,
@@ -226,7 +227,7 @@ def stitch(parts: list[ChunkTables], *, viscosity_mPas: float | None = None,
     from .. import contracts
     from ..clusters import cluster_tracks
     from ..link import summarize_tracks, track_velocity
-    from ..pipeline import ProcessResult, public_tracks
+    from ..pipeline import ProcessResult, internal_cells, public_tracks
 
     cal = _calibration(parts[0].summary)
     # Globally unique ids first: chunk k's particle p becomes base_k + p.
@@ -268,14 +269,15 @@ def stitch(parts: list[ChunkTables], *, viscosity_mPas: float | None = None,
             df[c] = np.where(v >= 0, relabel.reindex(v).fillna(-1).to_numpy(), -1).astype(
                 np.int64)
 
-    inside = cells["channel"].to_numpy() >= 0
-    v = np.where(inside, track_velocity(cells.assign(s=cells["s_px"])), np.nan)
+    # the stages' functions on the stages' columns (pixels, bare names)
+    linked = internal_cells(cells)
+    inside = linked["channel"].to_numpy() >= 0
+    v = np.where(inside, track_velocity(linked), np.nan)
     cells["velocity_px_frame"] = v
     cells["velocity_um_s"] = cal.um_per_s(v)
     if len(clusters):
-        clusters["cluster_track"] = cluster_tracks(cells, clusters)
-    internal = cells.assign(velocity=v, offset=cells["offset_px"])
-    tracks = public_tracks(summarize_tracks(internal), cal)
+        clusters["cluster_track"] = cluster_tracks(linked, clusters)
+    tracks = public_tracks(summarize_tracks(linked.assign(velocity=v)), cal)
     cells = contracts.conform(cells, "cells")
     pairs = contracts.conform(pairs, "pairs")
     clusters = contracts.conform(clusters, "clusters")
