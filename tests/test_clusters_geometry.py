@@ -209,6 +209,30 @@ def test_cluster_tracks_after_linking_match_the_direct_ones(channel):
     assert len(set(direct)) == 2
 
 
+def test_the_step_over_tracks_gives_what_clustering_linked_cells_gives(channel):
+    # clusters found per frame before linking, then taken over the tracks: the pairs'
+    # particles and the cluster tracks of clustering the linked cells directly
+    from rbcvision.clusters import track_clusters
+
+    rows = []
+    for f in range(4):
+        rows.append((f, 0, 0, rect(channel, 50 + 9 * f, 70 + 9 * f, -5, 5)))
+        rows.append((f, 0, 1, rect(channel, 75 + 9 * f, 95 + 9 * f, -5, 5)))
+        rows.append((f, 0, 2, rect(channel, 200 + 9 * f, 220 + 9 * f, -5, 5)))
+    det = table(rows)
+    single = ClusterParams(adhesion_frames=1)      # each frame's own adhesion call
+    _, want_pairs, want_clusters = find_clusters(det, [channel], params=single)
+    cells, pairs, clusters = find_clusters(det.drop(columns="particle"), [channel],
+                                           params=single)
+    cells["particle"] = det["particle"]
+    before = (pairs.copy(), clusters.copy())
+    got_pairs, got_clusters = track_clusters(cells, pairs, clusters, params=single)
+    pd.testing.assert_frame_equal(got_pairs, want_pairs)
+    pd.testing.assert_frame_equal(got_clusters, want_clusters)
+    pd.testing.assert_frame_equal(pairs, before[0])       # the inputs are not changed
+    pd.testing.assert_frame_equal(clusters, before[1])
+
+
 def test_min_gap_agrees_with_geometry_min_distance():
     from rbcvision.geometry import min_distance
 
