@@ -223,16 +223,23 @@ class _ChunkProcess:
     """A forked worker process computing ``work(context, ...)`` of chunks sent to it.
 
     Why fork: the child inherits the context (background, channels, settings) and
-    the compiled kernels for ~15 ms, where 'spawn' would import everything again
-    (~1 s) and pickle the background. Per chunk, the frames go in through one
-    of ``_PROCESS_QUEUE`` shared-memory slots (one memcpy; through the pipe,
-    pickled, they cost ~0.3 ms/frame for 8-bit 960x88 frames on a loaded
-    machine) and the :class:`ChunkResult` comes back pickled over a pipe (small),
-    with the foreground, while the flow needs it, in a shared slot too
-    (``fg_slots``: pickled, the first chunks' foregrounds cost ~0.3 ms/frame of
-    CPU over a 2,000-frame run). Results arrive in
-    submission order; the child's warnings are re-raised here with their chunk,
-    its exceptions raised here at collection.
+    the compiled kernels, where 'spawn' would import everything again and pickle
+    the background. Per chunk, the frames go in through one of ``_PROCESS_QUEUE``
+    shared-memory slots (one memcpy, where pickling them through the pipe made
+    the process mode slower than serial) and the :class:`ChunkResult` comes back
+    pickled over a pipe (small), with the foreground, while the flow needs it, in
+    a shared slot too (``fg_slots``). Results arrive in submission order; the
+    child's warnings are re-raised here with their chunk, its exceptions raised
+    here at collection. Measured costs: docs/pipeline.md.
+
+    Parameters
+    ----------
+    work : callable
+        ``work(context, frames, index, keep_fg) -> ChunkResult``.
+    context : object
+        What ``work`` reads (inherited by the child through the fork).
+    slot_bytes : int
+        Bytes of each frame slot (the foreground slots are half as large).
     """
 
     def __init__(self, work: Callable, context, slot_bytes: int):
