@@ -96,9 +96,12 @@ def test_the_limits_are_the_config_s(runs):
         assert summary["image_quality"] == pytest.approx(runs[name]["image_quality"],
                                                          nan_ok=True)
     # the limits' old place, [segment], is still read (with a note naming the new one)
-    with pytest.warns(FutureWarning, match=r"\[quality\] max_edge_px"):
+    with pytest.warns(FutureWarning) as rec:
         old = PipelineConfig.from_dict({"segment": {"min_contrast_to_noise": 1.5,
                                                     "max_edge_um": 2.0, "max_edge_px": 10.0}})
+    assert sorted(str(w.message).split()[2] for w in rec) == [
+        "max_edge_px", "max_edge_um", "min_contrast_to_noise"]
+    assert all("is now [quality]" in str(w.message) for w in rec)
     assert old == loose
 
 
