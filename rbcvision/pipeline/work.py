@@ -10,11 +10,18 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pandas as pd
 
 from .empty import EmptyTest
+
+if TYPE_CHECKING:
+    from ..background import Background
+    from ..geometry import Channel
+    from ..measure import MeasureParams
+    from ..segment import SegmentParams
 
 
 @dataclass(frozen=True)
@@ -37,10 +44,10 @@ class ChunkContext:
         The cheap empty-frame test.
     """
 
-    background: object
-    channels: list
-    segment: object
-    measure: object
+    background: Background
+    channels: list[Channel]
+    segment: SegmentParams
+    measure: MeasureParams
     um_per_px: float | None
     empty: EmptyTest
 
