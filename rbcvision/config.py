@@ -124,6 +124,23 @@ class PipelineConfig:
                 object.__setattr__(self, name, cls())
             elif not isinstance(value, cls):
                 raise RbcVisionError(f"config.{name} must be a {cls.__name__}")
+        self._move_old_fields()
+
+    def _move_old_fields(self):
+        """A moved setting still set in its old class (until it is deleted there) is used."""
+        for (table, key), (new_table, new_key) in MOVED_KEYS.items():
+            old = getattr(self, table)
+            if key not in {f.name for f in dataclasses.fields(old)}:
+                continue
+            value = getattr(old, key)
+            if value == getattr(type(old)(), key):
+                continue
+            warnings.warn(f"config: {table}.{key} is now {new_table}.{new_key}; set it there",
+                          FutureWarning, stacklevel=4)
+            new = getattr(self, new_table)
+            if getattr(new, new_key) == getattr(type(new)(), new_key):
+                object.__setattr__(self, new_table,
+                                   dataclasses.replace(new, **{new_key: value}))
 
     @classmethod
     def from_dict(cls, data: dict | None) -> PipelineConfig:

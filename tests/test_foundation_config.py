@@ -100,3 +100,16 @@ def test_params_from_dict_checks_types():
     for bad in ({"n": 1.5}, {"flag": 1}, {"name": 3}, {"n": True}):
         with pytest.raises(RbcVisionError):
             params_from_dict(P, bad)
+
+
+def test_a_moved_field_still_set_in_its_old_class_is_used():
+    from rbcvision.segment import SegmentParams
+
+    if "max_edge_px" not in {f.name for f in dataclasses.fields(SegmentParams)}:
+        pytest.skip("SegmentParams no longer has the quality limits")
+    with pytest.warns(FutureWarning, match=r"segment.max_edge_px is now quality.max_edge_px"):
+        cfg = PipelineConfig(segment=SegmentParams(max_edge_px=9.0))
+    assert cfg.quality.max_edge_px == 9.0
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")     # defaults: nothing to move, no note
+        assert PipelineConfig().quality.max_edge_px == 3.0
