@@ -25,6 +25,7 @@ import time
 from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pandas as pd
@@ -37,6 +38,10 @@ from .calibration import resolve_calibration
 from .empty import EmptyTest
 from .tables import public_cells, public_clusters, public_pairs, public_tracks
 from .work import ChunkContext, chunk_work, touches_border
+
+if TYPE_CHECKING:
+    from ..geometry import Channel
+    from ..reading import ReadParams
 
 # Foreground bytes per chunk (float32); bounds memory whatever the frame size.
 _CHUNK_BYTES = 48 * 2**20
@@ -62,6 +67,8 @@ class ProcessResult:
         The channels, oriented with the flow (``s`` increases downstream).
     detections : DataFrame
         The first frames' detections in pixels with their outlines (for overlays).
+    read_params : ReadParams or None
+        How the frames were read (frame range and step, for the overlay).
     """
 
     cells: pd.DataFrame
@@ -69,9 +76,9 @@ class ProcessResult:
     clusters: pd.DataFrame
     tracks: pd.DataFrame
     summary: dict
-    channels: list
+    channels: list[Channel]
     detections: pd.DataFrame = field(default_factory=pd.DataFrame, repr=False)
-    read_params: object = field(default=None, repr=False)
+    read_params: ReadParams | None = field(default=None, repr=False)
 
     def write(self, out_dir, *, fmt: str = "parquet", overlay: bool = False) -> Path:
         """Write the four tables, ``summary.json`` and ``config.toml`` atomically.
