@@ -24,6 +24,11 @@ class Calibration:
         Frame rate in frames per second. ``None`` when unknown: velocities are NaN.
     source : str
         Where the numbers came from ("cli", "sidecar", "metadata", "none").
+
+    See Also
+    --------
+    rbcvision.pipeline.resolve_calibration : a recording's calibration from the
+        command line, its sidecar and its metadata.
     """
 
     um_per_px: float | None = None
@@ -78,4 +83,5 @@ class Calibration:
         return frames / (self.fps if self.temporal else math.nan)
 
     def to_dict(self) -> dict:
+        """``um_per_px``, ``fps`` and ``source`` (for ``summary.json``)."""
         return {"um_per_px": self.um_per_px, "fps": self.fps, "source": self.source}
