@@ -1,138 +1,62 @@
-"""Parameter dataclasses to and from TOML.
+"""The settings of ``rbcvision process``: one TOML table per stage.
 
 Each stage owns one frozen dataclass of documented defaults (``SegmentParams``
-in :mod:`rbcvision.segment`, and so on). :class:`PipelineConfig` nests them,
-one TOML table per stage, and round-trips: ``from_toml(to_toml(c)) == c``.
-Unknown keys are refused with the list of known ones, so a typo never passes
-silently.
+in :mod:`rbcvision.segment`, ``FlowParams`` in :mod:`rbcvision.flow`, and so
+on). :class:`PipelineConfig` nests them, one TOML table per stage, and
+round-trips: ``from_toml(to_toml(c)) == c``. Unknown keys are refused with the
+list of known ones, so a typo never passes silently; keys that moved to another
+table are still read from the old one, with a one-line note naming the new key.
+The generic dict/TOML helpers are :mod:`rbcvision.params`.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import tomllib
-import types
 import typing
-from pathlib import Path
+import warnings
 
 from .errors import RbcVisionError
 
+# The generic helpers live in rbcvision.params; re-exported for existing imports.
+from .params import dumps_toml, load_toml, params_from_dict, params_to_dict
 
-def params_from_dict(cls, data: dict | None, where: str = ""):
-    """Build dataclass ``cls`` from a mapping, checking names and types.
+if typing.TYPE_CHECKING:
+    from .background import BackgroundParams
+    from .channel import ChannelParams
+    from .clusters import ClusterParams
+    from .flow import FlowParams
+    from .link import LinkParams
+    from .measure import MeasureParams
+    from .quality import QualityParams
+    from .reading import ReadParams
+    from .segment import SegmentParams
 
-    Parameters
-    ----------
-    cls : dataclass type
-        Target; nested dataclass fields take nested mappings.
-    data : dict or None
-        Values to override the defaults with.
-    where : str
-        Name of the TOML table, for error messages.
-    """
-    data = dict(data or {})
-    hints = typing.get_type_hints(cls)
-    fields = {f.name: f for f in dataclasses.fields(cls)}
-    unknown = sorted(set(data) - set(fields))
-    if unknown:
-        raise RbcVisionError(
-            f"unknown key(s) {unknown} in [{where or cls.__name__}]; known: {sorted(fields)}")
-    values = {}
-    for name, value in data.items():
-        values[name] = _coerce(value, hints[name], f"{where}.{name}" if where else name)
-    try:
-        return cls(**values)
-    except RbcVisionError:
-        raise
-    except (TypeError, ValueError) as exc:
-        raise RbcVisionError(f"[{where or cls.__name__}]: {exc}") from None
+__all__ = ["MOVED_KEYS", "PipelineConfig", "dumps_toml", "load_toml", "params_from_dict",
+           "params_to_dict"]
 
-
-def _coerce(value, hint, where):
-    origin = typing.get_origin(hint)
-    args = typing.get_args(hint)
-    if origin in (typing.Union, types.UnionType):
-        if value is None and type(None) in args:
-            return None
-        errors = []
-        for arg in args:
-            if arg is type(None):
-                continue
-            try:
-                return _coerce(value, arg, where)
-            except RbcVisionError as exc:
-                errors.append(str(exc))
-        raise RbcVisionError(errors[0] if errors else f"{where}: bad value {value!r}")
-    if origin is typing.Literal:
-        if value not in args:
-            raise RbcVisionError(f"{where} must be one of {list(args)}, got {value!r}")
-        return value
-    if dataclasses.is_dataclass(hint):
-        if not isinstance(value, dict):
-            raise RbcVisionError(f"{where} must be a table, got {value!r}")
-        return params_from_dict(hint, value, where)
-    if origin is tuple:
-        if not isinstance(value, list | tuple):
-            raise RbcVisionError(f"{where} must be a list, got {value!r}")
-        item = args[0] if args else object
-        return tuple(_coerce(v, item, where) for v in value)
-    if hint is bool:
-        if not isinstance(value, bool):
-            raise RbcVisionError(f"{where} must be true or false, got {value!r}")
-        return value
-    if hint is int:
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise RbcVisionError(f"{where} must be an integer, got {value!r}")
-        return value
-    if hint is float:
-        if isinstance(value, bool) or not isinstance(value, int | float):
-            raise RbcVisionError(f"{where} must be a number, got {value!r}")
-        return float(value)
-    if hint is str:
-        if not isinstance(value, str):
-            raise RbcVisionError(f"{where} must be a string, got {value!r}")
-        return value
-    return value
+#: (old table, old key) -> (new table, new key) of settings that moved; the old
+#: spelling is still read, with a FutureWarning naming the new one.
+MOVED_KEYS = {
+    ("link", "flow_max_fraction"): ("flow", "max_fraction"),
+    ("link", "flow_pairs"): ("flow", "pairs"),
+    ("link", "flow_min_peak"): ("quality", "flow_min_peak"),
+    ("link", "min_frames_in_view"): ("quality", "min_frames_in_view"),
+    ("link", "max_single_frame_share"): ("quality", "max_single_frame_share"),
+    ("segment", "min_contrast_to_noise"): ("quality", "min_contrast_to_noise"),
+    ("segment", "max_edge_um"): ("quality", "max_edge_um"),
+    ("segment", "max_edge_px"): ("quality", "max_edge_px"),
+}
 
 
-def params_to_dict(obj) -> dict:
-    """Plain-dict form of a parameter dataclass (``None`` values dropped for TOML)."""
-    out = {}
-    for f in dataclasses.fields(obj):
-        value = getattr(obj, f.name)
-        if dataclasses.is_dataclass(value):
-            value = params_to_dict(value)
-        elif isinstance(value, tuple):
-            value = list(value)
-        if value is not None:
-            out[f.name] = value
-    return out
-
-
-def load_toml(path) -> dict:
-    """Read a TOML file, turning every failure into one clear error."""
-    path = Path(path)
-    if not path.is_file():
-        raise RbcVisionError(f"no such config file: {path}")
-    try:
-        return tomllib.loads(path.read_text())
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-        raise RbcVisionError(f"{path}: not valid TOML ({exc})") from None
-
-
-def dumps_toml(data: dict) -> str:
-    import tomli_w
-
-    return tomli_w.dumps(data)
-
-
-def _stage_classes():
+def _stage_classes() -> dict[str, type]:
     # Imported here so that `import rbcvision.config` stays light for the CLI.
     from .background import BackgroundParams
     from .channel import ChannelParams
     from .clusters import ClusterParams
+    from .flow import FlowParams
     from .link import LinkParams
     from .measure import MeasureParams
+    from .quality import QualityParams
     from .reading import ReadParams
     from .segment import SegmentParams
 
@@ -144,7 +68,14 @@ def _stage_classes():
         "measure": MeasureParams,
         "link": LinkParams,
         "clusters": ClusterParams,
+        "flow": FlowParams,
+        "quality": QualityParams,
     }
+
+
+def _default(name: str):
+    """Default factory of one stage's table (the class is imported when first needed)."""
+    return lambda: _stage_classes()[name]()
 
 
 @dataclasses.dataclass(frozen=True)
@@ -153,27 +84,80 @@ class PipelineConfig:
 
     Build with ``PipelineConfig()`` for the defaults, :meth:`from_dict` or
     :meth:`from_toml`; write with :meth:`to_toml`.
+
+    Parameters
+    ----------
+    read : ReadParams
+        Frame range, step and chunk size (:mod:`rbcvision.reading`).
+    background : BackgroundParams
+        The background estimate (:mod:`rbcvision.background`).
+    channel : ChannelParams
+        Finding the channels (:mod:`rbcvision.channel`).
+    segment : SegmentParams
+        Segmentation (:mod:`rbcvision.segment`).
+    measure : MeasureParams
+        Shape measurement (:mod:`rbcvision.measure`).
+    link : LinkParams
+        Linking into tracks (:mod:`rbcvision.link`).
+    clusters : ClusterParams
+        The cluster criterion and adhesion (:mod:`rbcvision.clusters`).
+    flow : FlowParams
+        The flow estimate (:mod:`rbcvision.flow`).
+    quality : QualityParams
+        Limits of the summary's warnings (:mod:`rbcvision.quality`).
     """
 
-    read: typing.Any = None
-    background: typing.Any = None
-    channel: typing.Any = None
-    segment: typing.Any = None
-    measure: typing.Any = None
-    link: typing.Any = None
-    clusters: typing.Any = None
+    read: ReadParams = dataclasses.field(default_factory=_default("read"))
+    background: BackgroundParams = dataclasses.field(default_factory=_default("background"))
+    channel: ChannelParams = dataclasses.field(default_factory=_default("channel"))
+    segment: SegmentParams = dataclasses.field(default_factory=_default("segment"))
+    measure: MeasureParams = dataclasses.field(default_factory=_default("measure"))
+    link: LinkParams = dataclasses.field(default_factory=_default("link"))
+    clusters: ClusterParams = dataclasses.field(default_factory=_default("clusters"))
+    flow: FlowParams = dataclasses.field(default_factory=_default("flow"))
+    quality: QualityParams = dataclasses.field(default_factory=_default("quality"))
 
     def __post_init__(self):
         for name, cls in _stage_classes().items():
             value = getattr(self, name)
-            if value is None:
+            if value is None:   # None was the documented way to ask for the defaults
                 object.__setattr__(self, name, cls())
             elif not isinstance(value, cls):
                 raise RbcVisionError(f"config.{name} must be a {cls.__name__}")
+        self._move_old_fields()
+
+    def _move_old_fields(self):
+        """A moved setting still set in its old class (until it is deleted there) is used."""
+        for (table, key), (new_table, new_key) in MOVED_KEYS.items():
+            old = getattr(self, table)
+            if key not in {f.name for f in dataclasses.fields(old)}:
+                continue
+            value = getattr(old, key)
+            if value == getattr(type(old)(), key):
+                continue
+            warnings.warn(f"config: {table}.{key} is now {new_table}.{new_key}; set it there",
+                          FutureWarning, stacklevel=4)
+            new = getattr(self, new_table)
+            if getattr(new, new_key) == getattr(type(new)(), new_key):
+                object.__setattr__(self, new_table,
+                                   dataclasses.replace(new, **{new_key: value}))
 
     @classmethod
     def from_dict(cls, data: dict | None) -> PipelineConfig:
-        data = dict(data or {})
+        """Build from a mapping of stage tables (as TOML reads them).
+
+        Parameters
+        ----------
+        data : dict or None
+            Table name -> mapping of keys to override; missing tables and keys
+            keep their defaults. Keys of :data:`MOVED_KEYS` are read from their
+            old table with a ``FutureWarning``.
+
+        Returns
+        -------
+        PipelineConfig
+        """
+        data = _moved_keys_to_their_tables(dict(data or {}))
         classes = _stage_classes()
         unknown = sorted(set(data) - set(classes))
         if unknown:
@@ -184,14 +168,43 @@ class PipelineConfig:
 
     @classmethod
     def from_toml(cls, path) -> PipelineConfig:
+        """Read a TOML file (see :meth:`from_dict`)."""
         return cls.from_dict(load_toml(path))
 
     def to_dict(self) -> dict:
-        return {name: params_to_dict(getattr(self, name)) for name in _stage_classes()}
+        """Plain-dict form, one mapping per table (what ``config.toml`` holds)."""
+        out = {name: params_to_dict(getattr(self, name)) for name in _stage_classes()}
+        for table, key in MOVED_KEYS:
+            # a stage class may still carry a moved field until it is deleted there:
+            # it is written (and read) only in its new table
+            out[table].pop(key, None)
+        return out
 
     def to_toml(self) -> str:
+        """TOML text of :meth:`to_dict`."""
         return dumps_toml(self.to_dict())
 
     def replace(self, **stages) -> PipelineConfig:
         """Copy with some stage tables replaced, e.g. ``replace(clusters=...)``."""
         return dataclasses.replace(self, **stages)
+
+
+def _moved_keys_to_their_tables(data: dict) -> dict:
+    """``data`` with the old spellings of moved keys moved to their new tables."""
+    for (table, key), (new_table, new_key) in MOVED_KEYS.items():
+        old = data.get(table)
+        if not isinstance(old, dict) or key not in old:
+            continue
+        new = data.get(new_table, {})
+        if not isinstance(new, dict):
+            continue   # params_from_dict reports the bad table
+        new = dict(new)
+        if new_key in new:
+            raise RbcVisionError(f"[{table}] {key} and [{new_table}] {new_key} are the same "
+                                 f"setting; keep only [{new_table}] {new_key}")
+        warnings.warn(f"config: [{table}] {key} is now [{new_table}] {new_key}; rename it",
+                      FutureWarning, stacklevel=3)
+        old = dict(old)
+        new[new_key] = old.pop(key)
+        data[table], data[new_table] = old, new
+    return data
