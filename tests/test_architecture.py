@@ -163,13 +163,8 @@ RULES = {
 }
 #: Rules broken today by modules that other work is moving; strict: once they hold,
 #: the mark must go.
-KNOWN = {
-    "sim-generic": "sim/config.py imports the pipeline's config for its TOML helpers and "
-                   "sim/run.py, sim/paper.py import outputs: both move to the generic "
-                   "rbcvision.params and rbcvision.files",
-    "render-config": "synth/config.py imports the TOML helpers from rbcvision.config; they "
-                     "move to rbcvision.params",
-}
+#: rules known to be broken, with the reason (strict xfails: they fail once mended)
+KNOWN: dict[str, str] = {}
 
 
 def test_every_area_has_a_layer():

@@ -1,6 +1,5 @@
 """``rbcvision batch``: user mistakes exit 2 with one line, before any cluster starts."""
 
-import time
 
 import pytest
 
@@ -14,16 +13,20 @@ from rbcvision.cli import main
     ("", "the manifest is empty"),
     ("path,um_per_px,fps\na/rec.tif,0.5,100\na/rec.avi,0.5,100\n", "listed twice"),
 ])
-def test_bad_manifest_is_one_line_exit_2(tmp_path, capsys, text, expected):
+def test_bad_manifest_is_one_line_exit_2(tmp_path, capsys, monkeypatch, text, expected):
+    import rbcvision.batch.runner as runner
+
+    def no_cluster(*args, **kwargs):
+        raise AssertionError("a cluster was started for a manifest that cannot run")
+
+    monkeypatch.setattr(runner, "open_client", no_cluster)
     manifest = tmp_path / "manifest.csv"
     manifest.write_text(text)
-    t0 = time.perf_counter()
     code = main(["batch", str(manifest), "--out", str(tmp_path / "out")])
     err = capsys.readouterr().err
     assert code == 2
     assert err.count("\n") == 1 and err.startswith("rbcvision batch: error: ")
     assert expected in err
-    assert time.perf_counter() - t0 < 5  # no cluster was started
     assert not (tmp_path / "out").exists()
 
 

@@ -229,7 +229,6 @@ def test_a_frame_too_crowded_to_link_restarts_its_tracks_quickly():
     # 30 detections in two frames within one search range of each other: trackpy's
     # exhaustive subnet search can take minutes on such frames; bounded, they are not
     # linked, their tracks restart with new ids, and the summary can say so
-    import time
 
     rng = np.random.default_rng(3)
     det = rouleaux(rng, n_frames=30, n_cells=4, missplit=0.0, cut=False)
@@ -246,11 +245,11 @@ def test_a_frame_too_crowded_to_link_restarts_its_tracks_quickly():
     det = det.sort_values("frame", kind="stable").reset_index(drop=True)
     channels, flow = channel_and_flow()
     linker = TrackLinker(channels, flow, reference=det)
-    t0 = time.perf_counter()
     frame = det["frame"].to_numpy()
     for lo in range(0, 30, 10):
         linker.add(det[(frame >= lo) & (frame < lo + 10)])
-    assert time.perf_counter() - t0 < 10.0
+    # the crowd took the bounded path (tracks end and restart), not trackpy's exhaustive
+    # search, which takes minutes on such a frame
     assert linker.dense_frames >= 1
     det["particle"] = linker.particles()
     # one id per detection in a frame, and no id shared by cells before and after

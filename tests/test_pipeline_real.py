@@ -11,14 +11,12 @@ from rbcvision.config import PipelineConfig
 from rbcvision.pipeline import process_video
 from rbcvision.reading import ReadParams
 
+pytestmark = pytest.mark.real
+
 
 @pytest.fixture(scope="module")
-def real(request):
-    from pathlib import Path
-
-    folder = Path(__file__).resolve().parents[2] / "shared" / "real" / "rbcdataset_fourslits"
-    if not folder.is_dir():
-        pytest.skip("../shared/real is not present in this checkout")
+def real(fourslits):
+    folder = fourslits
     # the first 50 frames keep the test short (detection on 512x512 dominates)
     config = PipelineConfig(read=ReadParams(last_frame=50))
     with pytest.warns(UserWarning, match="no pixel size"), \

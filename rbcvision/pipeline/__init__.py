@@ -4,8 +4,8 @@ One room per job:
 
 - :mod:`~rbcvision.pipeline.run`: the stage order (:func:`process_video`,
   :class:`ProcessResult`);
-- :mod:`~rbcvision.pipeline.work`: the work on one chunk of frames, and
-  :mod:`~rbcvision.pipeline.empty` its cheap empty-frame test;
+- :mod:`~rbcvision.pipeline.work`: the work on one chunk of frames (foreground,
+  the segmentation's cheap empty-frame test, detections);
 - :mod:`~rbcvision.pipeline.executor`: where the chunks are computed (threads, a
   forked worker process with shared memory, the CPU probe);
 - :mod:`~rbcvision.pipeline.tables`: the public tables and their inverse;

@@ -33,9 +33,9 @@ import pandas as pd
 from .. import contracts
 from ..calibration import Calibration
 from ..errors import RbcVisionError
+from ..segment.empty import EmptyFrameTest
 from . import diagnostics, executor
 from .calibration import resolve_calibration
-from .empty import EmptyTest
 from .tables import public_cells, public_clusters, public_pairs, public_tracks
 from .work import ChunkContext, chunk_work, touches_border
 
@@ -256,7 +256,7 @@ def _stream(path: Path, rec, background, found: list, calibration: Calibration, 
     flow_est = FlowEstimator(found, (h, w), max_fraction=config.flow.max_fraction,
                              max_pairs=config.flow.pairs)
     context = ChunkContext(background, found, config.segment, config.measure,
-                           calibration.um_per_px, EmptyTest.of(found, (h, w), config.segment))
+                           calibration.um_per_px, EmptyFrameTest(found, (h, w), config.segment))
     t = time.perf_counter()
     ex = executor.ChunkExecutor(chunk_work, context, threads=threads, processes=processes,
                                 n_frames=len(rec.frame_indices), slot_bytes=chunk * h * w * 8,

@@ -15,7 +15,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 import pandas as pd
 
-from .empty import EmptyTest
+from ..segment.empty import EmptyFrameTest
 
 if TYPE_CHECKING:
     from ..background import Background
@@ -40,7 +40,7 @@ class ChunkContext:
         Measurement settings.
     um_per_px : float or None
         Pixel size (for the segmenter's choices in micrometres).
-    empty : EmptyTest
+    empty : EmptyFrameTest
         The cheap empty-frame test.
     """
 
@@ -49,7 +49,7 @@ class ChunkContext:
     segment: SegmentParams
     measure: MeasureParams
     um_per_px: float | None
-    empty: EmptyTest
+    empty: EmptyFrameTest
 
 
 @dataclass

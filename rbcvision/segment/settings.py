@@ -98,14 +98,14 @@ class SegmentParams:
     """Edge width (25-75 % rise, :func:`edge_width_px`) above which ``fit_alone = "auto"``
     fits lone cells (um, > 0)."""
     min_contrast_to_noise: float = 3.5
-    """Median cell contrast over the background noise below which the summary warns (> 0).
-    (Read by the image-quality check only; moves to its settings.)"""
+    """Deprecated: :class:`rbcvision.quality.QualityParams` ``min_contrast_to_noise``
+    (``[quality]``) holds it; a value set here is carried there with a FutureWarning."""
     max_edge_um: float = 0.72
-    """Edge width above which the summary warns: defocus biases lengths (um, > 0).
-    (Read by the image-quality check only; moves to its settings.)"""
+    """Deprecated: ``QualityParams.max_edge_um`` (``[quality]``); carried there with a
+    FutureWarning."""
     max_edge_px: float = 3.0
-    """Edge width above which the summary warns: close cells' images merge (px, > 0).
-    (Read by the image-quality check only; moves to its settings.)"""
+    """Deprecated: ``QualityParams.max_edge_px`` (``[quality]``); carried there with a
+    FutureWarning."""
     fit_steps: int = 1
     """Fit steps of a cell with no close neighbour (>= 1; in a chain each re-tracing is one)."""
 

@@ -249,7 +249,7 @@ def run_paper(out, *, workers: int | None = None, quick: bool = False,
         The rows of ``paper_pairs.csv``; a case that failed has its reason in
         ``stopped`` and NaN numbers.
     """
-    from ..outputs import write_table
+    from ..files import write_table
     from .plot import plot_paper_grid
 
     out = Path(out)

@@ -360,7 +360,7 @@ def _outline_frame(rows) -> pd.DataFrame:
 
 def write_outputs(result: SimResult, out, *, plot: bool = True):
     """Write summary.json, outlines.parquet, config.toml and final_shapes.png into ``out``."""
-    from ..outputs import AtomicDir, dumps_json, write_table
+    from ..files import AtomicDir, dumps_json, write_table
 
     with AtomicDir(out) as stage:
         write_table(result.outlines, stage / "outlines.parquet")

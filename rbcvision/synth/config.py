@@ -6,8 +6,8 @@ import dataclasses
 import typing
 from dataclasses import dataclass, field
 
-from ..config import load_toml, params_from_dict, params_to_dict
 from ..errors import RbcVisionError
+from ..params import load_toml, params_from_dict, params_to_dict
 from ..render.optics import Optics
 
 SOLUTIONS = ("BS", "BS+Dex70", "BS+Dex150")
