@@ -14,8 +14,27 @@ def add_arguments(p):
                    help="table format (default parquet)")
     p.add_argument("--viscosity-mpas", type=float, default=None,
                    help="suspending-medium viscosity, for the capillary number")
-    p.add_argument("--overlay", action="store_true",
-                   help="also write an annotated video/PNG strip of what was measured")
+    frames = p.add_argument_group("frames to process (default all)")
+    frames.add_argument("--first-frame", type=int, default=None, metavar="N",
+                        help="first frame to process, 0-based ([read] first_frame)")
+    frames.add_argument("--last-frame", type=int, default=None, metavar="N",
+                        help="frame to stop before ([read] last_frame)")
+    frames.add_argument("--step", type=int, default=None, metavar="K",
+                        help="process every K-th frame ([read] step)")
+    look = p.add_argument_group("pictures to check the result by eye")
+    look.add_argument("--overlay", action="store_true",
+                      help="write overlay.png: annotated frames one under the other (outlines "
+                      "coloured by cluster kind, track ids, shape letters, channel axis, "
+                      "legend)")
+    look.add_argument("--overlay-frames", default=None, metavar="START:STOP:STEP",
+                      help="the frames to draw in overlay.png/overlay.mp4 (input indices, "
+                      "Python slice rules, e.g. 0:3000:500); default: 6 of the first 60 "
+                      "frames with cells (PNG), those 60 (video)")
+    look.add_argument("--overlay-video", action="store_true",
+                      help="write overlay.mp4: the same annotation as an H.264 video")
+    look.add_argument("--quicklook", action="store_true",
+                      help="write quicklook.png: velocity, span-wise offset, cluster sizes, "
+                      "gaps, cells per frame and shapes of this recording")
 
 
 def run(args):
@@ -37,12 +56,17 @@ def run(args):
         raise RbcVisionError(f"--viscosity-mpas must be a positive number, got "
                              f"{args.viscosity_mpas}")
     config = PipelineConfig.from_toml(args.config) if args.config else PipelineConfig()
+    config = _frame_range(config, args)
     # (tifffile's own log lines about a damaged file are filtered by the reader)
     calibration = resolve_calibration(video, um_per_px=args.um_per_px, fps=args.fps)
+    outline_frames = _overlay_frames(video, config, args.overlay_frames)
     result = process_video(video, calibration=calibration, config=config,
                            viscosity_mPas=args.viscosity_mpas,
-                           progress=not getattr(args, "quiet", False))
-    out = result.write(args.out, fmt=args.format, overlay=args.overlay)
+                           progress=not getattr(args, "quiet", False),
+                           outline_frames=outline_frames)
+    out = result.write(args.out, fmt=args.format, overlay=args.overlay,
+                       overlay_frames=outline_frames, overlay_video=args.overlay_video,
+                       quicklook=args.quicklook)
     s = result.summary
     for note in s["notes"]:
         log.info("note: %s", note)
@@ -53,3 +77,34 @@ def run(args):
           f"{s['n_cells']} cells, {s['n_tracks']} tracks, {s['n_clusters']} cluster "
           f"observations, {speed}; results in {out}")
     return 0
+
+
+def _frame_range(config, args):
+    """The config with the command line's frame range (which wins over the file's)."""
+    import dataclasses
+
+    given = {k: v for k, v in (("first_frame", args.first_frame),
+                               ("last_frame", args.last_frame), ("step", args.step))
+             if v is not None}
+    return config.replace(read=dataclasses.replace(config.read, **given)) if given else config
+
+
+def _overlay_frames(video, config, text):
+    """Input indices of ``--overlay-frames`` among the frames processed, or None."""
+    import numpy as np
+
+    from ..errors import RbcVisionError
+    from ..overlay import frame_range
+    from ..reading import open_recording
+
+    if text is None:
+        return None
+    with open_recording(video, params=config.read) as rec:
+        processed = rec.frame_indices
+        wanted = frame_range(text, rec.n_frames)
+    frames = np.intersect1d(wanted, processed)
+    if not len(frames):
+        raise RbcVisionError(f"--overlay-frames {text}: none of these frames is processed "
+                             f"(frames {processed[0]}..{processed[-1]} step "
+                             f"{config.read.step} of {rec.n_frames})")
+    return frames

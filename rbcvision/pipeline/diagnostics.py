@@ -64,6 +64,14 @@ def calibration_notes(cal: Calibration) -> list[str]:
         msg = "no frame rate (give --fps or a sidecar): velocities in um/s are NaN"
         warnings.warn(msg, stacklevel=3)
         notes.append(msg)
+    elif cal.source.split("+")[-1] == "metadata":
+        # the last source named is the frame rate's (resolve_calibration names the
+        # pixel size's first)
+        msg = (f"frame rate {cal.fps:g} fps taken from the file's metadata: for a "
+               "high-speed camera this is often the playback rate, not the acquisition "
+               "rate; give --fps (or a sidecar) if it differs")
+        warnings.warn(msg, stacklevel=3)
+        notes.append(msg)
     return notes
 
 

@@ -20,8 +20,10 @@ converts to physical units with the one :class:`~rbcvision.calibration.Calibrati
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
+import warnings
 from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -48,8 +50,11 @@ _CHUNK_BYTES = 48 * 2**20
 # The flow is finalised after this many frames at most, even if not every channel
 # has all its pairs, so that buffered detections stay bounded.
 _FLOW_MAX_FRAMES = 1024
-# Detections with outlines kept for the overlay.
+# Detections with outlines kept for the overlay (without ``outline_frames``).
 _OVERLAY_FRAMES = 60
+#: What a result folder holds: a re-run into it replaces these as a whole.
+OUTPUT_FILES = ("cells.*", "pairs.*", "clusters.*", "tracks.*", "summary.json",
+                "config.toml", "overlay.png", "overlay.mp4", "quicklook.png")
 
 
 @dataclass
@@ -66,7 +71,8 @@ class ProcessResult:
     channels : list of Channel
         The channels, oriented with the flow (``s`` increases downstream).
     detections : DataFrame
-        The first frames' detections in pixels with their outlines (for overlays).
+        Detections in pixels with their outlines, of the frames ``process_video`` was
+        asked to keep (``outline_frames``; default the first 60 with cells), for overlays.
     read_params : ReadParams or None
         How the frames were read (frame range and step, for the overlay).
     """
@@ -80,8 +86,14 @@ class ProcessResult:
     detections: pd.DataFrame = field(default_factory=pd.DataFrame, repr=False)
     read_params: ReadParams | None = field(default=None, repr=False)
 
-    def write(self, out_dir, *, fmt: str = "parquet", overlay: bool = False) -> Path:
+    def write(self, out_dir, *, fmt: str = "parquet", overlay: bool = False,
+              overlay_frames=None, overlay_video: bool = False,
+              quicklook: bool = False) -> Path:
         """Write the four tables, ``summary.json`` and ``config.toml`` atomically.
+
+        A re-run into the same folder replaces the earlier run's files as a whole
+        (:data:`OUTPUT_FILES`: no table of another format, no overlay of another
+        run is left); files of the user's own in the folder are kept.
 
         Parameters
         ----------
@@ -90,39 +102,66 @@ class ProcessResult:
         fmt : {"parquet", "csv"}
             Table format.
         overlay : bool
-            Also write ``overlay.png``, an annotated strip of processed frames.
+            Also write ``overlay.png``, annotated frames one under the other.
+        overlay_frames : array of int, optional
+            Frames (input indices) to draw in ``overlay.png`` and ``overlay.mp4``;
+            their outlines must have been kept (``process_video(outline_frames=...)``).
+            Default: up to 6 of the kept frames with the largest clusters (PNG), every
+            kept frame (video).
+        overlay_video : bool
+            Also write ``overlay.mp4``, an annotated H.264 video.
+        quicklook : bool
+            Also write ``quicklook.png``, the distributions of this recording.
 
         Returns
         -------
         Path
             ``out_dir``.
         """
-        from ..outputs import AtomicDir, dumps_json, table_path, write_table
+        from ..files import AtomicDir, dumps_json, table_path, write_table
         from ..params import dumps_toml
 
         if fmt not in ("parquet", "csv"):
             raise RbcVisionError(f"unknown table format {fmt!r}; expected 'parquet' or 'csv'")
         t0 = time.perf_counter()
         out_dir = Path(out_dir)
-        with AtomicDir(out_dir) as stage:
+        with AtomicDir(out_dir, owns=OUTPUT_FILES) as stage:
             for name in contracts.TABLES:
                 write_table(getattr(self, name), table_path(stage, name, fmt), fmt)
-            if overlay:
-                from ..overlay import write_overlay
-
-                write_overlay(self, stage / "overlay.png")
+            self._write_pictures(stage, overlay=overlay, overlay_frames=overlay_frames,
+                                 overlay_video=overlay_video, quicklook=quicklook)
             summary = dict(self.summary)
             summary["timings_s"] = dict(summary.get("timings_s", {}),
                                         write=time.perf_counter() - t0)
-            summary["outputs"] = {"format": fmt, "overlay": bool(overlay)}
+            summary["outputs"] = {"format": fmt, "overlay": bool(overlay),
+                                  "overlay_video": bool(overlay_video),
+                                  "quicklook": bool(quicklook)}
             (stage / "config.toml").write_text(dumps_toml(summary.get("config", {})))
             (stage / "summary.json").write_text(dumps_json(summary) + "\n")
         return out_dir
 
+    def _write_pictures(self, stage: Path, *, overlay, overlay_frames, overlay_video,
+                        quicklook) -> None:
+        if overlay:
+            from ..overlay import write_overlay
+
+            write_overlay(self, stage / "overlay.png", frames=overlay_frames)
+        if overlay_video:
+            from ..overlay import write_overlay_video
+
+            frames = (np.unique(self.detections["frame"]) if overlay_frames is None
+                      else overlay_frames)
+            write_overlay_video(self, stage / "overlay.mp4", frames=frames)
+        if quicklook:
+            from ..figures.quicklook import write_quicklook
+
+            write_quicklook(self, stage / "quicklook.png")
+
 
 def process_video(path, *, calibration: Calibration | None = None, config=None,
                   viscosity_mPas: float | None = None, progress: bool = False,
-                  threads: bool = True, processes: bool | None = None) -> ProcessResult:
+                  threads: bool = True, processes: bool | None = None,
+                  outline_frames=None) -> ProcessResult:
     """Run every stage on one recording and return its tables.
 
     Parameters
@@ -157,6 +196,10 @@ def process_video(path, *, calibration: Calibration | None = None, config=None,
         where it is not (no 'fork' on the platform, other threads running, a
         daemonic process), falling back to threads. ``False``: threads only.
         Ignored without ``threads`` (batch workers must never fork).
+    outline_frames : array of int, optional
+        Frames (input indices) whose detections keep their outlines in the result
+        (``ProcessResult.detections``, for overlays); default the first 60 frames
+        with cells. Outlines cost memory: ask for the frames to draw.
 
     Returns
     -------
@@ -168,6 +211,9 @@ def process_video(path, *, calibration: Calibration | None = None, config=None,
     from ..reading import open_recording
 
     config = _validate(config, viscosity_mPas, processes)
+    if calibration is not None and calibration.source == "none" and (
+            calibration.spatial or calibration.temporal):
+        calibration = dataclasses.replace(calibration, source="api")   # given by the caller
     path = Path(path)
     timer, notes = _Timer(), []
     t = time.perf_counter()
@@ -179,15 +225,19 @@ def process_video(path, *, calibration: Calibration | None = None, config=None,
         probe = executor.CpuProbe()   # how busy the machine is while we use one core
         background = estimate_background(rec, params=config.background)
         t = timer.lap("background", t)
-        found = find_channels(background, params=config.channel)
+        found = _noting(notes, find_channels, background, params=config.channel)
         timer.lap("channels", t)
         col = _stream(path, rec, background, found, calibration, config, timer, notes,
                       threads=threads, processes=processes, idle_cores=probe.idle_cores(),
-                      progress=progress)
+                      progress=progress, outline_frames=outline_frames)
         info = diagnostics.RecordingInfo(path, n_input, shape, bit_depth, rec.truncated_at)
     notes += diagnostics.truncation_notes(info, col.frames_read)
     linked, pairs_px, clusters_px, tracks_px, t = _link_and_cluster(col, config, notes, timer)
     notes += track_notes(tracks_px, params=config.quality)
+    fragments = _fragments(linked)
+    if fragments.warning:
+        warnings.warn(fragments.warning, stacklevel=2)
+        notes.append(fragments.warning)
     quality = image_quality(col.detect_stats, background.noise, calibration.um_per_px)
     notes += image_notes(quality, contrast_cells=col.detect_stats.get("contrast_cells", 0),
                          frames_read=col.frames_read, params=config.quality)
@@ -205,12 +255,33 @@ def process_video(path, *, calibration: Calibration | None = None, config=None,
         channels=col.channels, flipped=col.flipped, flow=col.flow, timings=timer.timings,
         work_s=col.work_s, parallel=col.parallel, quality=quality, notes=notes,
         config=config)
+    summary["fragments"] = fragments.to_dict()
     overlay = _concat(col.overlay_parts) if col.overlay_parts else pd.DataFrame()
     if len(overlay):
         cols = ["particle", "cluster", "cluster_n"]
         overlay = overlay.drop(columns=cols, errors="ignore").join(linked[cols])
     return ProcessResult(cells, pairs, clusters, tracks, summary, list(col.channels),
                          overlay, config.read)
+
+
+def _noting(notes: list, func, *args, **kwargs):
+    """``func(*args, **kwargs)``; a warning it raises is also one of the summary's notes."""
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        out = func(*args, **kwargs)
+    for w in caught:
+        notes.append(str(w.message))
+        warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
+    return out
+
+
+def _fragments(linked: pd.DataFrame):
+    """Signs that cells were detected in parts (:mod:`rbcvision.fragments`)."""
+    from ..fragments import check_fragments
+
+    edge = linked["edge"].to_numpy(bool) if "edge" in linked else None
+    return check_fragments(linked["frame"], linked["x"], linked["y"], linked["area"],
+                           linked["particle"], edge=edge)
 
 
 def _validate(config, viscosity_mPas, processes):
@@ -247,7 +318,7 @@ class _Timer:
 
 def _stream(path: Path, rec, background, found: list, calibration: Calibration, config,
             timer: _Timer, notes: list, *, threads: bool, processes: bool | None,
-            idle_cores: float | None, progress: bool) -> _Collector:
+            idle_cores: float | None, progress: bool, outline_frames=None) -> _Collector:
     """Every chunk through the work and, in order, through flow, clusters and linking."""
     from ..flow import FlowEstimator
 
@@ -262,7 +333,8 @@ def _stream(path: Path, rec, background, found: list, calibration: Calibration, 
                                 n_frames=len(rec.frame_indices), slot_bytes=chunk * h * w * 8,
                                 idle_cores=idle_cores)
     col = _Collector(found, (h, w), flow_est, config, calibration, timer, notes,
-                     threaded=ex.mode != "serial", parallel=ex.parallel)
+                     threaded=ex.mode != "serial", parallel=ex.parallel,
+                     outline_frames=outline_frames)
     t = timer.lap("process_start", t) if ex.mode == "process" else t
     bar = _progress_bar(len(rec.frame_indices)) if progress else None
     # "read" and "detect" time only this thread's waits for the reader and the workers.
@@ -316,7 +388,8 @@ class _Collector:
     """
 
     def __init__(self, found: list, shape, flow_est, config, calibration: Calibration,
-                 timer: _Timer, notes: list, *, threaded: bool, parallel: dict):
+                 timer: _Timer, notes: list, *, threaded: bool, parallel: dict,
+                 outline_frames=None):
         self.found, self.shape, self.flow_est = found, shape, flow_est
         self.config, self.calibration, self.timer, self.notes = config, calibration, timer, notes
         self.threaded, self.parallel = threaded, parallel
@@ -327,6 +400,8 @@ class _Collector:
         self.linker = None                    # TrackLinker, from the first flush on
         self.parts: dict[str, list] = {"cells": [], "pairs": [], "clusters": []}
         self.overlay_parts: list[pd.DataFrame] = []
+        self.outline_frames = (None if outline_frames is None
+                               else np.unique(np.asarray(outline_frames, np.int64)))
         self.frames_read = 0
         self.next_row = 0
         self.detect_stats: dict = {}
@@ -395,11 +470,7 @@ class _Collector:
         for det in self.pending:
             det = orient_detections(det, self.channels, self.flipped)
             det["edge"] = touches_border(det, self.shape)
-            if len(self.overlay_parts) < _OVERLAY_FRAMES and len(det):
-                frames = np.unique(det["frame"])
-                take = frames[:_OVERLAY_FRAMES - sum(p["frame"].nunique()
-                                                     for p in self.overlay_parts)]
-                self.overlay_parts.append(det[det["frame"].isin(take)].copy())
+            self._keep_outlines(det)
             if self.channels:
                 cells, pairs, clusters = find_clusters(det, self.channels,
                                                        params=self.config.clusters,
@@ -416,6 +487,21 @@ class _Collector:
                 self.parts["pairs"].append(pairs)
                 self.parts["clusters"].append(clusters)
         self.pending = []
+
+
+    def _keep_outlines(self, det: pd.DataFrame) -> None:
+        """Keep the rows (with outlines) of the frames asked for, for the overlays."""
+        if not len(det):
+            return
+        if self.outline_frames is not None:
+            keep = np.isin(det["frame"].to_numpy(np.int64), self.outline_frames)
+            if keep.any():
+                self.overlay_parts.append(det[keep].copy())
+            return
+        kept = sum(p["frame"].nunique() for p in self.overlay_parts)
+        if kept < _OVERLAY_FRAMES:
+            take = np.unique(det["frame"])[:_OVERLAY_FRAMES - kept]
+            self.overlay_parts.append(det[det["frame"].isin(take)].copy())
 
 
 def _link_and_cluster(col: _Collector, config, notes: list, timer: _Timer):
