@@ -2,9 +2,16 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import pytest
+
+# One BLAS/OpenMP thread per process, set before any test imports numpy: the tests run
+# dask workers (which inherit it) beside pytest, and on two cores scipy's optimisers
+# ran ~28x slower with a thread per core in every process. A user's setting wins.
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
 
 REPO = Path(__file__).resolve().parents[1]
 SHARED = REPO.parent / "shared"
