@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import abc
 import queue
+import re
 import threading
 import warnings
 from pathlib import Path
@@ -287,3 +288,29 @@ def _native_dtype(dtype) -> np.dtype:
         return np.dtype(np.uint8)
     raise RbcVisionError(f"unsupported pixel type {dtype}; expected 8/16-bit integers or float")
 
+
+
+def error_reason(exc: BaseException, default: str = "damaged or of another format") -> str:
+    """Why a file could not be read, as a short phrase for a one-line message.
+
+    Library errors carry errno numbers (FFmpeg's ``[Errno 1094995529]``), the path
+    again, or a repr of the bytes they found; none of that helps the reader of the
+    message. An error that says nothing useful (a ``KeyError`` of a parser) gives
+    ``default``.
+
+    Parameters
+    ----------
+    exc : BaseException
+        What the library raised.
+    default : str
+        The phrase for an error without a readable reason.
+    """
+    strerror = getattr(exc, "strerror", None)
+    if isinstance(strerror, str) and strerror.strip():
+        return strerror.strip()
+    if isinstance(exc, (KeyError, AttributeError, TypeError, IndexError)):
+        return default
+    lines = str(exc).strip().splitlines()
+    text = re.sub(r"\[Errno -?\d+\]\s*", "", lines[0]) if lines else ""
+    text = re.sub(r"""[:,]?\s*\w*\s*=?\s*b(['"]).*?\1""", "", text).strip(" :;,")
+    return text[:120] if text else default

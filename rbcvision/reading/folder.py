@@ -9,12 +9,14 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import RbcVisionError
-from .base import Recording, _native_dtype
+from .base import Recording, _native_dtype, error_reason
+from .formats import IMAGE_SUFFIXES
 from .params import ReadParams
 from .registry import register
 from .tiff import TIFF_SUFFIXES, _quiet_tifffile
 
-IMAGE_SUFFIXES = (".png", ".tif", ".tiff", ".jpg", ".jpeg", ".bmp")
+__all__ = ["IMAGE_SUFFIXES", "FolderRecording", "natural_key"]
+
 
 def natural_key(name: str):
     """Sort key that orders ``frame_2`` before ``frame_10``."""
@@ -74,7 +76,8 @@ class FolderRecording(Recording):
                 with _quiet_tifffile():
                     img = tifffile.imread(f)
             except Exception as exc:
-                raise RbcVisionError(f"{f} is not a readable image ({exc})") from None
+                raise RbcVisionError(f"{f} is not a readable image ({error_reason(exc)}); "
+                                     "remove it from the folder") from None
         else:
             img = cv2.imread(str(f), cv2.IMREAD_UNCHANGED)
             if img is None:

@@ -4,19 +4,54 @@ Each reader module decorates its :class:`~rbcvision.reading.base.Recording`
 subclass with :func:`register`; :func:`open_recording` asks every registered
 reader whether it claims the path and opens it with the claimant of highest
 ``priority`` (as PIMS chooses among its readers). Adding a format is adding one
-class in one module (and importing that module in ``rbcvision/reading/__init__``);
-:func:`describe_formats` names the formats in every message from the classes.
+class in one module and its row in :data:`~rbcvision.reading.formats.BUILTIN_FORMATS`
+(the plain-text list ``--help`` reads); the built-in readers are loaded from that
+table on first use and must agree with it. :func:`describe_formats` names the
+formats in every message from the classes.
 """
 
 from __future__ import annotations
 
+import importlib
 from pathlib import Path
 
 from ..errors import RbcVisionError
 from .base import Recording
+from .formats import BUILTIN_FORMATS, format_phrase
 from .params import ReadParams
 
 _READERS: list[type[Recording]] = []
+_BUILTIN_LOADED = False
+
+
+def _load_builtin():
+    """Import the built-in reader modules (they register themselves) and check the table.
+
+    Deferred to first use because each reader module imports this one.
+    """
+    global _BUILTIN_LOADED
+    if _BUILTIN_LOADED:
+        return
+    _BUILTIN_LOADED = True
+    for module, _, _ in BUILTIN_FORMATS:
+        importlib.import_module(f"{__package__}.{module}")
+    check_builtin_table()
+
+
+def check_builtin_table():
+    """Raise ``TypeError`` when a built-in reader's label or suffixes differ from its row.
+
+    The rows of :data:`~rbcvision.reading.formats.BUILTIN_FORMATS` are what
+    ``rbcvision process --help`` prints; a reader changed without its row would make
+    the help lie.
+    """
+    by_module = {c.__module__: c for c in _READERS}
+    for module, label, suffixes in BUILTIN_FORMATS:
+        cls = by_module.get(f"{__package__}.{module}")
+        if cls is None or (cls.label, tuple(cls.suffixes)) != (label, tuple(suffixes)):
+            got = None if cls is None else (cls.label, cls.suffixes)
+            raise TypeError(f"rbcvision.reading.formats lists ({label!r}, {suffixes}) for "
+                            f"module {module}, its reader has {got}; make them agree")
 
 
 def register(cls: type[Recording]) -> type[Recording]:
@@ -32,6 +67,7 @@ def register(cls: type[Recording]) -> type[Recording]:
 
 def readers() -> tuple[type[Recording], ...]:
     """The registered reader classes, highest priority first (registration order on ties)."""
+    _load_builtin()
     return tuple(sorted(_READERS, key=lambda c: -c.priority))
 
 
@@ -53,11 +89,14 @@ def reader_for(path) -> type[Recording]:
 def describe_formats() -> str:
     """The readable formats as one phrase for messages, e.g. ``"a video (.avi, ...) or ..."``.
 
-    In registration order, each as its reader's ``label`` and ``suffixes``.
+    The built-in readers in the order of
+    :data:`~rbcvision.reading.formats.BUILTIN_FORMATS`, then any registered later,
+    each as its reader's ``label`` and ``suffixes``.
     """
-    parts = [f"{c.label} ({', '.join(c.suffixes)})" if c.suffixes else c.label
-             for c in _READERS]
-    return parts[0] if len(parts) == 1 else ", ".join(parts[:-1]) + " or " + parts[-1]
+    _load_builtin()
+    order = {f"{__package__}.{m}": k for k, (m, _, _) in enumerate(BUILTIN_FORMATS)}
+    ranked = sorted(_READERS, key=lambda c: order.get(c.__module__, len(order)))
+    return format_phrase([(c.label, c.suffixes) for c in ranked])
 
 
 _ATTRIBUTES = ("n_frames", "shape", "dtype", "bit_depth")

@@ -16,7 +16,7 @@ import numpy as np
 
 from ..calibration import Calibration
 from ..errors import RbcVisionError
-from .base import Recording, _native_dtype
+from .base import Recording, _native_dtype, error_reason
 from .params import ReadParams
 from .registry import register
 
@@ -70,7 +70,7 @@ class TiffRecording(Recording):
             self._tif = tifffile.TiffFile(path)
             series = self._tif.series[0]
         except Exception as exc:  # tifffile raises many types on corrupt files
-            raise RbcVisionError(f"{path} is not a readable TIFF ({exc}); "
+            raise RbcVisionError(f"{path} is not a readable TIFF ({error_reason(exc)}); "
                                  "expected a (multi-page) TIFF stack") from None
         shape, axes = tuple(series.shape), series.axes
         colour = axes.endswith("S") and shape[-1] in (3, 4)

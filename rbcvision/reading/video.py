@@ -18,7 +18,7 @@ import numpy as np
 
 from ..calibration import Calibration
 from ..errors import RbcVisionError
-from .base import Recording
+from .base import Recording, error_reason
 from .params import ReadParams
 from .registry import describe_formats, register
 
@@ -51,7 +51,9 @@ class VideoRecording(Recording):
             self._container = av.open(str(path))
             self._stream = self._container.streams.video[0]
         except (av.error.FFmpegError, IndexError, UnicodeDecodeError) as exc:
-            raise RbcVisionError(f"{path} is not a readable video ({exc}); expected "
+            reason = ("it holds no video stream" if isinstance(exc, IndexError)
+                      else error_reason(exc))
+            raise RbcVisionError(f"{path} is not a readable video ({reason}); expected "
                                  f"{describe_formats()}") from None
         st = self._stream
         st.thread_type = "AUTO"
