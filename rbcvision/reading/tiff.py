@@ -57,13 +57,17 @@ class TiffRecording(Recording):
 
     def __init__(self, path: Path, params: ReadParams):
         super().__init__(path, params)
+        self._pages = None   # the pages read one by one when the series is damaged
         with _quiet_tifffile() as dropped:
-            self._open(path)
+            self._open(path, damaged=dropped)
         if dropped:  # e.g. a cut stack: tifffile reads the pages before the damage
-            warnings.warn(f"{path}: damaged TIFF ({dropped[0].split('> ')[-1]}); reading "
-                          f"the {self.n_frames} readable frame(s)", stacklevel=3)
+            declared = self._declared
+            count = (f"{self.n_frames} of {declared} frame(s) readable" if declared
+                     else f"{self.n_frames} frame(s) readable")
+            warnings.warn(f"{path}: damaged TIFF ({dropped[0].split('> ')[-1]}); {count}; "
+                          "processing those", stacklevel=3)
 
-    def _open(self, path: Path):
+    def _open(self, path: Path, damaged: list[str]):
         import tifffile
 
         try:
@@ -90,9 +94,75 @@ class TiffRecording(Recording):
             self._mmap = None
         self.dtype = _native_dtype(series.dtype)
         self._pages_per_frame = max(1, len(series.pages) // max(self.n_frames, 1))
+        self._declared = None
+        if damaged or self._mmap is None:
+            self._recover(path, series, damaged=bool(damaged))
         first = self._read_sorted(np.array([0]))
         self._set_bit_depth(first)
         self.metadata_calibration = self._calibration()
+
+    # --- a stack cut short ------------------------------------------------------------
+    def _data_past_end(self, series) -> bool:
+        """Whether the contiguous data of ``series`` run past the end of the file."""
+        offset = series.dataoffset
+        return offset is not None and offset + series.nbytes > self.path.stat().st_size
+
+    def _recover(self, path: Path, series, damaged: bool):
+        """Count and map the frames a damaged stack still holds (``n_frames`` and readers).
+
+        A stack that tifffile writes keeps the first page's directory at the start and
+        the others after the data, so a cut file loses every directory but the first,
+        while its metadata (tifffile's shape, ImageJ's ``images``) still count every
+        frame. Contiguous uncompressed data: the frames whose bytes lie in the file,
+        memory-mapped. Otherwise: the pages whose directories survive and decode. A
+        stack found whole keeps the reading chosen in :meth:`_open`.
+        """
+        declared = self.n_frames
+        ij = self._tif.imagej_metadata or {}
+        page = self._tif.pages[0]
+        offset = series.dataoffset
+        if len(self._frame_item) == 2 and int(ij.get("images", 0) or 0) > declared:
+            declared = int(ij["images"])   # ImageJ's count of grey planes
+            if offset is None and page.is_contiguous:   # ImageJ writes the data contiguous
+                offset = page.is_contiguous[0]
+        if self._mmap is not None and declared == self.n_frames:
+            return
+        if offset is not None and page.compression == 1:
+            item = np.dtype(series.dtype).newbyteorder(self._tif.byteorder)
+            frame_bytes = int(np.prod(self._frame_item)) * item.itemsize
+            n = int(min(declared, (path.stat().st_size - offset) // frame_bytes))
+            if n == self.n_frames and not damaged:
+                return
+            if n >= 1:
+                self._mmap = np.memmap(path, dtype=item, mode="r", offset=offset,
+                                       shape=(n, *self._frame_item))
+                self._settle(n, declared)
+            return
+        if self._pages_per_frame != 1:
+            return
+        pages = [p for p in self._tif.pages if getattr(p, "shape", None) == page.shape]
+        if not damaged and len(pages) <= self.n_frames and not self._data_past_end(series):
+            return   # the series holds every page there is
+        self._mmap, self._pages = None, pages
+        n = len(pages)
+        while n > 1 and not self._decodes(n - 1):   # a last page cut inside its data
+            n -= 1
+        self._pages = pages[:n]
+        self._settle(n, declared if declared > n else None)
+
+    def _decodes(self, index: int) -> bool:
+        try:
+            self._pages[index].asarray()
+        except Exception:  # tifffile raises many types on a cut page
+            return False
+        return True
+
+    def _settle(self, n: int, declared: int | None):
+        """``n`` frames readable of ``declared`` (None: of an unknown count, more than ``n``)."""
+        self.n_frames = n
+        if declared is None or n < declared:
+            self.truncated_at = n
+            self._declared = declared
 
     def _read_sorted(self, indices):
         if len(indices) == 0:
@@ -103,6 +173,8 @@ class TiffRecording(Recording):
     def _read_pages(self, indices):
         if self._mmap is not None:
             raw = self._mmap[indices]
+        elif self._pages is not None:
+            raw = np.stack([self._pages[int(i)].asarray() for i in indices])
         else:
             raw = self._series.asarray(key=[int(i) * self._pages_per_frame for i in indices]
                                        ) if self._pages_per_frame == 1 else np.stack(
