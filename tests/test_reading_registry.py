@@ -122,3 +122,34 @@ def test_tiff_still_reads_through_the_registry(tmp_path):
     with open_recording(tmp_path / "s.tif") as rec:
         assert isinstance(rec, TiffRecording)
         np.testing.assert_array_equal(rec.read(range(4)), frames)
+
+
+def test_the_plain_format_table_agrees_with_the_readers():
+    from rbcvision.reading import BUILTIN_FORMATS, format_phrase
+
+    by_module = {c.__module__.rsplit(".", 1)[-1]: c for c in readers()
+                 if c.__module__.startswith("rbcvision.reading.")}
+    assert {m for m, _, _ in BUILTIN_FORMATS} == set(by_module)
+    for module, label, suffixes in BUILTIN_FORMATS:
+        assert (by_module[module].label, by_module[module].suffixes) == (label, suffixes)
+    assert format_phrase() == describe_formats()
+    registry.check_builtin_table()
+
+
+def test_a_reader_that_disagrees_with_the_table_is_refused(monkeypatch):
+    monkeypatch.setattr(TiffRecording, "suffixes", (".tif", ".tiff", ".tf8"))
+    with pytest.raises(TypeError, match="make them agree"):
+        registry.check_builtin_table()
+
+
+def test_the_format_table_imports_nothing_heavy():
+    import subprocess
+    import sys
+
+    code = ("import sys; from rbcvision.reading.formats import format_phrase; "
+            "phrase = format_phrase(); "
+            "heavy = {'numpy', 'tifffile', 'av', 'cv2', 'pims'}; "
+            "print(sorted(heavy & set(sys.modules)), '.cine' in phrase, '.cih' in phrase)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True)
+    assert out.stdout.split() == ["[]", "True", "True"]

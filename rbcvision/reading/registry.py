@@ -27,15 +27,20 @@ _BUILTIN_LOADED = False
 def _load_builtin():
     """Import the built-in reader modules (they register themselves) and check the table.
 
-    Deferred to first use because each reader module imports this one.
+    Deferred to first use: at import time of this module the readers, which import
+    it, could not be loaded.
     """
     global _BUILTIN_LOADED
     if _BUILTIN_LOADED:
         return
-    _BUILTIN_LOADED = True
-    for module, _, _ in BUILTIN_FORMATS:
-        importlib.import_module(f"{__package__}.{module}")
-    check_builtin_table()
+    _BUILTIN_LOADED = True   # before the imports: each reader module imports this one
+    try:
+        for module, _, _ in BUILTIN_FORMATS:
+            importlib.import_module(f"{__package__}.{module}")
+        check_builtin_table()
+    except BaseException:
+        _BUILTIN_LOADED = False
+        raise
 
 
 def check_builtin_table():
