@@ -106,6 +106,23 @@ def write_mraw(stem, frames: np.ndarray, *, fps: float, bits: int, effective: in
     stem.with_suffix(".mraw").write_bytes(data)
 
 
+def write_cihx(stem, frames: np.ndarray, *, fps: float, bits: int, effective: int,
+               side: str = "Lower"):
+    """Turn the .cih of :func:`write_mraw` into the XML .cihx of newer Photron software."""
+    n, h, w = frames.shape
+    xml = (f"<cih><fileInfo><date>2026/12/24</date></fileInfo>"
+           f"<recordInfo><recordRate>{fps:g}</recordRate><shutterSpeed>100000</shutterSpeed>"
+           f"</recordInfo><frameInfo><totalFrame>{n}</totalFrame><recordedFrame>{n}"
+           f"</recordedFrame></frameInfo><imageDataInfo><resolution><width>{w}</width>"
+           f"<height>{h}</height></resolution><colorInfo><type>Mono</type><bit>{bits}</bit>"
+           f"</colorInfo><effectiveBit><depth>{effective}</depth><side>{side}</side>"
+           f"</effectiveBit></imageDataInfo><imageFileInfo><fileFormat>MRaw</fileFormat>"
+           f"</imageFileInfo></cih>")
+    # the file starts with a binary block before the XML
+    stem.with_suffix(".cihx").write_bytes(b"\x00\x01cihx\x00" * 8 + xml.encode("utf-8"))
+    stem.with_suffix(".cih").unlink()
+
+
 def random_frames(bits: int, n=9, h=6, w=10, seed=0) -> np.ndarray:
     rng = np.random.default_rng(seed)
     dtype = np.uint8 if bits == 8 else np.uint16
@@ -145,6 +162,20 @@ def test_mraw_frames_rate_and_depth(tmp_path, bits, effective, side, given):
     assert got.dtype == (np.uint8 if bits == 8 else np.uint16)
     assert (rec.n_frames, rec.shape, rec.bit_depth) == (9, (6, 10), effective)
     assert rec.metadata_calibration.fps == 7500
+
+
+@pytest.mark.parametrize(("bits", "effective", "side"), [(12, 12, "Lower"),
+                                                         (16, 12, "Higher"), (8, 8, "Lower")])
+@pytest.mark.parametrize("given", [".cihx", ".mraw"])
+def test_mraw_with_an_xml_header(tmp_path, bits, effective, side, given):
+    frames = random_frames(effective, seed=bits)
+    stem = tmp_path / "run"
+    write_mraw(stem, frames, fps=20000, bits=bits, effective=effective, side=side)
+    write_cihx(stem, frames, fps=20000, bits=bits, effective=effective, side=side)
+    got, rec = read_all(stem.with_suffix(given))
+    np.testing.assert_array_equal(got, frames)
+    assert (rec.n_frames, rec.shape, rec.bit_depth) == (9, (6, 10), effective)
+    assert rec.metadata_calibration.fps == 20000
 
 
 @pytest.mark.parametrize("fmt", [pytest.param("cine", marks=needs_pims), "mraw"])
@@ -214,7 +245,8 @@ def test_a_missing_extra_names_the_install_command(tmp_path, monkeypatch):
     assert "pip install 'rbcvision[cameras]'" in msg and "\n" not in msg
 
 
-@pytest.mark.parametrize("name", [pytest.param("junk.cine", marks=needs_pims), "junk.cih"])
+@pytest.mark.parametrize("name", [pytest.param("junk.cine", marks=needs_pims), "junk.cih",
+                                  "junk.cihx"])
 def test_garbage_camera_files_are_one_clear_line(tmp_path, name):
     path = tmp_path / name
     path.write_bytes(np.random.default_rng(1).bytes(3000))
@@ -228,6 +260,6 @@ def test_camera_suffixes_choose_their_readers(tmp_path):
     from rbcvision.reading import CineRecording, MrawRecording
 
     for name, cls in [("a.cine", CineRecording), ("a.CIH", MrawRecording),
-                      ("a.mraw", MrawRecording)]:
+                      ("a.cihx", MrawRecording), ("a.mraw", MrawRecording)]:
         (tmp_path / name).write_bytes(b"x")
         assert reader_for(tmp_path / name) is cls

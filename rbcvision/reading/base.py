@@ -58,7 +58,8 @@ class Recording(abc.ABC):
     metadata_calibration : Calibration or None
         Pixel size and frame rate stored in the file, if any.
     truncated_at : int or None
-        Index of the first frame that could not be read in a damaged video.
+        Index of the first frame that could not be read in a damaged input (a cut
+        video, TIFF stack or camera file); None when every frame is read.
     """
 
     label: ClassVar[str] = ""

@@ -19,7 +19,7 @@ BUILTIN_FORMATS: tuple[tuple[str, str, tuple[str, ...]], ...] = (
     ("video", "a video", (".avi", ".mp4", ".mov", ".mkv", ".m4v", ".wmv", ".mpg", ".mpeg")),
     ("tiff", "a multi-page TIFF", (".tif", ".tiff")),
     ("cine", "a Phantom Cine file", (".cine",)),
-    ("mraw", "a Photron MRAW recording", (".cih", ".mraw")),
+    ("mraw", "a Photron MRAW recording", (".cih", ".cihx", ".mraw")),
     ("folder", "a folder of images", IMAGE_SUFFIXES),
 )
 

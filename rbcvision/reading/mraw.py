@@ -1,6 +1,7 @@
 """Photron ``.mraw`` recordings with their ``.cih`` text header, memory-mapped.
 
-The ``.cih`` header is ``Key : Value`` lines; the keys read here are
+The ``.cih`` header is ``Key : Value`` lines (the ``.cihx`` of newer Photron
+software holds the same values as XML, mapped to the same keys); the keys read are
 ``Record Rate(fps)`` (the acquisition rate), ``Image Width``, ``Image Height``,
 ``Total Frame``, ``Color Type``, ``Color Bit`` (bits per pixel as stored: 8, 12 or
 16), ``EffectiveBit Depth``/``EffectiveBit Side`` (which bits of a 16-bit word hold
@@ -56,6 +57,53 @@ def read_cih(path: Path) -> dict[str, str]:
     return header
 
 
+#: .cihx element path (under <cih>) -> the .cih key of the same value
+_CIHX_KEYS = {
+    "recordInfo/recordRate": "Record Rate(fps)",
+    "frameInfo/totalFrame": "Total Frame",
+    "imageDataInfo/resolution/width": "Image Width",
+    "imageDataInfo/resolution/height": "Image Height",
+    "imageDataInfo/colorInfo/type": "Color Type",
+    "imageDataInfo/colorInfo/bit": "Color Bit",
+    "imageDataInfo/effectiveBit/depth": "EffectiveBit Depth",
+    "imageDataInfo/effectiveBit/side": "EffectiveBit Side",
+    "imageFileInfo/fileFormat": "File Format",
+}
+
+
+def read_cihx(path: Path) -> dict[str, str]:
+    """The values of a ``.cihx`` header (XML after a binary prefix) under ``.cih`` keys.
+
+    Parameters
+    ----------
+    path : Path
+        The ``.cihx`` file.
+
+    Returns
+    -------
+    dict of str to str
+        Only the keys of :data:`_CIHX_KEYS` that the file has.
+    """
+    import xml.etree.ElementTree as ET
+
+    try:
+        data = path.read_bytes()
+    except OSError as exc:
+        raise RbcVisionError(f"{path} cannot be read ({exc.strerror or exc}); check the "
+                             "file and its permissions") from None
+    start, end = data.find(b"<cih>"), data.rfind(b"</cih>")
+    try:
+        if start < 0 or end < start:
+            raise ET.ParseError("no <cih> element")
+        root = ET.fromstring(data[start:end + len(b"</cih>")].decode("utf-8", "replace"))
+    except ET.ParseError:
+        raise RbcVisionError(f"{path} is not a readable .cihx header (no <cih> XML); "
+                             "expected the header Photron software writes beside a .mraw"
+                             ) from None
+    found = {key: root.findtext(where) for where, key in _CIHX_KEYS.items()}
+    return {k: v.strip() for k, v in found.items() if v is not None and v.strip()}
+
+
 def unpack_12bit(packed: np.ndarray) -> np.ndarray:
     """Pixels of 12-bit packed data: each 3 bytes hold two pixels, high bits first.
 
@@ -77,7 +125,7 @@ def unpack_12bit(packed: np.ndarray) -> np.ndarray:
 
 @register
 class MrawRecording(Recording):
-    """A Photron MRAW recording: give the ``.cih`` header or the ``.mraw`` beside it.
+    """A Photron MRAW recording: give the ``.cih``/``.cihx`` header or the ``.mraw``.
 
     Monochrome 8-bit, 12-bit packed and 16-bit data; the frame rate of the header is
     the recording's :attr:`metadata_calibration`. A ``.mraw`` shorter than the header
@@ -85,18 +133,19 @@ class MrawRecording(Recording):
     """
 
     label = "a Photron MRAW recording"
-    suffixes = (".cih", ".mraw")
+    suffixes = (".cih", ".cihx", ".mraw")
     priority = 10
 
     def __init__(self, path: Path, params: ReadParams):
         super().__init__(path, params)
         self._raw = None
-        cih = _sibling(path, ".cih") if path.suffix.lower() == ".mraw" else path
-        raw = path if path.suffix.lower() == ".mraw" else _sibling(path, ".mraw")
+        given_raw = path.suffix.lower() == ".mraw"
+        cih = _header_of(path) if given_raw else path
+        raw = path if given_raw else _sibling(path, ".mraw")
         if not cih.is_file():
             raise RbcVisionError(f"{path}: its header {cih.name} is missing; an MRAW "
-                                 "recording needs the .cih file beside the .mraw")
-        header = read_cih(cih)
+                                 "recording needs the .cih (or .cihx) file beside the .mraw")
+        header = read_cihx(cih) if cih.suffix.lower() == ".cihx" else read_cih(cih)
         width, height, total, bits = (_int(header, cih, k) for k in _REQUIRED)
         if not raw.is_file():
             raise RbcVisionError(f"{path}: its frames {raw.name} are missing; keep the "
@@ -168,11 +217,21 @@ def _sibling(path: Path, suffix: str) -> Path:
     return path.with_suffix(suffix)
 
 
+def _header_of(raw: Path) -> Path:
+    """The header beside a ``.mraw``: its ``.cih``, else its ``.cihx`` (``.cih`` if neither)."""
+    cih = _sibling(raw, ".cih")
+    if cih.is_file():
+        return cih
+    cihx = _sibling(raw, ".cihx")
+    return cihx if cihx.is_file() else cih
+
+
 def _int(header: dict, cih: Path, key: str) -> int:
     value = header.get(key)
     if value is None:
-        raise RbcVisionError(f"{cih} is not a readable .cih header: no {key!r} line; "
-                             "expected the header Photron software writes beside a .mraw")
+        raise RbcVisionError(f"{cih} is not a readable {cih.suffix.lower()} header: no "
+                             f"{key!r}; expected the header Photron software writes beside "
+                             "a .mraw")
     try:
         return int(float(value))
     except ValueError:
