@@ -15,7 +15,8 @@ fulfils the contract of :class:`~rbcvision.reading.base.Recording`:
 - :class:`~rbcvision.reading.cine.CineRecording`: Phantom ``.cine`` files (through
   the optional package pims), frame rate from the header;
 - :class:`~rbcvision.reading.mraw.MrawRecording`: Photron ``.mraw`` with its ``.cih``
-  header (8, 12-bit packed or 16-bit), memory-mapped, frame rate from the header;
+  or ``.cihx`` header (8, 12-bit packed or 16-bit), memory-mapped, frame rate from
+  the header;
 - :class:`~rbcvision.reading.folder.FolderRecording`: a folder of PNG/TIFF/JPEG/BMP
   images in natural sort order (``frame_2`` before ``frame_10``).
 
