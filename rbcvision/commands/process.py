@@ -2,10 +2,11 @@
 
 
 def add_arguments(p):
-    # the formats are named by the readers (rbcvision.reading.describe_formats), which
-    # `--help` does not import: it stays free of numpy and FFmpeg
-    p.add_argument("video", help="the recording: a video file, a TIFF stack or a folder of "
-                   "images (a missing or unreadable one lists the formats)")
+    from ..reading.formats import format_phrase  # a plain table: no numpy at --help time
+
+    p.add_argument("video", help=f"the recording: {format_phrase()}; a Photron recording by "
+                   "its .cih/.cihx header or its .mraw (a missing or unreadable one lists the "
+                   "formats)")
     p.add_argument("--out", required=True, help="folder for the output tables")
     p.add_argument("--um-per-px", type=float, default=None, help="pixel size in micrometres")
     p.add_argument("--fps", type=float, default=None, help="frame rate in frames per second")
