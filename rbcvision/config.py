@@ -30,6 +30,7 @@ if typing.TYPE_CHECKING:
     from .quality import QualityParams
     from .reading import ReadParams
     from .segment import SegmentParams
+    from .view import ViewParams
 
 __all__ = ["MOVED_KEYS", "PipelineConfig", "dumps_toml", "load_toml", "params_from_dict",
            "params_to_dict"]
@@ -59,9 +60,11 @@ def _stage_classes() -> dict[str, type]:
     from .quality import QualityParams
     from .reading import ReadParams
     from .segment import SegmentParams
+    from .view import ViewParams
 
     return {
         "read": ReadParams,
+        "view": ViewParams,
         "background": BackgroundParams,
         "channel": ChannelParams,
         "segment": SegmentParams,
@@ -89,6 +92,8 @@ class PipelineConfig:
     ----------
     read : ReadParams
         Frame range, step and chunk size (:mod:`rbcvision.reading`).
+    view : ViewParams
+        Region of interest and mask, applied before every stage (:mod:`rbcvision.view`).
     background : BackgroundParams
         The background estimate (:mod:`rbcvision.background`).
     channel : ChannelParams
@@ -108,6 +113,7 @@ class PipelineConfig:
     """
 
     read: ReadParams = dataclasses.field(default_factory=_default("read"))
+    view: ViewParams = dataclasses.field(default_factory=_default("view"))
     background: BackgroundParams = dataclasses.field(default_factory=_default("background"))
     channel: ChannelParams = dataclasses.field(default_factory=_default("channel"))
     segment: SegmentParams = dataclasses.field(default_factory=_default("segment"))

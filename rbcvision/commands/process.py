@@ -22,6 +22,13 @@ def add_arguments(p):
                         help="frame to stop before ([read] last_frame)")
     frames.add_argument("--step", type=int, default=None, metavar="K",
                         help="process every K-th frame ([read] step)")
+    where = p.add_argument_group("part of the frame to measure (default all)")
+    where.add_argument("--roi", default=None, metavar="X0,Y0,X1,Y1",
+                       help="measure only columns X0..X1-1 and rows Y0..Y1-1 (pixels; "
+                       "[view] roi); positions stay in the whole frame's coordinates")
+    where.add_argument("--mask", default=None, metavar="IMAGE",
+                       help="an image of the frame's size: measure only where it is non-zero "
+                       "([view] mask)")
     look = p.add_argument_group("pictures to check the result by eye")
     look.add_argument("--overlay", action="store_true",
                       help="write overlay.png: annotated frames one under the other (outlines "
@@ -58,6 +65,7 @@ def run(args):
                              f"{args.viscosity_mpas}")
     config = PipelineConfig.from_toml(args.config) if args.config else PipelineConfig()
     config = _frame_range(config, args)
+    config = _view(config, args)
     # (tifffile's own log lines about a damaged file are filtered by the reader)
     calibration = resolve_calibration(video, um_per_px=args.um_per_px, fps=args.fps)
     outline_frames = _overlay_frames(video, config, args.overlay_frames)
@@ -109,3 +117,17 @@ def _overlay_frames(video, config, text):
                              f"(frames {processed[0]}..{processed[-1]} step "
                              f"{config.read.step} of {rec.n_frames})")
     return frames
+
+
+def _view(config, args):
+    """The config with the command line's region of interest and mask."""
+    import dataclasses
+
+    from ..view import parse_roi
+
+    given = {}
+    if args.roi is not None:
+        given["roi"] = parse_roi(args.roi)
+    if args.mask is not None:
+        given["mask"] = args.mask
+    return config.replace(view=dataclasses.replace(config.view, **given)) if given else config

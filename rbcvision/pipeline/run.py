@@ -209,6 +209,7 @@ def process_video(path, *, calibration: Calibration | None = None, config=None,
     from ..channel import find_channels
     from ..quality import image_notes, image_quality, track_notes
     from ..reading import open_recording
+    from ..view import CroppedRecording, make_view, neutralise_outside
 
     config = _validate(config, viscosity_mPas, processes)
     if calibration is not None and calibration.source == "none" and (
@@ -217,22 +218,30 @@ def process_video(path, *, calibration: Calibration | None = None, config=None,
     path = Path(path)
     timer, notes = _Timer(), []
     t = time.perf_counter()
-    with open_recording(path, params=config.read) as rec:
-        n_input, shape, bit_depth = rec.n_frames, rec.shape, rec.bit_depth
+    with open_recording(path, params=config.read) as whole:
+        view = make_view(config.view, whole.shape)
+        rec = whole if view is None else CroppedRecording(whole, view)
+        n_input, shape, bit_depth = rec.n_frames, whole.shape, rec.bit_depth
         if calibration is None:
             calibration = resolve_calibration(path, metadata=rec.metadata_calibration)
         t = timer.lap("open", t)
         probe = executor.CpuProbe()   # how busy the machine is while we use one core
         background = estimate_background(rec, params=config.background)
+        if view is not None and view.mask is not None:
+            neutralise_outside(background, view.mask)
         t = timer.lap("background", t)
         found = _noting(notes, find_channels, background, params=config.channel)
         timer.lap("channels", t)
         col = _stream(path, rec, background, found, calibration, config, timer, notes,
                       threads=threads, processes=processes, idle_cores=probe.idle_cores(),
-                      progress=progress, outline_frames=outline_frames)
+                      progress=progress, outline_frames=outline_frames,
+                      mask=None if view is None else view.mask)
         info = diagnostics.RecordingInfo(path, n_input, shape, bit_depth, rec.truncated_at)
     notes += diagnostics.truncation_notes(info, col.frames_read)
     linked, pairs_px, clusters_px, tracks_px, t = _link_and_cluster(col, config, notes, timer)
+    channels = list(col.channels)
+    if view is not None:   # positions back in the whole frame's coordinates
+        linked, channels = view.to_frame(linked, channels)
     notes += track_notes(tracks_px, params=config.quality)
     fragments = _fragments(linked)
     if fragments.warning:
@@ -252,16 +261,20 @@ def process_video(path, *, calibration: Calibration | None = None, config=None,
     summary = diagnostics.summary(
         info=info, calibration=calibration, cells=cells, clusters=clusters, tracks=tracks,
         viscosity_mPas=viscosity_mPas, frames_read=col.frames_read, skipped=col.skipped,
-        channels=col.channels, flipped=col.flipped, flow=col.flow, timings=timer.timings,
+        channels=channels, flipped=col.flipped, flow=col.flow, timings=timer.timings,
         work_s=col.work_s, parallel=col.parallel, quality=quality, notes=notes,
         config=config)
     summary["fragments"] = fragments.to_dict()
+    summary["view"] = (None if view is None else
+                       {"box": list(view.box), "masked": view.mask is not None})
     overlay = _concat(col.overlay_parts) if col.overlay_parts else pd.DataFrame()
     if len(overlay):
         cols = ["particle", "cluster", "cluster_n"]
         overlay = overlay.drop(columns=cols, errors="ignore").join(linked[cols])
-    return ProcessResult(cells, pairs, clusters, tracks, summary, list(col.channels),
-                         overlay, config.read)
+        if view is not None:
+            overlay, _ = view.to_frame(overlay, [])
+    return ProcessResult(cells, pairs, clusters, tracks, summary, channels, overlay,
+                         config.read)
 
 
 def _noting(notes: list, func, *args, **kwargs):
@@ -318,7 +331,8 @@ class _Timer:
 
 def _stream(path: Path, rec, background, found: list, calibration: Calibration, config,
             timer: _Timer, notes: list, *, threads: bool, processes: bool | None,
-            idle_cores: float | None, progress: bool, outline_frames=None) -> _Collector:
+            idle_cores: float | None, progress: bool, outline_frames=None,
+            mask=None) -> _Collector:
     """Every chunk through the work and, in order, through flow, clusters and linking."""
     from ..flow import FlowEstimator
 
@@ -327,7 +341,8 @@ def _stream(path: Path, rec, background, found: list, calibration: Calibration, 
     flow_est = FlowEstimator(found, (h, w), max_fraction=config.flow.max_fraction,
                              max_pairs=config.flow.pairs)
     context = ChunkContext(background, found, config.segment, config.measure,
-                           calibration.um_per_px, EmptyFrameTest(found, (h, w), config.segment))
+                           calibration.um_per_px, EmptyFrameTest(found, (h, w), config.segment),
+                           mask)
     t = time.perf_counter()
     ex = executor.ChunkExecutor(chunk_work, context, threads=threads, processes=processes,
                                 n_frames=len(rec.frame_indices), slot_bytes=chunk * h * w * 8,

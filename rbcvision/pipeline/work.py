@@ -42,6 +42,8 @@ class ChunkContext:
         Pixel size (for the segmenter's choices in micrometres).
     empty : EmptyFrameTest
         The cheap empty-frame test.
+    mask : (H, W) bool ndarray or None
+        Pixels measured (``[view] mask``); the foreground elsewhere is 0.
     """
 
     background: Background
@@ -50,6 +52,7 @@ class ChunkContext:
     measure: MeasureParams
     um_per_px: float | None
     empty: EmptyFrameTest
+    mask: np.ndarray | None = None
 
 
 @dataclass
@@ -107,6 +110,8 @@ def chunk_work(ctx: ChunkContext, frames: np.ndarray, index: np.ndarray,
     # Once the flow is final only the band of rows the detection reads is needed.
     fg = ctx.background.foreground(frames, int(index[0]),
                                    rows=None if keep_fg else ctx.empty.fg_rows)
+    if ctx.mask is not None:
+        fg *= ctx.mask
     t1 = time.perf_counter()
     keep = ctx.empty.non_empty(fg)
     t2 = time.perf_counter()
