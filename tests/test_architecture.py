@@ -25,8 +25,8 @@ PACKAGE = Path(rbcvision.__file__).parent
 #: Generic helpers every layer may use; they import only each other.
 BASE = {"errors", "files", "params", "calibration", "geometry", "shapes", "contracts",
         "manifest"}
-#: Frame reading: knows nothing of cells.
-READING = {"reading"}
+#: Frame reading and the part of the frame to read: know nothing of cells.
+READING = {"reading", "view"}
 #: The image-processing stages.
 STAGES = {"channel", "background", "segment", "edges", "measure", "link", "flow", "clusters",
           "quality", "fragments"}
