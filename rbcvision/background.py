@@ -40,11 +40,8 @@ class BackgroundParams:
 
     n_samples: int = 16
     """Frames sampled for the temporal median (fewer if the recording is shorter or
-    the frames are large, see ``max_sample_mb``). A fixed cost per recording: 32
-    samples cost 0.05 s more (5-11 % of a 200-frame clip, 0.4 % of 2,000 frames) and
-    lowered no error beyond the scenes' spread in any condition of
-    ``benchmarks/tradeoffs.py`` (crowded rouleaux included; 4 scenes of 400 frames
-    each, paired); 8 leave cells in the background of crowded views."""
+    the frames are large, see ``max_sample_mb``); a fixed cost per recording (the
+    measurements behind the default: docs/image_stages.md)."""
     n_windows: int = 1
     """Time windows with their own median, interpolated in time (slow spatial drift of
     the illumination); 1 = one median for the whole recording. The per-frame gain
