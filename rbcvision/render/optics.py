@@ -31,10 +31,19 @@ import cv2
 import numpy as np
 
 from ..errors import RbcVisionError
+from .imaging import THICKNESS_PROFILES, image_change, thickness_patches, transfer_functions
 
 _SHIFT = 8  # fractional bits of fillPoly vertices: 1/256 sub-pixel
 BIT_DEPTHS = (8, 12, 16, 32)
 _BANK_FRAMES = 16  # frames of pre-drawn noise (see Microscope._unit_noise)
+IMAGE_MODELS = ("kernel", "wave")
+_WAVE_RANGES = (("um_per_px", 1e-3, 100.0), ("wavelength_um", 0.3, 1.2),
+                ("medium_index", 1.0, 2.0), ("na_objective", 0.05, 1.5),
+                ("na_condenser", 0.0, 1.5), ("defocus_um", -50.0, 50.0),
+                ("tilt_na", 0.0, 1.5), ("tilt_angle_deg", -360.0, 360.0),
+                ("thickness_um", 0.0, 10.0), ("index_contrast", -0.5, 0.5),
+                ("absorption_per_um", 0.0, 10.0), ("vignetting", 0.0, 0.9),
+                ("illumination_sd", 0.0, 0.5), ("illumination_scale_px", 1.0, 1e4))
 
 
 @dataclass(frozen=True)
@@ -99,6 +108,48 @@ class Optics:
     """Largest motion between motion-blur sub-steps."""
     max_substeps: int = 24
     """Cap on the motion-blur sub-steps."""
+    image_model: str = "kernel"
+    """How cells become an image: ``kernel`` (the empirical absorbing interior, halo
+    and relief above) or ``wave`` (absorbing phase objects imaged by partially
+    coherent bright-field optics: the fields below; see
+    :mod:`~rbcvision.render.imaging`)."""
+    um_per_px: float = 0.25
+    """Pixel size the ``wave`` model converts micrometres with (a
+    :class:`Microscope` given ``um_per_px`` uses that instead)."""
+    wavelength_um: float = 0.55
+    """Illumination wavelength in vacuum, um (0.3-1.2)."""
+    medium_index: float = 1.335
+    """Refractive index of the medium around the cells (1-2)."""
+    na_objective: float = 0.5
+    """Objective numerical aperture (0.05-1.5): the pupil cut-off ``NA / lambda``."""
+    na_condenser: float = 0.3
+    """Condenser numerical aperture (0 = coherent, up to ``na_objective - tilt_na``):
+    the spread of illumination directions; larger damps halos and defocus rings."""
+    defocus_um: float = 0.0
+    """Focal plane minus the cell's mid-plane along the light, um (-50-50): > 0 the
+    objective focuses past the cell ("above" on an upright microscope)."""
+    tilt_na: float = 0.0
+    """Oblique illumination: the condenser's centre shifted off axis, in NA (0 = none,
+    up to ``na_objective - na_condenser``); one side of each cell bright, one dark."""
+    tilt_angle_deg: float = 0.0
+    """Direction of that shift in the image, degrees from +x (+y down)."""
+    thickness_um: float = 2.0
+    """Peak thickness of a cell, um (0-10)."""
+    thickness_profile: str = "dome"
+    """``dome`` (convex: parachutes, slippers) or ``discocyte`` (biconcave, Evans-Fung)."""
+    index_contrast: float = 0.06
+    """Refractive index of the cell's haemoglobin solution minus the medium's (-0.5-0.5)."""
+    absorption_per_um: float = 0.065
+    """Intensity absorption coefficient of the cell at the wavelength, 1/um (natural
+    log; ~0.065 for 33 g/dL haemoglobin at 550 nm, ~8x at 415 nm)."""
+    vignetting: float = 0.0
+    """Fraction of the light lost at the image corners (quadratic in the distance
+    from the centre), 0-0.9."""
+    illumination_sd: float = 0.0
+    """Relative spread of a smooth random illumination pattern (uneven lamp, dirty
+    optics), 0-0.5; drawn once per view."""
+    illumination_scale_px: float = 80.0
+    """Correlation length (Gaussian sigma) of that pattern, pixels."""
 
     def __post_init__(self):
         if self.bit_depth not in BIT_DEPTHS:
@@ -124,6 +175,27 @@ class Optics:
             raise RbcVisionError(f"optics.supersample must lie in 1..16, got {self.supersample}")
         if self.substep_px <= 0 or self.max_substeps < 1:
             raise RbcVisionError("optics.substep_px must be > 0 and max_substeps >= 1")
+        self._validate_wave()
+
+    def _validate_wave(self):
+        if self.image_model not in IMAGE_MODELS:
+            raise RbcVisionError(f"optics.image_model must be one of {IMAGE_MODELS}, "
+                                 f"got {self.image_model!r}")
+        if self.thickness_profile not in THICKNESS_PROFILES:
+            raise RbcVisionError(f"optics.thickness_profile must be one of "
+                                 f"{THICKNESS_PROFILES}, got {self.thickness_profile!r}")
+        for name, lo, hi in _WAVE_RANGES:
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and lo <= v <= hi):
+                raise RbcVisionError(f"optics.{name} must lie in [{lo}, {hi}], got {v!r}")
+        if self.na_objective > self.medium_index:
+            raise RbcVisionError(f"optics.na_objective ({self.na_objective}) cannot exceed "
+                                 f"the medium's index ({self.medium_index})")
+        if self.na_condenser + self.tilt_na > self.na_objective + 1e-9:
+            raise RbcVisionError(
+                f"optics.na_condenser + tilt_na ({self.na_condenser} + {self.tilt_na}) must "
+                f"not exceed na_objective ({self.na_objective}): bright field needs the "
+                f"condenser's cone inside the objective's; lower one of them")
 
     @property
     def full_scale(self) -> float:
@@ -322,13 +394,18 @@ class Microscope:
         into the static part of the view.
     rng : numpy.random.Generator
         Places the dust and draws the noise of every frame.
+    um_per_px : float, optional
+        Pixel size for the ``wave`` image model (default ``optics.um_per_px``).
     """
 
     def __init__(self, shape, *, optics: Optics, walls=(), rng: np.random.Generator,
-                 stuck=()):
+                 stuck=(), um_per_px: float | None = None):
         self.shape = (int(shape[0]), int(shape[1]))
         self.optics = optics
         self.rng = rng
+        self.um_per_px = float(optics.um_per_px if um_per_px is None else um_per_px)
+        if not (math.isfinite(self.um_per_px) and self.um_per_px > 0):
+            raise RbcVisionError(f"um_per_px must be > 0, got {um_per_px!r}")
         h, w = self.shape
         o = optics
         yy, xx = np.mgrid[0:h, 0:w].astype(np.float32)
@@ -336,6 +413,23 @@ class Microscope:
         ramp = (xx - w / 2) * math.cos(a) + (yy - h / 2) * math.sin(a)
         self.illumination = (o.background * (1 + o.gradient * ramp / math.hypot(h, w))
                              ).astype(np.float32)
+        if o.vignetting > 0:
+            r2 = ((xx - (w - 1) / 2) ** 2 + (yy - (h - 1) / 2) ** 2) / (((w - 1) / 2) ** 2
+                                                                         + ((h - 1) / 2) ** 2)
+            self.illumination *= (1 - np.float32(o.vignetting) * r2).astype(np.float32)
+        if o.image_model == "wave":
+            static = self._static_wave(walls, stuck)
+        else:
+            static = self._static_kernel(walls, stuck)
+        if o.dust:
+            static += self._dust(rng)
+        if o.illumination_sd > 0:  # drawn last: the other draws keep their streams
+            self.illumination *= self._uneven(rng)
+        self.static = static
+        self._noise_bank = None
+
+    def _static_kernel(self, walls, stuck) -> np.ndarray:
+        o = self.optics
         static = np.zeros(self.shape, np.float32)
         if len(walls):
             cov = rasterise(list(walls), self.shape, supersample=o.supersample)
@@ -346,10 +440,57 @@ class Microscope:
             static += modulation(cov, contrast=o.contrast, halo=o.halo, halo_px=o.halo_px,
                                  blur_px=o.blur_px, relief=o.relief,
                                  relief_angle_deg=o.relief_angle_deg)
-        if o.dust:
-            static += self._dust(rng)
-        self.static = static
-        self._noise_bank = None
+        return static
+
+    def _static_wave(self, walls, stuck) -> np.ndarray:
+        """Walls (absorbing bands) and stuck cells through the wave model, as ``M``."""
+        o = self.optics
+        if not len(walls) and not len(stuck):
+            return np.zeros(self.shape, np.float32)
+        dt, ph = self._cell_objects(stuck)
+        if len(walls):
+            dt -= rasterise(list(walls), self.shape, supersample=o.supersample) \
+                * np.float32(o.wall_contrast)
+        return -image_change(dt, ph, *self.transfer())
+
+    def _uneven(self, rng) -> np.ndarray:
+        """A smooth random illumination factor, mean 1, relative sd ``illumination_sd``."""
+        o = self.optics
+        z = _blur(rng.standard_normal(self.shape, dtype=np.float32), o.illumination_scale_px)
+        z -= z.mean()
+        sd = float(z.std())
+        return 1 + np.float32(o.illumination_sd / sd if sd > 0 else 0.0) * z
+
+    def transfer(self):
+        """The wave model's absorption and phase transfer functions of this view's shape."""
+        o = self.optics
+        try:
+            return transfer_functions(
+                self.shape, um_per_px=self.um_per_px, wavelength_um=o.wavelength_um,
+                medium_index=o.medium_index, na_objective=o.na_objective,
+                na_condenser=o.na_condenser, defocus_um=o.defocus_um, tilt_na=o.tilt_na,
+                tilt_angle_deg=o.tilt_angle_deg, blur_px=o.blur_px)
+        except ValueError as exc:
+            raise RbcVisionError(f"optics: {exc}") from None
+
+    def _cell_objects(self, outlines, *, motion_px=None, density=None):
+        """``exp(-mu h) - 1`` and the phase (rad) of cells, (H, W) float32 each."""
+        o = self.optics
+        dt = np.zeros(self.shape, np.float32)
+        ph = np.zeros(self.shape, np.float32)
+        if not len(outlines):
+            return dt, ph
+        mu_h = np.float32(o.absorption_per_um * o.thickness_um)
+        k_h = np.float32(2 * math.pi * o.index_contrast * o.thickness_um / o.wavelength_um)
+        for y0, x0, rel in thickness_patches(outlines, self.shape,
+                                             profile=o.thickness_profile,
+                                             supersample=o.supersample, motion_px=motion_px,
+                                             substep_px=o.substep_px,
+                                             max_substeps=o.max_substeps, weights=density):
+            sl = np.s_[y0:y0 + rel.shape[0], x0:x0 + rel.shape[1]]
+            dt[sl] += np.expm1(-mu_h * rel)
+            ph[sl] += k_h * rel
+        return dt, ph
 
     def _dust(self, rng) -> np.ndarray:
         o = self.optics
@@ -371,6 +512,11 @@ class Microscope:
         :func:`rasterise`): cells of a scene never overlap.
         """
         o = self.optics
+        if o.image_model == "wave":
+            dt, ph = self._cell_objects(outlines, motion_px=motion_px, density=density)
+            m = self.static - image_change(dt, ph, *self.transfer())
+            level = 1.0 + o.drift * math.sin(2 * math.pi * t_s / o.drift_period_s)
+            return self.illumination * np.float32(level) * (1.0 - m)
         m = self.static.copy()
         # the modulation is linear in the coverage: each cell's patch is blurred alone,
         # with a margin past the widest Gaussian's reach (4 sigma, as cv2 truncates it)
@@ -446,3 +592,41 @@ def render_frame(outlines, shape, *, optics: Optics | None = None, walls=(), see
     optics = optics or Optics()
     mic = Microscope(shape, optics=optics, walls=walls, rng=np.random.default_rng(seed))
     return mic.frame(outlines, motion_px=motion_px, density=mic.densities(len(outlines)))
+
+
+# ---------------------------------------------------------------------------
+# named optics
+# ---------------------------------------------------------------------------
+#: Named optics: changes from the :class:`Optics` defaults. ``dark`` is the default
+#: (empirical kernel); the others are the wave model. ``fourslits`` and ``rtdc`` are
+#: fitted to real frames by ``benchmarks/fit_optics.py`` (see docs/rendering.md).
+OPTICS_PRESETS: dict[str, dict] = {
+    "dark": {},
+    "in_focus": {"image_model": "wave", "blur_px": 0.3, "na_condenser": 0.35},
+    "relief": {"image_model": "wave", "blur_px": 0.3, "na_condenser": 0.1, "tilt_na": 0.35,
+               "tilt_angle_deg": 0.0, "defocus_um": 0.5},
+    "defocus_above": {"image_model": "wave", "blur_px": 0.3, "na_condenser": 0.2,
+                      "defocus_um": 2.5},
+    "defocus_below": {"image_model": "wave", "blur_px": 0.3, "na_condenser": 0.2,
+                      "defocus_um": -2.5},
+}
+
+
+def optics_preset(name: str, *, um_per_px: float | None = None, **changes) -> Optics:
+    """The :class:`Optics` of a named preset, with ``changes`` on top.
+
+    Parameters
+    ----------
+    name : str
+        One of :data:`OPTICS_PRESETS`.
+    um_per_px : float, optional
+        The scene's pixel size, for the wave model's micrometres (default 0.25).
+    **changes
+        Any :class:`Optics` field.
+    """
+    if name not in OPTICS_PRESETS:
+        raise RbcVisionError(f"unknown optics preset {name!r}; known: {sorted(OPTICS_PRESETS)}")
+    values = {**OPTICS_PRESETS[name], **changes}
+    if um_per_px is not None:
+        values["um_per_px"] = um_per_px
+    return Optics(**values)
