@@ -35,7 +35,7 @@ import numpy as np
 import scipy.fft
 
 _SHIFT = 8  # fractional bits of fillPoly vertices (as in optics.rasterise)
-_SOURCE_POINTS = 61  # directions sampling the condenser's disc
+_SOURCE_POINTS = 16  # directions sampling a quarter of the condenser's disc (mirrored)
 THICKNESS_PROFILES = ("dome", "discocyte")
 
 # Evans & Fung (1972) discocyte thickness: h(r) ~ sqrt(1 - r^2) (C0 + C1 r^2 + C2 r^4),
@@ -120,16 +120,11 @@ def thickness_patches(outlines, shape, *, profile: str = "dome", supersample: in
             continue
         gw, gh = gx1 - gx0 + 1, gy1 - gy0 + 1
         base = (xy - (gx0 - 0.5, gy0 - 0.5)) * ss - 0.5
-        mask = np.zeros((gh * ss, gw * ss), np.uint8)
-        cv2.fillPoly(mask, [np.round(base * (1 << _SHIFT)).astype(np.int32)], 1,
-                     lineType=cv2.LINE_8, shift=_SHIFT)
-        # the 5x5 chamfer metric is within ~1 % of the Euclidean distance, 6x faster
-        dist = cv2.distanceTransform(mask, cv2.DIST_L2, cv2.DIST_MASK_5)
-        dist = np.maximum(dist - 0.5, 0.0) * mask  # from the edge, not the outer sub-pixel
-        top = float(dist.max())
-        if top <= 0:
-            continue
-        rel = (thickness_profile(dist / top, profile) * mask).astype(np.float32)
+        # fillPoly's scan lines treat left and right edges differently (~1/8 px): the
+        # profile is the mean of the outline's and of its mirror image's, mirrored back
+        mirrored = base * (-1, 1) + (gw * ss - 1, 0)
+        rel = 0.5 * (_relative_thickness(base, (gh * ss, gw * ss), profile)
+                     + _relative_thickness(mirrored, (gh * ss, gw * ss), profile)[:, ::-1])
         k = int(np.clip(np.ceil(np.hypot(*m) / substep_px), 1, max_substeps))
         if k > 1:  # the mean over the exposure's sub-steps: one sparse line kernel
             offs = np.round(((np.arange(k) + 0.5) / k - 0.5)[:, None] * m * ss).astype(int)
@@ -144,22 +139,44 @@ def thickness_patches(outlines, shape, *, profile: str = "dome", supersample: in
         yield int(y0), int(x0), patch * np.float32(wts[i])
 
 
+def _relative_thickness(xy_sub: np.ndarray, shape, profile: str) -> np.ndarray:
+    """The thickness profile (peak 1) of one polygon given in sub-pixels, on its grid."""
+    mask = np.zeros(shape, np.uint8)
+    cv2.fillPoly(mask, [np.round(xy_sub * (1 << _SHIFT)).astype(np.int32)], 1,
+                 lineType=cv2.LINE_8, shift=_SHIFT)
+    # the 5x5 chamfer metric is within ~1 % of the Euclidean distance, 6x faster
+    dist = cv2.distanceTransform(mask, cv2.DIST_L2, cv2.DIST_MASK_5)
+    dist = np.maximum(dist - 0.5, 0.0) * mask  # from the edge, not the outer sub-pixel
+    top = float(dist.max())
+    if top <= 0:
+        return np.zeros(shape, np.float32)
+    return (thickness_profile(dist / top, profile) * mask).astype(np.float32)
+
+
 def source_directions(na_condenser: float, tilt_na: float, tilt_angle_deg: float,
                       wavelength_um: float) -> np.ndarray:
     """Transverse spatial frequencies (cycles/um) sampling the condenser's disc, (N, 2).
 
-    A sunflower (Vogel) spiral fills the disc of radius ``na_condenser / lambda``
-    evenly, centred ``tilt_na / lambda`` off axis towards ``tilt_angle_deg``; one
-    point (coherent, possibly oblique) when ``na_condenser`` is 0.
+    A sunflower (Vogel) spiral and its mirror images across the tilt's axis and the
+    axis across it fill the disc of radius ``na_condenser / lambda`` evenly, centred
+    ``tilt_na / lambda`` off axis towards ``tilt_angle_deg``; one point (coherent,
+    possibly oblique) when ``na_condenser`` is 0.
     """
     a = math.radians(tilt_angle_deg)
-    centre = np.array([math.cos(a), math.sin(a)]) * tilt_na / wavelength_um
+    u = np.array([math.cos(a), math.sin(a)])
+    v = np.array([-u[1], u[0]])
+    centre = u * tilt_na / wavelength_um
     if na_condenser <= 0:
         return centre[None, :]
     k = np.arange(_SOURCE_POINTS) + 0.5
     r = np.sqrt(k / _SOURCE_POINTS) * na_condenser / wavelength_um
     t = k * math.pi * (3 - math.sqrt(5))
-    return centre + np.stack([r * np.cos(t), r * np.sin(t)], 1)
+    pu, pv = r * np.cos(t), r * np.sin(t)
+    # mirrored across both axes: the source keeps the disc's symmetries exactly, so an
+    # in-focus phase object stays invisible and relief is antisymmetric along the tilt
+    pu = np.concatenate([pu, -pu, pu, -pu])
+    pv = np.concatenate([pv, pv, -pv, -pv])
+    return centre + pu[:, None] * u + pv[:, None] * v
 
 
 def _pupil(qx, qy, *, na: float, wavelength_um: float, medium_index: float,
