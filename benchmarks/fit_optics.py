@@ -37,6 +37,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from rbcvision.render.imaging import (  # noqa: E402
+    aperture_fraction,
     image_change,
     thickness_patches,
     transfer_functions,
@@ -59,10 +60,12 @@ N_THETA = 64
 # fitted parameters: name, start, low, high
 # (the condenser as the fraction of the objective's aperture left by the tilt, the
 # tilt's components as fractions of the objective's NA: every point is bright field)
-FREE = (("defocus_um", 0.0, -6.0, 6.0), ("na_objective", 0.5, 0.15, 0.95),
-        ("condenser_fill", 0.4, 0.02, 1.0), ("tilt_x", 0.0, -0.9, 0.9),
-        ("tilt_y", 0.0, -0.9, 0.9), ("absorption_per_um", 0.065, 0.0, 0.6),
-        ("index_contrast", 0.06, 0.0, 0.2), ("blur_px", 0.5, 0.0, 3.0))
+# the last number is the finite-difference step (relative above 1): the drawn
+# thickness moves in 1/4 px steps, so the geometry's steps must be wider
+FREE = (("defocus_um", 0.0, -6.0, 6.0, 0.01), ("na_objective", 0.5, 0.15, 0.95, 0.005),
+        ("condenser_fill", 0.4, 0.02, 1.0, 0.01), ("tilt_x", 0.0, -0.9, 0.9, 0.01),
+        ("tilt_y", 0.0, -0.9, 0.9, 0.01), ("absorption_per_um", 0.065, 0.0, 0.6, 0.002),
+        ("index_contrast", 0.06, 0.0, 0.2, 0.001), ("blur_px", 0.5, 0.0, 3.0, 0.02))
 THICKNESS_UM = 2.0
 WAVELENGTH_UM = 0.55
 
@@ -120,8 +123,11 @@ def model_change(outline_px, shape, p: dict, *, um_per_px: float, profile: str,
     for y0, x0, patch in thickness_patches([np.asarray(outline_px) + pad], big,
                                            profile=profile):
         rel[y0:y0 + patch.shape[0], x0:x0 + patch.shape[1]] += patch
-    dt = np.expm1(-np.float32(p["absorption_per_um"] * THICKNESS_UM) * rel)
     ph = np.float32(2 * np.pi * p["index_contrast"] * THICKNESS_UM / WAVELENGTH_UM) * rel
+    kept = aperture_fraction(ph, um_per_px=um_per_px, wavelength_um=WAVELENGTH_UM,
+                             na_objective=q["na_objective"], na_condenser=q["na_condenser"],
+                             tilt_na=q["tilt_na"], tilt_angle_deg=q["tilt_angle_deg"])
+    dt = np.exp(-np.float32(p["absorption_per_um"] * THICKNESS_UM) * rel) * kept - 1
     return image_change(dt, ph, t_a, t_p)[pad:pad + h, pad:pad + w]
 
 
@@ -141,8 +147,7 @@ def fourslits_cells(frames: np.ndarray, bg: np.ndarray):
     fragments, larger or longer are groups), no other blob of 150 px or
     more within 60 px of the centre, the 61 x 61 window inside the frame and on a flat background
     (the background's local sd under 2 % of its level: not on a slit or a wall).
-    The centre is the centroid of ``|I / bg - 1|`` in that window, iterated 4 times
-    (dark and bright parts weigh alike, so relief does not pull it).
+    The centre is the centroid of the blob with its holes filled.
     """
     d = frames / np.maximum(bg, 1.0) - 1.0
     bg_sd = np.sqrt(np.maximum(ndimage.uniform_filter(bg**2, 31)
@@ -166,19 +171,39 @@ def fourslits_cells(frames: np.ndarray, bg: np.ndarray):
             others = cms[(areas >= 150) & (idx != i + 1)]
             if len(others) and np.min(np.hypot(*(others - cms[i]).T)) < 60:
                 continue
-            for _ in range(4):
-                x0, y0 = int(round(cx)) - 30, int(round(cy)) - 30
-                if x0 < 0 or y0 < 0 or x0 + 61 > w or y0 + 61 > h:
-                    break
-                win = np.abs(d[k, y0:y0 + 61, x0:x0 + 61])
-                yy, xx = np.mgrid[0:61, 0:61]
-                cx, cy = x0 + (win * xx).sum() / win.sum(), y0 + (win * yy).sum() / win.sum()
-            else:
-                x0, y0 = int(round(cx)) - 30, int(round(cy)) - 30
-                if (x0 >= 0 and y0 >= 0 and x0 + 61 <= w and y0 + 61 <= h
-                        and bg_sd[int(round(cy)), int(round(cx))] < 0.02):
-                    out.append((k, float(cx), float(cy)))
+            # the centre of the blob with its holes filled: the dark and the bright
+            # side of a cell both pass the threshold, so relief does not pull it
+            sl = boxes[i]
+            filled = ndimage.binary_fill_holes(lab[sl] == i + 1)
+            fy, fx = np.nonzero(filled)
+            cx, cy = sl[1].start + fx.mean(), sl[0].start + fy.mean()
+            x0, y0 = int(round(cx)) - 30, int(round(cy)) - 30
+            if (x0 >= 0 and y0 >= 0 and x0 + 61 <= w and y0 + 61 <= h
+                    and bg_sd[int(round(cy)), int(round(cx))] < 0.02):
+                out.append((k, float(cx), float(cy)))
     return out, d
+
+
+def register(d: np.ndarray, cells, size: int = 61, iterations: int = 3):
+    """Centres moved so the cells' crops align (phase correlation with their mean),
+    then all moved together so the mean's filled blob is centred."""
+    win = cv2.createHanningWindow((size, size), cv2.CV_64F)
+    for _ in range(iterations):
+        crops = [cv2.getRectSubPix(d[k], (size, size), (cx, cy)).astype(np.float64)
+                 for k, cx, cy in cells]
+        ref = np.mean(crops, 0)
+        moved = []
+        for (k, cx, cy), c in zip(cells, crops, strict=True):
+            (sx, sy), _ = cv2.phaseCorrelate(ref, c, win)
+            moved.append((k, cx + float(np.clip(sx, -4, 4)), cy + float(np.clip(sy, -4, 4))))
+        cells = moved
+    ref = np.mean([cv2.getRectSubPix(d[k], (size, size), (cx, cy)) for k, cx, cy in cells], 0)
+    blob = ndimage.binary_fill_holes(np.abs(ndimage.gaussian_filter(ref, 2)) > 0.03)
+    lab, _ = ndimage.label(blob)
+    blob = lab == lab[size // 2, size // 2] if lab[size // 2, size // 2] else blob
+    fy, fx = np.nonzero(blob)
+    ox, oy = fx.mean() - size // 2, fy.mean() - size // 2
+    return [(k, cx + ox, cy + oy) for k, cx, cy in cells]
 
 
 def fit_fourslits():
@@ -186,6 +211,7 @@ def fit_fourslits():
     frames = np.stack([cv2.imread(f, cv2.IMREAD_GRAYSCALE) for f in files]).astype(np.float32)
     bg = np.median(frames, 0)
     cells, d = fourslits_cells(frames, bg)
+    cells = register(d, cells)
     real = np.mean([harmonics(polar_samples(d[k], cx, cy)) for k, cx, cy in cells], 0)
     crops = [cv2.getRectSubPix(d[k], (61, 61), (cx, cy)) for k, cx, cy in cells]
     size = 2 * R_MAX + 1
@@ -198,7 +224,7 @@ def fit_fourslits():
                            profile="discocyte")
         return (harmonics(polar_samples(img, R_MAX, R_MAX)) - real).ravel()
 
-    x, res = _fit(residual, extra=[("radius_px", 14.0, 8.0, 24.0)],
+    x, res = _fit(residual, extra=[("radius_px", 14.0, 8.0, 24.0, 0.02)],
                   starts=({"radius_px": 13.5}, {"radius_px": 17.0}))
     noise = _noise_sd(d)
     p = params_dict(x[:-1])
@@ -226,6 +252,7 @@ def _fit(residual, extra=(), starts=({},)):
     x0 = np.array([s[1] for s in spec])
     lo = np.array([s[2] for s in spec])
     hi = np.array([s[3] for s in spec])
+    step = np.array([s[4] for s in spec])
     best = None
     for z0 in (-2.0, 0.5, 2.0):
         for start in starts:
@@ -234,7 +261,7 @@ def _fit(residual, extra=(), starts=({},)):
             for k, v in start.items():
                 x[names.index(k)] = v
             r = optimize.least_squares(residual, x, bounds=(lo, hi), x_scale=hi - lo,
-                                       diff_step=1e-3, max_nfev=100)
+                                       diff_step=step, max_nfev=100)
             if best is None or r.cost < best.cost:
                 best = r
     return best.x, float(np.sqrt(np.mean(best.fun ** 2)))
@@ -265,7 +292,10 @@ def rtdc_events():
                 or xs.max() - xs.min() > RTDC_WINDOW[1] - 16):
             continue
         contour = max(measure.find_contours(mask.astype(float), 0.5), key=len)
-        outline = contour[:, ::-1] - (x0, y0)  # (x, y) on the pixel edges, in the crop
+        # (x, y) through the pixel edges, in the crop; a 5-vertex running mean takes
+        # the pixel staircase off (the cell's boundary is smooth)
+        xy = contour[:-1, ::-1] - (x0, y0)
+        outline = sum(np.roll(xy, k, 0) for k in range(-2, 3)) / 5
         d = frames[ev] / np.maximum(bg, 1.0) - 1.0
         out.append((d[y0:y1, x0:x1], outline, int(ev)))
     return out, _noise_sd(frames / np.maximum(bg, 1.0) - 1.0), float(np.median(bg) / 255)
@@ -291,7 +321,7 @@ def fit_rtdc():
     def residual(x):
         return np.concatenate([(render(x, c, o) - c).ravel() for c, o, _ in events])
 
-    x, res = _fit(residual, extra=[("edge_offset_px", 0.0, -2.0, 2.0)])
+    x, res = _fit(residual, extra=[("edge_offset_px", 0.0, -2.0, 2.0, 0.3)])
     rendered = [render(x, c, o) for c, o, _ in events]
     return {"name": "rtdc", "n_cells": len(events), "params": params_dict(x[:-1]),
             "edge_offset_px": float(x[-1]), "um_per_px": RTDC_UM_PER_PX, "rms": res,

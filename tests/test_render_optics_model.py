@@ -90,7 +90,9 @@ def test_a_wider_condenser_damps_the_defocus_rings():
 
 
 def test_oblique_light_gives_relief_antisymmetric_along_the_tilt():
-    o = _wave(absorption_per_um=0.0, na_condenser=0.1, tilt_na=0.35, tilt_angle_deg=0.0)
+    # the first-order transfer alone (the refraction loss is not antisymmetric)
+    o = _wave(absorption_per_um=0.0, na_condenser=0.1, tilt_na=0.35, tilt_angle_deg=0.0,
+              refraction=False)
     d = _change(o, [_disc(16.0)])
     assert np.abs(d).max() > 0.02  # in focus, visible only through the oblique light
     # antisymmetric along x (the tilt), symmetric along y
@@ -101,8 +103,28 @@ def test_oblique_light_gives_relief_antisymmetric_along_the_tilt():
     assert row[int(CENTRE[0] + 16)] > 0.01 and row[int(CENTRE[0] - 16)] < -0.01
     # turning the tilt turns the relief
     turned = _change(_wave(absorption_per_um=0.0, na_condenser=0.1, tilt_na=0.35,
-                           tilt_angle_deg=90.0), [_disc(16.0)])
+                           tilt_angle_deg=90.0, refraction=False), [_disc(16.0)])
     np.testing.assert_allclose(turned, d.T, atol=1e-5)
+
+
+def test_refraction_out_of_the_aperture_darkens_steep_edges():
+    # a full condenser leaves no margin: light turned by the edge's phase gradient is lost
+    full = _wave(absorption_per_um=0.0, na_objective=0.5, na_condenser=0.5)
+    d = _change(full, [_disc(16.0)])
+    inner, _ = _ring_means(d)
+    assert inner < -0.02
+    assert abs(d[47:49, 47:49].mean()) < 0.005  # the flat top turns no light
+    assert np.abs(_change(Optics(**{**full.__dict__, "refraction": False}),
+                          [_disc(16.0)])).max() < 1e-4
+    # oblique light: the edge turning the light further off axis loses more
+    tilted = _change(_wave(absorption_per_um=0.0, na_condenser=0.1, tilt_na=0.35),
+                     [_disc(16.0)])
+    row = tilted[47:49].mean(0)
+    far, near = row[int(CENTRE[0] - 15)], row[int(CENTRE[0] + 15)]
+    assert far < near
+    # a weak phase object keeps its light (the deflection stays inside the margin)
+    weak = _change(_wave(absorption_per_um=0.0, index_contrast=0.005), [_disc(16.0)])
+    assert np.abs(weak).max() < 1e-4
 
 
 def test_motion_blur_keeps_the_total_and_the_centre():

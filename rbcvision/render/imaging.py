@@ -230,6 +230,55 @@ def transfer_functions(shape, *, um_per_px: float, wavelength_um: float, medium_
     return t_a, t_p
 
 
+def aperture_fraction(phase: np.ndarray, *, um_per_px: float, wavelength_um: float,
+                      na_objective: float, na_condenser: float, tilt_na: float,
+                      tilt_angle_deg: float) -> np.ndarray:
+    """Fraction of the light a phase gradient keeps inside the objective's aperture.
+
+    Parameters
+    ----------
+    phase : (h, w) float32
+        Phase delay (radians) of one cell's patch.
+    um_per_px, wavelength_um, na_objective, na_condenser, tilt_na, tilt_angle_deg
+        As in :func:`transfer_functions`.
+
+    Returns
+    -------
+    (h, w) float32
+        In ``[0, 1]``: 1 where no light leaves the aperture.
+
+    Notes
+    -----
+    Ray optics of refraction: a phase gradient ``g`` turns the light by
+    ``g / 2 pi`` in spatial frequency, so the condenser's disc (radius
+    ``NA_c / lambda``, centred on the tilt) moves by that; the part of it left
+    outside the pupil (radius ``NA_o / lambda``) is lost. This is the
+    second-order loss of the light a strong phase object scatters past the
+    aperture, which the (first-order) transfer functions do not hold: it darkens
+    steep edges even in focus, and on the far side of an oblique beam more.
+    """
+    gy, gx = np.gradient(phase.astype(np.float32), um_per_px)
+    a = math.radians(tilt_angle_deg)
+    cx = gx / (2 * np.pi) + tilt_na * math.cos(a) / wavelength_um
+    cy = gy / (2 * np.pi) + tilt_na * math.sin(a) / wavelength_um
+    d = np.hypot(cx, cy)
+    ra, rb = na_condenser / wavelength_um, na_objective / wavelength_um
+    if ra <= 0:
+        return (d <= rb).astype(np.float32)
+    out = np.where(d <= rb - ra, 1.0, 0.0)
+    part = (d > rb - ra) & (d < ra + rb)
+    if np.any(part):
+        dd = d[part]
+        # the area of two overlapping discs, over the source's
+        c1 = np.clip((dd * dd + ra * ra - rb * rb) / (2 * dd * ra), -1, 1)
+        c2 = np.clip((dd * dd + rb * rb - ra * ra) / (2 * dd * rb), -1, 1)
+        k = np.sqrt(np.maximum((-dd + ra + rb) * (dd + ra - rb) * (dd - ra + rb)
+                               * (dd + ra + rb), 0))
+        lens = ra * ra * np.arccos(c1) + rb * rb * np.arccos(c2) - 0.5 * k
+        out[part] = np.clip(lens / (np.pi * ra * ra), 0, 1)
+    return out.astype(np.float32)
+
+
 def image_change(transmission_change: np.ndarray, phase: np.ndarray, t_a: np.ndarray,
                  t_p: np.ndarray) -> np.ndarray:
     """Relative intensity change ``I / B - 1`` (H, W) float32 of an object.

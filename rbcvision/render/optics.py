@@ -31,7 +31,13 @@ import cv2
 import numpy as np
 
 from ..errors import RbcVisionError
-from .imaging import THICKNESS_PROFILES, image_change, thickness_patches, transfer_functions
+from .imaging import (
+    THICKNESS_PROFILES,
+    aperture_fraction,
+    image_change,
+    thickness_patches,
+    transfer_functions,
+)
 
 _SHIFT = 8  # fractional bits of fillPoly vertices: 1/256 sub-pixel
 BIT_DEPTHS = (8, 12, 16, 32)
@@ -142,6 +148,9 @@ class Optics:
     absorption_per_um: float = 0.065
     """Intensity absorption coefficient of the cell at the wavelength, 1/um (natural
     log; ~0.065 for 33 g/dL haemoglobin at 550 nm, ~8x at 415 nm)."""
+    refraction: bool = True
+    """Lose the light that a cell's phase gradient turns out of the objective's
+    aperture (ray optics; dark edges even in focus). False: the first-order model alone."""
     vignetting: float = 0.0
     """Fraction of the light lost at the image corners (quadratic in the distance
     from the centre), 0-0.9."""
@@ -486,10 +495,20 @@ class Microscope:
                                              profile=o.thickness_profile,
                                              supersample=o.supersample, motion_px=motion_px,
                                              substep_px=o.substep_px,
-                                             max_substeps=o.max_substeps, weights=density):
+                                             max_substeps=o.max_substeps, weights=density,
+                                             margin_px=1):
             sl = np.s_[y0:y0 + rel.shape[0], x0:x0 + rel.shape[1]]
-            dt[sl] += np.expm1(-mu_h * rel)
-            ph[sl] += k_h * rel
+            phase = k_h * rel
+            if o.refraction:
+                kept = aperture_fraction(phase, um_per_px=self.um_per_px,
+                                         wavelength_um=o.wavelength_um,
+                                         na_objective=o.na_objective,
+                                         na_condenser=o.na_condenser, tilt_na=o.tilt_na,
+                                         tilt_angle_deg=o.tilt_angle_deg)
+                dt[sl] += np.exp(-mu_h * rel) * kept - 1
+            else:
+                dt[sl] += np.expm1(-mu_h * rel)
+            ph[sl] += phase
         return dt, ph
 
     def _dust(self, rng) -> np.ndarray:
