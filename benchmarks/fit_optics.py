@@ -17,7 +17,7 @@ renderer uses); images are compared as ``I / background - 1``.
 
     python benchmarks/fit_optics.py            # fit both, print parameters and residuals
     python benchmarks/fit_optics.py --figure docs/images/optics_real_vs_rendered.png
-    python benchmarks/fit_optics.py --speed    # ms per frame of the presets
+    python benchmarks/fit_optics.py --speed    # CPU ms per frame of the presets
 """
 
 from __future__ import annotations
@@ -65,7 +65,7 @@ N_THETA = 64
 FREE = (("defocus_um", 0.0, -6.0, 6.0, 0.01), ("na_objective", 0.5, 0.15, 0.95, 0.005),
         ("condenser_fill", 0.4, 0.02, 1.0, 0.01), ("tilt_x", 0.0, -0.9, 0.9, 0.01),
         ("tilt_y", 0.0, -0.9, 0.9, 0.01), ("absorption_per_um", 0.065, 0.0, 0.6, 0.002),
-        ("index_contrast", 0.06, 0.0, 0.2, 0.001), ("blur_px", 0.5, 0.0, 3.0, 0.02))
+        ("index_contrast", 0.06, 0.0, 0.2, 0.001), ("blur_px", 0.5, 0.0, 5.0, 0.02))
 THICKNESS_UM = 2.0
 WAVELENGTH_UM = 0.55
 
@@ -224,8 +224,13 @@ def fit_fourslits():
                            profile="discocyte")
         return (harmonics(polar_samples(img, R_MAX, R_MAX)) - real).ravel()
 
-    x, res = _fit(residual, extra=[("radius_px", 14.0, 8.0, 24.0, 0.02)],
-                  starts=({"radius_px": 13.5}, {"radius_px": 17.0}))
+    # start the tilt towards the dark side of the mean cell and away from it
+    i = int(np.argmax(np.hypot(real[1], real[2])))
+    a = math.atan2(-real[2, i], -real[1, i])
+    starts = [{"radius_px": r0, "tilt_x": sgn * 0.6 * math.cos(a),
+               "tilt_y": sgn * 0.6 * math.sin(a), "condenser_fill": 0.3}
+              for r0 in (14.0, 17.0) for sgn in (1, -1)]
+    x, res = _fit(residual, extra=[("radius_px", 14.0, 8.0, 24.0, 0.02)], starts=starts)
     noise = _noise_sd(d)
     p = params_dict(x[:-1])
     r_px = x[-1]
@@ -254,7 +259,7 @@ def _fit(residual, extra=(), starts=({},)):
     hi = np.array([s[3] for s in spec])
     step = np.array([s[4] for s in spec])
     best = None
-    for z0 in (-2.0, 0.5, 2.0):
+    for z0 in (-1.5, 1.5):
         for start in starts:
             x = x0.copy()
             x[0] = z0
@@ -321,7 +326,10 @@ def fit_rtdc():
     def residual(x):
         return np.concatenate([(render(x, c, o) - c).ravel() for c, o, _ in events])
 
-    x, res = _fit(residual, extra=[("edge_offset_px", 0.0, -2.0, 2.0, 0.3)])
+    # RT-DC cells are bodies of revolution ~4 um thick: start with a strong phase too
+    starts = [{"edge_offset_px": 0.3}, {"edge_offset_px": 0.3, "index_contrast": 0.12,
+                                        "absorption_per_um": 0.03, "condenser_fill": 0.9}]
+    x, res = _fit(residual, extra=[("edge_offset_px", 0.0, -2.0, 2.0, 0.3)], starts=starts)
     rendered = [render(x, c, o) for c, o, _ in events]
     return {"name": "rtdc", "n_cells": len(events), "params": params_dict(x[:-1]),
             "edge_offset_px": float(x[-1]), "um_per_px": RTDC_UM_PER_PX, "rms": res,
@@ -465,10 +473,10 @@ def speed() -> None:
             outs, dens = cells(shape, n), mic.densities(n)
             mic.frame(outs, density=dens)  # transfer functions cached
             ts = []
-            for _ in range(20):
-                t = time.perf_counter()
+            for _ in range(20):  # CPU time: the machine is shared
+                t = time.process_time()
                 mic.frame(outs, density=dens, motion_px=[(3.0, 0.0)] * n)
-                ts.append(time.perf_counter() - t)
+                ts.append(time.process_time() - t)
             row.append(f"{shape[1]}x{shape[0]} ({n} cells) {1e3 * np.median(ts):6.2f} ms")
         print(f"{name:14s} " + "   ".join(row))
 

@@ -146,11 +146,13 @@ def _relative_thickness(xy_sub: np.ndarray, shape, profile: str) -> np.ndarray:
                  lineType=cv2.LINE_8, shift=_SHIFT)
     # the 5x5 chamfer metric is within ~1 % of the Euclidean distance, 6x faster
     dist = cv2.distanceTransform(mask, cv2.DIST_L2, cv2.DIST_MASK_5)
-    dist = np.maximum(dist - 0.5, 0.0) * mask  # from the edge, not the outer sub-pixel
-    top = float(dist.max())
-    if top <= 0:
-        return np.zeros(shape, np.float32)
-    return (thickness_profile(dist / top, profile) * mask).astype(np.float32)
+    out = np.zeros(shape, np.float32)
+    inside = np.flatnonzero(mask)
+    d = dist.ravel()[inside] - np.float32(0.5)  # from the edge, not the outer sub-pixel
+    top = float(d.max()) if d.size else 0.0
+    if top > 0:
+        out.ravel()[inside] = thickness_profile(d * np.float32(1 / top), profile)
+    return out
 
 
 def source_directions(na_condenser: float, tilt_na: float, tilt_angle_deg: float,

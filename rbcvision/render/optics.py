@@ -6,18 +6,21 @@ A frame is built in three steps, all whole-array operations:
    outlines, from a supersampled ``cv2.fillPoly`` with sub-pixel vertices
    (``shift``) averaged back to pixels. Motion blur averages the coverage of
    sub-steps spread over the exposure.
-2. **Modulation** (:func:`modulation`): how much each pixel is darkened,
+2. **Modulation** (:func:`modulation`, ``image_model="kernel"``, the default; the
+   ``wave`` model of :mod:`~rbcvision.render.imaging` replaces this step by cells
+   as absorbing phase objects under partially coherent bright-field optics, with
+   the presets of :data:`OPTICS_PRESETS`): how much each pixel is darkened,
    ``contrast * cov`` (absorbing interior; each cell's coverage weighted by its
    own darkness factor) plus ``halo * (G_a * cov - G_2a * cov)``, a difference
    of Gaussians that darkens a rim just inside the edge and brightens a halo
    just outside, all seen through a Gaussian PSF; optionally an oblique
    ``relief`` (directional derivative) darkening one side of every edge.
 3. **Camera** (:class:`Microscope`): ``I = B(x, y, t) (1 - M)`` with an
-   illumination gradient and slow drift in ``B``, static walls and dust in
-   ``M``, shot noise (Gaussian with variance ``I / photons``, the large-count
-   limit of Poisson) plus read noise (one normal draw serves both, taken from a
-   pre-drawn bank for speed), quantised to 8, 12 (in uint16) or 16 bit,
-   or kept as float32.
+   illumination gradient, vignetting, a smooth uneven pattern and slow drift in
+   ``B``, static walls and dust in ``M``, shot noise (Gaussian with variance
+   ``I / photons``, the large-count limit of Poisson) plus read noise (one
+   normal draw serves both, taken from a pre-drawn bank for speed), quantised
+   to 8, 12 (in uint16) or 16 bit, or kept as float32.
 
 Units: pixels and seconds; intensities are fractions of the camera's full scale.
 """
@@ -628,6 +631,19 @@ OPTICS_PRESETS: dict[str, dict] = {
                       "defocus_um": 2.5},
     "defocus_below": {"image_model": "wave", "blur_px": 0.3, "na_condenser": 0.2,
                       "defocus_um": -2.5},
+    # fitted: RBCdataset four-slits chamber (pixel size from a 7.8 um discocyte)
+    "fourslits": {"image_model": "wave", "um_per_px": 0.3231, "defocus_um": -0.13,
+                  "na_objective": 0.379, "na_condenser": 0.145, "tilt_na": 0.116,
+                  "tilt_angle_deg": 130.4, "absorption_per_um": 0.0,
+                  "index_contrast": 0.154, "blur_px": 2.85,
+                  "thickness_profile": "discocyte", "background": 0.431, "noise": 0.0026,
+                  "photons": 0.0},
+    # fitted: RT-DC (dcnum test data), 0.2645 um/px, cells as bodies of revolution
+    "rtdc": {"image_model": "wave", "um_per_px": 0.2645, "defocus_um": -0.97,
+             "na_objective": 0.526, "na_condenser": 0.465, "tilt_na": 0.0044,
+             "tilt_angle_deg": 173.3, "absorption_per_um": 0.0093, "index_contrast": 0.150,
+             "blur_px": 0.0, "thickness_profile": "dome", "background": 0.729,
+             "noise": 0.0055, "photons": 0.0},
 }
 
 
