@@ -322,7 +322,8 @@ def _setup(spec: SceneSpec, seed: int, frames_out):
              if cs.wall_um > 0 and not cs.chamber for p in wall_polygons(c, cs, spec.um_per_px)]
     stuck = [o for g in spec.stuck for o in _Placed(
         g, paths[g.channel], spec.um_per_px, spec.fps, 0, spec.n_points, False).outlines_at(0)]
-    mic = Microscope(spec.shape, optics=spec.optics, walls=walls, rng=rng, stuck=stuck)
+    mic = Microscope(spec.shape, optics=spec.optics, walls=walls, rng=rng, stuck=stuck,
+                     um_per_px=spec.um_per_px)
     if frames_out is None:
         return paths, mic, np.empty((spec.n_frames, h, w), spec.optics.dtype)
     if frames_out.shape != (spec.n_frames, h, w) or frames_out.dtype != spec.optics.dtype:
@@ -496,7 +497,8 @@ def render_single_frame(outlines_um, *, shape=(88, 240), um_per_px: float = 0.25
                      "blob": 0, "outline": xy, "particle": i, "velocity": 0.0, "group": 0,
                      "edge": not _inside(xy, shape[1], shape[0])})
     walls = wall_polygons(ch, cs, um_per_px) if channel is not None and cs.wall_um > 0 else []
-    mic = Microscope(shape, optics=optics, walls=walls, rng=np.random.default_rng(seed))
+    mic = Microscope(shape, optics=optics, walls=walls, rng=np.random.default_rng(seed),
+                     um_per_px=um_per_px)
     frame = mic.frame(outs, density=mic.densities(len(outs)))
     det = pd.DataFrame(rows, columns=list(DETECTION_COLUMNS)) if rows else empty_detections()
     return frame, det, ch
