@@ -325,6 +325,10 @@ def main(argv=None) -> int:
                  + (" (parametric: the renderer's shapes and an assumed pair law, "
                     "library.parametric)" if shapes == "parametric" else ""))
     notes += [f"cells, {line}" for line in cell_notes]
+    notes.append("inputs, not results: the virtual experiments are rendered at Table 1's mean "
+                 "velocities and with slippers 1.45 um off the axis at 1000 mbar, so our "
+                 "Table 1 and span-wise peak agree with the paper by construction (they check "
+                 "the measurement, not the model)")
     notes += figs.notes
     path = write_report(figs.stats, out / "report.md", figures_dir=out / "figures",
                         notes=notes)
