@@ -17,8 +17,8 @@ human decision is an explicit, reasoned entry of a corrections file:
    track's predicted position (its last displacement, else the median of its neighbours',
    else the clip's median motion), with a gap of at most one frame.
 4. **Corrections to tracks** (``relink``, ``unlink``), again by points.
-5. **Flags**: ``cut`` when the box touches the image border, ``stuck`` when the track stays
-   within a few pixels over the clip, ``in_slit`` when the box centre is in a slit band.
+5. **Flags**: ``cut`` when the box touches the image border, ``stuck`` when the track's median
+   step is under 1.5 px over at least 20 frames (its box is then its median box), ``in_slit`` when the box centre is in a slit band.
 
 Usage (from the repository root)::
 
@@ -110,8 +110,8 @@ class LinkParams:
         Same, for a track with no displacement yet (predicted by its neighbours), px.
     neighbour_radius_px : float
         Radius within which other tracks' displacements predict a new track's, px.
-    stuck_spread_px : float
-        A track whose centre stays within this distance of its median is stuck, px.
+    stuck_step_px : float
+        A track whose median step between frames is at most this is stuck, px.
     stuck_min_frames : int
         Least length of a stuck track, frames.
     """
@@ -119,7 +119,7 @@ class LinkParams:
     max_step_px: float = 16.0
     max_first_step_px: float = 30.0
     neighbour_radius_px: float = 80.0
-    stuck_spread_px: float = 3.0
+    stuck_step_px: float = 1.5
     stuck_min_frames: int = 20
 
 
@@ -439,11 +439,16 @@ def finish(boxes: pd.DataFrame, slits, shape=(512, 512),
     first = b.groupby("track").agg(f=("frame", "min"), x=("cx", "first")).sort_values(["f", "x"])
     b["track"] = b.track.map({t: k for k, t in enumerate(first.index)})
     b["cut"] = (b.x0 <= 0) | (b.y0 <= 0) | (b.x1 >= shape[1] - 1) | (b.y1 >= shape[0] - 1)
+    # a stuck cell does not move: its box is the median of its proposals in every frame
     stuck = {}
-    for t, g in b.groupby("track"):
-        spread = np.hypot(g.cx - g.cx.median(), g.cy - g.cy.median()).max()
-        stuck[t] = len(g) >= params.stuck_min_frames and spread <= params.stuck_spread_px
+    for t, g in b.sort_values("frame").groupby("track"):
+        step = np.hypot(g.cx.diff(), g.cy.diff()).median()
+        stuck[t] = len(g) >= params.stuck_min_frames and step <= params.stuck_step_px
+        if stuck[t]:
+            b.loc[g.index, ["x0", "y0", "x1", "y1"]] = \
+                g[["x0", "y0", "x1", "y1"]].median().round().to_numpy()
     b["stuck"] = b.track.map(stuck)
+    b["cx"], b["cy"] = (b.x0 + b.x1) / 2.0, (b.y0 + b.y1) / 2.0
     in_band = np.zeros(len(b), bool)
     for x0, y0, x1, y1 in slits:
         in_band |= (b.cx >= x0) & (b.cx <= x1) & (b.cy >= y0 - 3) & (b.cy <= y1 + 3)
