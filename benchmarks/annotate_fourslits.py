@@ -15,10 +15,11 @@ human decision is an explicit, reasoned entry of a corrections file:
    naming a detection by a point inside its box, never by an id.
 3. **Linking**: a Hungarian assignment between consecutive frames on the distance to each
    track's predicted position (its last displacement, else the median of its neighbours',
-   else the clip's median motion), with a gap of at most one frame.
+   else the clip's median motion), across gaps of up to two frames.
 4. **Corrections to tracks** (``relink``, ``unlink``), again by points.
-5. **Flags**: ``cut`` when the box touches the image border, ``stuck`` when the track's median
-   step is under 1.5 px over at least 20 frames (its box is then its median box), ``in_slit`` when the box centre is in a slit band.
+5. **Flags**: ``cut`` when the box touches the image border, ``stuck`` when the track's
+   median step is under 1.5 px over at least 20 frames (its box is then its median
+   box), ``in_slit`` when the box centre is in a slit band (or as corrected).
 
 Usage (from the repository root)::
 

@@ -73,7 +73,8 @@ def match(annotation: pd.DataFrame, detections: pd.DataFrame) -> pd.DataFrame:
         cx = ((boxes.x0 + boxes.x1) / 2).to_numpy()[:, None]
         cy = ((boxes.y0 + boxes.y1) / 2).to_numpy()[:, None]
         x, y = det.x_px.to_numpy()[None, :], det.y_px.to_numpy()[None, :]
-        inside = ((x >= boxes.x0.to_numpy()[:, None] - 0.5) & (x <= boxes.x1.to_numpy()[:, None] + 0.5)
+        inside = ((x >= boxes.x0.to_numpy()[:, None] - 0.5)
+                  & (x <= boxes.x1.to_numpy()[:, None] + 0.5)
                   & (y >= boxes.y0.to_numpy()[:, None] - 0.5)
                   & (y <= boxes.y1.to_numpy()[:, None] + 0.5))
         cost = np.where(inside, np.hypot(x - cx, y - cy), 1e6)
