@@ -200,7 +200,8 @@ def propose_frame(img: np.ndarray, device: np.ndarray, bars: list,
 
     Each Hough circle not inside a bar claims the edge pixels (local standard deviation
     above threshold, not device) within its radius + a margin and nearer to it than to any
-    other circle; the box is their extent, less the window's reach beyond the edge.
+    other circle; the box is their extent (less the window's reach beyond the edge)
+    joined with the circle's box.
     """
     r = params.std_radius_px
     edges = (local_std(img, r) > params.std_threshold) & ~device
@@ -216,12 +217,16 @@ def propose_frame(img: np.ndarray, device: np.ndarray, bars: list,
         sel = (owner == k) & (d[:, k] <= cr + params.claim_margin_px)
         if sel.sum() < params.min_edge_pixels:
             continue
-        x0, x1 = xx[sel].min() + r, xx[sel].max() - r
-        y0, y1 = yy[sel].min() + r, yy[sel].max() - r
-        x0 = 0 if xx[sel].min() <= r else x0
-        y0 = 0 if yy[sel].min() <= r else y0
-        x1 = w - 1 if xx[sel].max() >= w - 1 - r else x1
-        y1 = h - 1 if yy[sel].max() >= h - 1 - r else y1
+        # the bright half's edge is weak: the circle, which the crescent fixes, covers it
+        cx, cy = cs[k, 0], cs[k, 1]
+        x0 = int(min(xx[sel].min() + r, np.floor(cx - cr)))
+        x1 = int(max(xx[sel].max() - r, np.ceil(cx + cr)))
+        y0 = int(min(yy[sel].min() + r, np.floor(cy - cr)))
+        y1 = int(max(yy[sel].max() - r, np.ceil(cy + cr)))
+        x0 = 0 if xx[sel].min() <= r else max(x0, 0)
+        y0 = 0 if yy[sel].min() <= r else max(y0, 0)
+        x1 = w - 1 if xx[sel].max() >= w - 1 - r else min(x1, w - 1)
+        y1 = h - 1 if yy[sel].max() >= h - 1 - r else min(y1, h - 1)
         if min(x1 - x0, y1 - y0) >= params.min_size_px:
             rows.append((x0, y0, x1, y1))
     return pd.DataFrame(rows, columns=["x0", "y0", "x1", "y1"], dtype=int)
