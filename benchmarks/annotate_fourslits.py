@@ -205,7 +205,12 @@ def propose_frame(img: np.ndarray, device: np.ndarray, bars: list,
     """
     r = params.std_radius_px
     edges = (local_std(img, r) > params.std_threshold) & ~device
-    cs = np.array([c for c in circles(img, params) if not _inside_bars(c[0], c[1], bars)])
+    # a cell cut by the border has its centre outside: look for circles on a frame
+    # extended by background grey
+    pad = params.max_radius_px
+    found = circles(np.pad(img, pad, constant_values=float(np.median(img))), params)
+    found[:, :2] -= pad
+    cs = np.array([c for c in found if not _inside_bars(c[0], c[1], bars)]).reshape(-1, 3)
     rows = []
     if len(cs) == 0:
         return pd.DataFrame(rows, columns=["x0", "y0", "x1", "y1"], dtype=int)
@@ -444,7 +449,6 @@ def finish(boxes: pd.DataFrame, slits, shape=(512, 512),
     b["cx"], b["cy"] = c[:, 0], c[:, 1]
     first = b.groupby("track").agg(f=("frame", "min"), x=("cx", "first")).sort_values(["f", "x"])
     b["track"] = b.track.map({t: k for k, t in enumerate(first.index)})
-    b["cut"] = (b.x0 <= 0) | (b.y0 <= 0) | (b.x1 >= shape[1] - 1) | (b.y1 >= shape[0] - 1)
     # a stuck cell does not move: its box is the median of its proposals in every frame
     stuck = {}
     for t, g in b.sort_values("frame").groupby("track"):
@@ -455,6 +459,7 @@ def finish(boxes: pd.DataFrame, slits, shape=(512, 512),
                 g[["x0", "y0", "x1", "y1"]].median().round().to_numpy()
     b["stuck"] = b.track.map(stuck)
     b["cx"], b["cy"] = (b.x0 + b.x1) / 2.0, (b.y0 + b.y1) / 2.0
+    b["cut"] = (b.x0 <= 0) | (b.y0 <= 0) | (b.x1 >= shape[1] - 1) | (b.y1 >= shape[0] - 1)
     in_band = np.zeros(len(b), bool)
     for x0, y0, x1, y1 in slits:
         in_band |= (b.cx >= x0) & (b.cx <= x1) & (b.cy >= y0 - 3) & (b.cy <= y1 + 3)

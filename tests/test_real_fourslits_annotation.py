@@ -100,7 +100,8 @@ def test_scorer_counts_a_corrupted_copy(annotation, as_detections):
     halved = rng.choice(rest, size=len(rest) // 4, replace=False)
     det.loc[halved, "area_px2"] /= 3
     # a new particle id from frame 40 on for every track alive across frames 39-40
-    both = set(annotation[annotation.frame == 39].track) & set(annotation[annotation.frame == 40].track)
+    both = (set(annotation[annotation.frame == 39].track)
+            & set(annotation[annotation.frame == 40].track))
     relabel = (det.frame >= 40) & det.particle.isin(both)
     det.loc[relabel, "particle"] += 10_000
     # 2 false detections per frame, in the empty band above the channel's top wall
