@@ -111,6 +111,12 @@ class LinkParams:
         Same, for a track with no displacement yet (predicted by its neighbours), px.
     neighbour_radius_px : float
         Radius within which other tracks' displacements predict a new track's, px.
+    gap_frames : int
+        Largest number of frames between a track's end and the start it is joined to.
+    gap_reach_px : float
+        Largest distance between them per frame of the gap, px.
+    gap_back_px : float
+        Largest move against the flow (-x) of such a join, px.
     stuck_step_px : float
         A track whose median step between frames is at most this is stuck, px.
     stuck_min_frames : int
@@ -120,6 +126,9 @@ class LinkParams:
     max_step_px: float = 16.0
     max_first_step_px: float = 30.0
     neighbour_radius_px: float = 80.0
+    gap_frames: int = 3
+    gap_reach_px: float = 30.0
+    gap_back_px: float = 5.0
     stuck_step_px: float = 1.5
     stuck_min_frames: int = 20
 
@@ -254,6 +263,29 @@ def propose_slit_cells(img: np.ndarray, median: np.ndarray,
     return pd.DataFrame(rows, columns=["x0", "y0", "x1", "y1"], dtype=int)
 
 
+def join_slit_entries(cells: pd.DataFrame, slit_cells: pd.DataFrame) -> pd.DataFrame:
+    """One box per cell half in a slit: a slit run overlapping a cell's box joins it.
+
+    A cell entering or leaving a slit shows as a round part outside and an elongated
+    part inside; both are one cell.
+    """
+    cells = cells.copy()
+    keep = []
+    for s in slit_cells.itertuples(index=False):
+        hit = cells[(cells.x1 >= s.x0 - 2) & (cells.x0 <= s.x1 + 2)
+                    & (cells.y1 >= s.y0) & (cells.y0 <= s.y1)]
+        if hit.empty:
+            keep.append(s)
+            continue
+        i = hit.index[0]
+        cells.loc[i, ["x0", "y0", "x1", "y1"]] = [min(cells.at[i, "x0"], s.x0),
+                                                  min(cells.at[i, "y0"], s.y0),
+                                                  max(cells.at[i, "x1"], s.x1),
+                                                  max(cells.at[i, "y1"], s.y1)]
+    return pd.concat([cells, pd.DataFrame(keep, columns=slit_cells.columns)],
+                     ignore_index=True).astype(int)
+
+
 def propose(frames: np.ndarray, params: ProposalParams = ProposalParams()) -> tuple[
         pd.DataFrame, list[tuple[int, int, int, int]]]:
     """Proposed boxes of every frame (columns frame, x0, y0, x1, y1) and the slit boxes."""
@@ -262,8 +294,8 @@ def propose(frames: np.ndarray, params: ProposalParams = ProposalParams()) -> tu
     slits = slit_bands(bars)
     parts = []
     for f, img in enumerate(frames):
-        boxes = pd.concat([propose_frame(img, device, bars, params),
-                           propose_slit_cells(img, median, slits)], ignore_index=True)
+        boxes = join_slit_entries(propose_frame(img, device, bars, params),
+                                  propose_slit_cells(img, median, slits))
         boxes.insert(0, "frame", f)
         parts.append(boxes)
     return pd.concat(parts, ignore_index=True), slits
@@ -400,6 +432,40 @@ def link(boxes: pd.DataFrame, params: LinkParams = LinkParams(), v0=(0.0, 0.0),
     return track_of
 
 
+def close_gaps(boxes: pd.DataFrame, track: np.ndarray, params: LinkParams) -> np.ndarray:
+    """Join a track's end to a later track's start a few frames on, nearby, downstream.
+
+    A cell slowing down at a slit's entrance (or speeding up at its exit) or missed for a
+    frame leaves its prediction: ends and starts up to ``gap_frames`` apart, within
+    ``gap_reach_px`` per frame and not moving back against the flow (x) by more than
+    ``gap_back_px``, are matched one to one (Hungarian on distance).
+    """
+    c = _centres(boxes)
+    df = pd.DataFrame({"f": boxes.frame.to_numpy(), "x": c[:, 0], "y": c[:, 1], "t": track})
+    for _ in range(2):  # a track joined once may be joined again
+        g = df.sort_values("f").groupby("t")
+        end, start = g.last(), g.first()
+        end = end[end.f < df.f.max()]
+        start = start[start.f > df.f.min()]
+        if end.empty or start.empty:
+            break
+        gap = start.f.to_numpy()[None, :] - end.f.to_numpy()[:, None]
+        dx = start.x.to_numpy()[None, :] - end.x.to_numpy()[:, None]
+        dy = start.y.to_numpy()[None, :] - end.y.to_numpy()[:, None]
+        d = np.hypot(dx, dy)
+        ok = ((gap >= 1) & (gap <= params.gap_frames) & (d <= params.gap_reach_px * gap)
+              & (dx >= -params.gap_back_px)
+              & (end.index.to_numpy()[:, None] != start.index.to_numpy()[None, :]))
+        cost = np.where(ok, d, 1e6)
+        ei, si = linear_sum_assignment(cost)
+        joins = {start.index[b]: end.index[a] for a, b in zip(ei, si, strict=True)
+                 if cost[a, b] < 1e6}
+        if not joins:
+            break
+        df["t"] = df.t.replace(joins)
+    return df.t.to_numpy()
+
+
 def median_motion(boxes: pd.DataFrame) -> np.ndarray:
     """The clip's median displacement of a moving cell per frame, px (from a first link)."""
     tr = link(boxes, LinkParams(max_step_px=25.0, max_first_step_px=40.0))
@@ -478,7 +544,7 @@ def build(frames: np.ndarray, corrections: list[dict],
     boxes, slits = propose(frames, proposal)
     boxes = apply_box_corrections(boxes, corrections)
     v0 = median_motion(boxes)
-    boxes["track"] = link(boxes, linking, v0)
+    boxes["track"] = close_gaps(boxes, link(boxes, linking, v0), linking)
     boxes = apply_track_corrections(boxes, corrections)
     return finish(boxes, slits, frames.shape[1:], linking)
 
