@@ -263,18 +263,22 @@ def propose_slit_cells(img: np.ndarray, median: np.ndarray,
     return pd.DataFrame(rows, columns=["x0", "y0", "x1", "y1"], dtype=int)
 
 
-def join_slit_entries(cells: pd.DataFrame, slit_cells: pd.DataFrame) -> pd.DataFrame:
-    """One box per cell half in a slit: a slit run overlapping a cell's box joins it.
+def join_slit_entries(cells: pd.DataFrame, slit_cells: pd.DataFrame, *,
+                      max_run_px: int = 30, max_offset_px: float = 12.0) -> pd.DataFrame:
+    """One box per cell half in a slit: a short slit run touching a cell's box joins it.
 
-    A cell entering or leaving a slit shows as a round part outside and an elongated
-    part inside; both are one cell.
+    A cell entering or leaving a slit shows as a round part outside and a short elongated
+    part inside; both are one cell. A run longer than ``max_run_px`` is a whole cell in the
+    slit (the cell touching it is the next one queueing), and a cell whose centre is more
+    than ``max_offset_px`` off the slit's axis is at another slit.
     """
     cells = cells.copy()
     keep = []
     for s in slit_cells.itertuples(index=False):
+        band_y = (s.y0 + s.y1) / 2
         hit = cells[(cells.x1 >= s.x0 - 2) & (cells.x0 <= s.x1 + 2)
-                    & (cells.y1 >= s.y0) & (cells.y0 <= s.y1)]
-        if hit.empty:
+                    & ((cells.y0 + cells.y1) / 2 - band_y).abs().le(max_offset_px)]
+        if hit.empty or s.x1 - s.x0 + 1 > max_run_px:
             keep.append(s)
             continue
         i = hit.index[0]
