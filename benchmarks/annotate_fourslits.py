@@ -486,8 +486,9 @@ def apply_track_corrections(boxes: pd.DataFrame, corrections: list[dict]) -> pd.
     """Tracks after the ``relink`` / ``unlink`` corrections (by points, in file order).
 
     ``relink``: the detection at (frame, at) and its track from there on take the track of
-    the detection at (to_frame, to_at); ``unlink``: from the detection at (frame, at) on,
-    its track is a new track.
+    the detection at (to_frame, to_at), whose own detections from that frame on take the
+    first track's (an identity switch: the tails swap); ``unlink``: from the detection at
+    (frame, at) on, its track is a new track.
     """
     boxes = boxes.copy()
     for c in corrections:
@@ -499,9 +500,10 @@ def apply_track_corrections(boxes: pd.DataFrame, corrections: list[dict]) -> pd.
         if c["kind"] == "relink":
             j = _find(boxes, c["to_frame"], c["to_at"], c)
             new = boxes.at[j, "track"]
-            # the target track's own detections from this frame on are cut off it
+            # an identity switch: the target track's own detections from this frame on
+            # take this track's place (the two tails swap)
             clash = (boxes.track == new) & (boxes.frame >= c["frame"])
-            boxes.loc[clash, "track"] = boxes.track.max() + 1
+            boxes.loc[clash, "track"] = old
         else:
             new = boxes.track.max() + 1
         boxes.loc[later, "track"] = new
