@@ -487,7 +487,8 @@ def apply_track_corrections(boxes: pd.DataFrame, corrections: list[dict]) -> pd.
 
     ``relink``: the detection at (frame, at) and its track from there on take the track of
     the detection at (to_frame, to_at), whose own detections from that frame on take the
-    first track's (an identity switch: the tails swap); ``unlink``: from the detection at
+    first track's where both go on in the same frames (an identity switch: the tails
+    swap), else the tail just joins (a track broken by a gap); ``unlink``: from the detection at
     (frame, at) on, its track is a new track.
     """
     boxes = boxes.copy()
@@ -500,10 +501,12 @@ def apply_track_corrections(boxes: pd.DataFrame, corrections: list[dict]) -> pd.
         if c["kind"] == "relink":
             j = _find(boxes, c["to_frame"], c["to_at"], c)
             new = boxes.at[j, "track"]
-            # an identity switch: the target track's own detections from this frame on
-            # take this track's place (the two tails swap)
+            # an identity switch (both tracks go on in the same frames): the target
+            # track's own detections from this frame on take this track's place (the
+            # tails swap); a track broken by a gap (frames apart): the tail simply joins
             clash = (boxes.track == new) & (boxes.frame >= c["frame"])
-            boxes.loc[clash, "track"] = old
+            if set(boxes.frame[clash]) & set(boxes.frame[later]):
+                boxes.loc[clash, "track"] = old
         else:
             new = boxes.track.max() + 1
         boxes.loc[later, "track"] = new
