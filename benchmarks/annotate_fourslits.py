@@ -176,6 +176,18 @@ def device_parts(median: np.ndarray, params: ProposalParams) -> tuple[np.ndarray
     return mask, sorted(bars, key=lambda b: b[1])
 
 
+def channel_interior(median: np.ndarray, params: ProposalParams) -> tuple[int, int]:
+    """First and last row between the channel's walls (dark lines spanning the width), px."""
+    lab, _ = ndi.label(median < params.dark_level)
+    walls = [(sl[0].start, sl[0].stop - 1) for sl in ndi.find_objects(lab)
+             if sl[1].stop - sl[1].start >= median.shape[1] - 2]
+    mid = median.shape[0] / 2
+    above = [b for a, b in walls if b < mid]
+    below = [a for a, b in walls if a > mid]
+    return (max(above) + 1 if above else 0,
+            min(below) - 1 if below else median.shape[0] - 1)
+
+
 def slit_bands(bars: list) -> list[tuple[int, int, int, int]]:
     """The slits as boxes (x0, y0, x1, y1): the gaps between two bars one above the other."""
     return [(max(a[0], b[0]), a[3] + 1, min(a[2], b[2]), b[1] - 1)
@@ -296,10 +308,14 @@ def propose(frames: np.ndarray, params: ProposalParams = ProposalParams()) -> tu
     median = np.median(frames, axis=0)
     device, bars = device_parts(median, params)
     slits = slit_bands(bars)
+    top, bottom = channel_interior(median, params)
     parts = []
     for f, img in enumerate(frames):
         boxes = join_slit_entries(propose_frame(img, device, bars, params),
                                   propose_slit_cells(img, median, slits))
+        # a circle's box may reach into a wall: no cell is inside one
+        boxes["y0"] = boxes.y0.clip(lower=top)
+        boxes["y1"] = boxes.y1.clip(upper=bottom)
         boxes.insert(0, "frame", f)
         parts.append(boxes)
     return pd.concat(parts, ignore_index=True), slits
