@@ -1,0 +1,413 @@
+"""Link cells that move in two dimensions (a wide chamber) with a velocity-field predictor.
+
+Outside a single-file channel there is no axis to de-flow along: cells follow
+streamlines that bend around obstacles, at up to about a cell diameter per
+frame, and their neighbours are about a diameter away. Nearest-neighbour
+linking then pairs a cell with the neighbour that took its place. Here each
+cell's next position is predicted from the velocity field at its position
+(:mod:`rbcvision.motion`), corrected by its own track's mean departure from the
+field over its latest steps once it has any (a cell deeper in the chamber, or
+squeezed in a slit, moves slower than the field's tile average, and keeps doing
+so); trackpy then searches a fraction of the cell size around that prediction.
+
+Velocities in the image plane (:func:`planar_velocities`, for every linked cell,
+in channels too): per cell, the slope of a least-squares line of ``x`` and ``y``
+on ``frame`` over a centred window of its track's detections (local: a chamber's
+tracks curve); per track, the slope over the whole track (its mean velocity).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import functools
+import logging
+import math
+import warnings
+from dataclasses import dataclass
+
+import numpy as np
+import pandas as pd
+
+from .errors import RbcVisionError
+from .motion import VelocityField
+
+
+@dataclass(frozen=True)
+class ChamberParams:
+    """Settings of the linking of cells outside every channel."""
+
+    search_fraction: float = 0.8
+    """Search range around the predicted position, as a fraction of the median cell
+    size (> 0). Cells in a crowd are about one size apart, and trackpy assigns each
+    frame's candidates jointly; a detection that is part of a cell (one half of a
+    cell under relief optics) lands up to half a size from the cell's centre."""
+    memory: int = 2
+    """Frames a cell may vanish for and keep its id (>= 0); it is looked for at the
+    field's prediction over the gap."""
+    residual_steps: int = 4
+    """Latest steps of a track whose mean departure from the field corrects its
+    prediction (>= 1)."""
+    velocity_window: int = 5
+    """Detections of a track (centred on each cell) whose line fit gives the cell's
+    velocity (>= 2)."""
+
+    def __post_init__(self):
+        if not (math.isfinite(self.search_fraction) and self.search_fraction > 0):
+            raise RbcVisionError(f"chamber.search_fraction must be a positive number, got "
+                                 f"{self.search_fraction!r}")
+        for name, lo in (("memory", 0), ("residual_steps", 1), ("velocity_window", 2)):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < lo:
+                raise RbcVisionError(f"chamber.{name} must be an integer >= {lo}, got "
+                                     f"{value!r}")
+
+
+@contextlib.contextmanager
+def _quiet_trackpy():
+    """Silence trackpy's per-frame INFO lines (it logs to stdout) and restore after."""
+    logger = logging.getLogger("trackpy")
+    level = logger.level
+    logger.setLevel(max(level, logging.WARNING))
+    try:
+        with warnings.catch_warnings():
+            warnings.filterwarnings("ignore", module="trackpy")
+            yield
+    finally:
+        logger.setLevel(level)
+
+
+#: largest group of cells within reach of each other that trackpy solves at once (its
+#: default, 15, can take minutes on one crowded frame: the search is exhaustive); larger
+#: groups shrink the search range (trackpy's adaptive search), else are not linked
+_MAX_SUBNET = 10
+
+
+@functools.lru_cache(maxsize=1)
+def _bounded_linker(trackpy):
+    return type("ChamberTrackpyLinker", (trackpy.linking.Linker,),
+                {"MAX_SUB_NET_SIZE_ADAPTIVE": _MAX_SUBNET})
+
+
+class FieldPredictor:
+    """trackpy predictor: the field at each point plus its track's departure from it.
+
+    A point of a track seen once moves by the field at its position; a track with
+    steps moves by the field plus the mean over its latest ``steps`` steps of
+    (observed displacement per frame - field at the step's start). Each track's
+    history is kept on trackpy's track object (only the tracks trackpy still
+    passes in, so the state does not grow with the recording).
+
+    Parameters
+    ----------
+    field : VelocityField
+        Displacement per frame (px) over the image.
+    steps : int
+        Latest steps whose mean residual corrects the prediction.
+    """
+
+    def __init__(self, field: VelocityField, steps: int):
+        self.field, self.steps = field, steps
+
+    def __call__(self, t1, points):
+        points = list(points)
+        if not points:
+            return np.empty((0, 2))
+        pos = np.array([p.pos for p in points], float).reshape(len(points), 2)
+        t = np.array([p.t for p in points], float)
+        fx, fy = self.field.at(pos[:, 0], pos[:, 1])
+        res = np.zeros((len(points), 2))
+        for i, p in enumerate(points):
+            res[i] = self._residual(p, pos[i], t[i], fx[i], fy[i])
+        dt = (float(t1) - t)[:, None]
+        return pos + dt * (np.c_[fx, fy] + res)
+
+    def _residual(self, point, pos, t, fx, fy) -> np.ndarray:
+        """Update the track's history with ``point`` and return its mean residual."""
+        track = point.track
+        hist = track.__dict__.setdefault("chamber_history", [])   # [(t, x, y, fx, fy)]
+        if not hist or hist[-1][0] < t:
+            hist.append((t, pos[0], pos[1], fx, fy))
+            del hist[:-(self.steps + 1)]
+        if len(hist) < 2:
+            return np.zeros(2)
+        h = np.asarray(hist)
+        dt = np.diff(h[:, 0])
+        step = np.diff(h[:, 1:3], axis=0) / dt[:, None]
+        return (step - h[:-1, 3:5]).mean(axis=0)
+
+
+class ChamberLinker:
+    """Link whole frames of cells outside every channel, one frame after the other.
+
+    Parameters
+    ----------
+    field : VelocityField
+        The recording's displacement per frame (:func:`rbcvision.motion.estimate_motion`).
+    cell_size_px : float
+        Median cell size (px, > 0; e.g. :func:`cell_size`), for the search range.
+    params : ChamberParams
+        Search range, memory and the predictor's window.
+
+    Examples
+    --------
+    Fed frames in order (``detections`` holds ``frame``, ``x``, ``y``)::
+
+        linker = ChamberLinker(field, cell_size(detections))
+        for frame in chunks:
+            linker.add(frame)
+        detections["particle"] = linker.particles()
+    """
+
+    def __init__(self, field: VelocityField, cell_size_px: float, *,
+                 params: ChamberParams = ChamberParams()):
+        import trackpy
+
+        if not (math.isfinite(cell_size_px) and cell_size_px > 0):
+            raise RbcVisionError(f"cell_size_px must be a positive number, got "
+                                 f"{cell_size_px!r}")
+        self.params = params
+        self.search_px = max(params.search_fraction * float(cell_size_px), 1.0)
+        self.oversize = trackpy.linking.utils.SubnetOversizeException
+        self.linker = _bounded_linker(trackpy)(
+            self.search_px, memory=params.memory,
+            predictor=FieldPredictor(field, params.residual_steps),
+            adaptive_stop=0.1 * self.search_px, adaptive_step=0.9)
+        self.dense_frames = 0
+        self.last_t: int | None = None
+        self._next_id = 0
+        self._ids: list[np.ndarray] = []
+
+    def add(self, detections: pd.DataFrame) -> None:
+        """Link the next detections: whole frames, after every frame added before.
+
+        Rows with a non-finite ``x`` or ``y`` get -1.
+        """
+        frame = detections["frame"].to_numpy(np.int64)
+        pos = np.c_[detections["x"].to_numpy(float), detections["y"].to_numpy(float)]
+        if len(frame) and np.any(np.diff(frame) < 0):
+            raise RbcVisionError("ChamberLinker.add needs rows sorted by frame")
+        out = np.full(len(frame), -1, np.int64)
+        good = np.flatnonzero(np.isfinite(pos).all(axis=1))
+        if len(good):
+            cuts = np.flatnonzero(np.diff(frame[good])) + 1
+            with _quiet_trackpy():
+                for idx in np.split(good, cuts):
+                    out[idx] = self._level(int(frame[idx[0]]), pos[idx])
+        self._ids.append(out)
+
+    def particles(self) -> np.ndarray:
+        """Track id (int64, from 0, -1 unlinked) of every row added, in the order added."""
+        return np.concatenate(self._ids) if self._ids else np.zeros(0, np.int64)
+
+    def _level(self, t: int, coords: np.ndarray) -> np.ndarray:
+        if self.last_t is not None and t <= self.last_t:
+            raise RbcVisionError(f"ChamberLinker.add needs whole frames after the last one "
+                                 f"added: got frame {t} after frame {self.last_t}")
+        if self.last_t is None:
+            self.linker.init_level(coords, t)
+        else:
+            for gap in range(self.last_t + 1, t):   # frames without cells count for memory
+                self.linker.next_level(np.empty((0, 2)), gap)
+            try:
+                self.linker.next_level(coords, t)
+            except self.oversize:
+                # too many cells within reach of each other even for the adaptive
+                # search: their tracks end here and new ones start
+                self.dense_frames += 1
+                self.linker.init_level(coords, t)
+        self.last_t = t
+        return self._track_ids()
+
+    def _track_ids(self) -> np.ndarray:
+        """Our ids of the current points' tracks (trackpy's restart at every init_level,
+        and its counter is shared by every linker in the process)."""
+        ids = np.empty(len(self.linker.hash.points), np.int64)
+        for i, point in enumerate(self.linker.hash.points):
+            d = point.track.__dict__
+            if "chamber_id" not in d:
+                d["chamber_id"] = self._next_id
+                self._next_id += 1
+            ids[i] = d["chamber_id"]
+        return ids
+
+
+def cell_size(detections: pd.DataFrame) -> float:
+    """Median cell size (px): the larger of ``length`` and ``width``, else sqrt(``area``).
+
+    Returns NaN when neither is known.
+    """
+    if {"length", "width"} <= set(detections.columns) and len(detections):
+        ext = np.fmax(detections["length"].to_numpy(float), detections["width"].to_numpy(float))
+        if np.isfinite(ext).any():
+            size = float(np.nanmedian(ext))
+            if size > 0:
+                return size
+    if "area" in detections and len(detections):
+        area = detections["area"].to_numpy(float)
+        if np.isfinite(area).any() and np.nanmedian(area) > 0:
+            return float(math.sqrt(np.nanmedian(area)))
+    return math.nan
+
+
+def link_chamber(detections: pd.DataFrame, field: VelocityField, *,
+                 cell_size_px: float | None = None,
+                 params: ChamberParams = ChamberParams()) -> pd.DataFrame:
+    """Give every detection a track id (the whole table at once: :class:`ChamberLinker`).
+
+    Parameters
+    ----------
+    detections : DataFrame
+        ``frame``, ``x``, ``y`` (px) and, for the default cell size, ``length`` and
+        ``width`` or ``area``.
+    field : VelocityField
+        Displacement per frame over the image.
+    cell_size_px : float, optional
+        Median cell size (px); default :func:`cell_size` of ``detections``.
+    params : ChamberParams
+        Search range, memory and the predictor's window.
+
+    Returns
+    -------
+    DataFrame
+        A copy of ``detections`` (same index) with ``particle`` (int64, -1 unlinked).
+    """
+    out = detections.copy()
+    if len(out) == 0:
+        out["particle"] = np.zeros(0, np.int64)
+        return out
+    size = cell_size(detections) if cell_size_px is None else float(cell_size_px)
+    if not math.isfinite(size):
+        raise RbcVisionError("link_chamber needs cell_size_px, or length/width or area "
+                             "columns to measure it")
+    order = np.argsort(out["frame"].to_numpy(np.int64), kind="stable")
+    linker = ChamberLinker(field, size, params=params)
+    linker.add(out.iloc[order])
+    particle = np.empty(len(out), np.int64)
+    particle[order] = linker.particles()
+    out["particle"] = particle
+    return out
+
+
+def planar_velocities(linked: pd.DataFrame, *, window: int = 5) -> pd.DataFrame:
+    """Velocity of each linked cell in the image plane (px/frame), local to its track.
+
+    Parameters
+    ----------
+    linked : DataFrame
+        ``frame``, ``x``, ``y``, ``particle`` (-1: unlinked) and optionally ``edge``
+        (outline cut by the image border: its centroid is biased, so it is left out
+        of the fits of a track that has at least two other rows).
+    window : int
+        Detections of the track in each cell's fit (>= 2), centred on the cell
+        (shifted inwards at the ends of the track).
+
+    Returns
+    -------
+    DataFrame
+        Same index: ``vx``, ``vy`` (slope of ``x`` and ``y`` on ``frame`` over the
+        window) and ``speed`` (their norm); NaN for unlinked rows and tracks with
+        fewer than two distinct frames in the fit.
+    """
+    if isinstance(window, bool) or not isinstance(window, int) or window < 2:
+        raise RbcVisionError(f"window must be an integer >= 2, got {window!r}")
+    n = len(linked)
+    out = pd.DataFrame({"vx": np.full(n, np.nan), "vy": np.full(n, np.nan)},
+                       index=linked.index)
+    p = linked["particle"].to_numpy(np.int64)
+    t = linked["frame"].to_numpy(float)
+    x, y = linked["x"].to_numpy(float), linked["y"].to_numpy(float)
+    ok = (p >= 0) & np.isfinite(x) & np.isfinite(y)
+    if ok.any():
+        rows = np.flatnonzero(ok)
+        w = _fit_weights(p[rows], linked["edge"].to_numpy(bool)[rows]
+                         if "edge" in linked else None)
+        order = np.lexsort((t[rows], p[rows]))
+        rows, w = rows[order], w[order]
+        vx, vy = _window_slopes(p[rows], t[rows], x[rows], y[rows], w, window)
+        out.iloc[rows, 0] = vx
+        out.iloc[rows, 1] = vy
+    out["speed"] = np.hypot(out["vx"].to_numpy(), out["vy"].to_numpy())
+    return out
+
+
+def track_planar_velocities(linked: pd.DataFrame) -> pd.DataFrame:
+    """Each track's mean velocity in the image plane (px/frame): slopes over the track.
+
+    Parameters
+    ----------
+    linked : DataFrame
+        As for :func:`planar_velocities`.
+
+    Returns
+    -------
+    DataFrame
+        One row per track id >= 0, sorted: ``particle``, ``vx``, ``vy`` (slopes of a
+        least-squares line of ``x`` and ``y`` on ``frame`` over the whole track, rows
+        cut by the border left out as in :func:`planar_velocities`) and ``speed``
+        (the norm of that mean velocity: less than the mean speed of a curved track);
+        NaN for tracks seen in one frame.
+    """
+    p = linked["particle"].to_numpy(np.int64)
+    t = linked["frame"].to_numpy(float)
+    x, y = linked["x"].to_numpy(float), linked["y"].to_numpy(float)
+    ok = (p >= 0) & np.isfinite(x) & np.isfinite(y)
+    if not ok.any():
+        return pd.DataFrame({"particle": pd.Series(dtype="int64"),
+                             "vx": pd.Series(dtype="float64"), "vy": pd.Series(dtype="float64"),
+                             "speed": pd.Series(dtype="float64")})
+    w = _fit_weights(p[ok], linked["edge"].to_numpy(bool)[ok] if "edge" in linked else None)
+    uniq, inv = np.unique(p[ok], return_inverse=True)
+    vx = _weighted_slopes(inv, t[ok], x[ok], w, len(uniq))
+    vy = _weighted_slopes(inv, t[ok], y[ok], w, len(uniq))
+    return pd.DataFrame({"particle": uniq, "vx": vx, "vy": vy, "speed": np.hypot(vx, vy)})
+
+
+def _fit_weights(p: np.ndarray, edge: np.ndarray | None) -> np.ndarray:
+    """1 per row, 0 for border-cut rows of tracks with at least two other rows."""
+    if edge is None:
+        return np.ones(len(p))
+    uniq, inv = np.unique(p, return_inverse=True)
+    inner = np.bincount(inv, ~edge, minlength=len(uniq))
+    return np.where(edge & (inner[inv] >= 2), 0.0, 1.0)
+
+
+def _weighted_slopes(inv, t, v, w, n) -> np.ndarray:
+    sw = np.bincount(inv, w, n)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        t0 = np.bincount(inv, w * t, n) / sw      # centre first: sums of squares stay small
+        v0 = np.bincount(inv, w * v, n) / sw
+        dt, dv = t - t0[inv], v - v0[inv]
+        stt = np.bincount(inv, w * dt * dt, n)
+        stv = np.bincount(inv, w * dt * dv, n)
+        return np.where(stt > 1e-12, stv / stt, np.nan)
+
+
+def _window_slopes(p, t, x, y, w, window):
+    """Weighted line-fit slopes of ``x``, ``y`` on ``t`` over a centred window of each
+    row's track; rows sorted by track, then frame."""
+    n = len(p)
+    start = np.r_[0, np.flatnonzero(np.diff(p)) + 1]
+    length = np.diff(np.r_[start, n])
+    first = np.repeat(start, length)
+    last = np.repeat(start + length, length)          # one past the track's end
+    i = np.arange(n)
+    lo = np.clip(i - (window - 1) // 2, first, np.maximum(last - window, first))
+    hi = np.minimum(lo + window, last)
+    idx = lo[:, None] + np.arange(window)[None, :]
+    inside = idx < hi[:, None]
+    idx = np.minimum(idx, n - 1)
+    ww = np.where(inside, w[idx], 0.0)
+    # frames counted from each window's first (small numbers: no cancellation)
+    tt = np.where(inside, t[idx] - t[lo][:, None], 0.0)
+    sw = ww.sum(1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        tm = (ww * tt).sum(1) / sw
+        dt = tt - tm[:, None]
+        stt = (ww * dt * dt).sum(1)
+        out = []
+        for v in (x, y):
+            vv = np.where(inside, v[idx], 0.0)
+            vm = (ww * vv).sum(1) / sw
+            out.append(np.where(stt > 1e-12, (ww * dt * (vv - vm[:, None])).sum(1) / stt,
+                                np.nan))
+    return out[0], out[1]
