@@ -43,6 +43,14 @@ CELLS = {
     "front_px": ("float64", "downstream edge along the axis, on the line through the centroid"),
     "rear_px": ("float64", "upstream edge along the axis, on the line through the centroid"),
     "velocity_px_frame": ("float64", "velocity_um_s in pixels per frame"),
+    # velocity in the image plane, of every linked cell (chambers and channels)
+    "vx_um_s": ("float64", "dx/dt of the cell, from a line fit over up to 5 detections of "
+                "its track centred on it, + to the right; NaN if unlinked or seen once"),
+    "vy_um_s": ("float64", "dy/dt of the cell, the same fit, + downwards (image rows)"),
+    "speed_um_s": ("float64", "norm of (vx_um_s, vy_um_s)"),
+    "vx_px_frame": ("float64", "vx_um_s in pixels per frame"),
+    "vy_px_frame": ("float64", "vy_um_s in pixels per frame"),
+    "speed_px_frame": ("float64", "speed_um_s in pixels per frame"),
 }
 
 PAIRS = {
@@ -82,9 +90,26 @@ TRACKS = {
     "mean_offset_um": ("float64", "mean offset from the axis"),
     "shape": ("string", "most frequent shape label along the track"),
     "velocity_px_frame": ("float64", "velocity_um_s in pixels per frame"),
+    # mean velocity in the image plane (chambers and channels)
+    "vx_um_s": ("float64", "dx/dt from a line fit of x(t) over the track, + to the right"),
+    "vy_um_s": ("float64", "dy/dt from a line fit of y(t) over the track, + downwards"),
+    "speed_um_s": ("float64", "norm of (vx_um_s, vy_um_s): the net speed, below the mean "
+                   "speed of a curved track"),
+    "vx_px_frame": ("float64", "vx_um_s in pixels per frame"),
+    "vy_px_frame": ("float64", "vy_um_s in pixels per frame"),
+    "speed_px_frame": ("float64", "speed_um_s in pixels per frame"),
 }
 
 SCHEMAS = {"cells": CELLS, "pairs": PAIRS, "clusters": CLUSTERS, "tracks": TRACKS}
+
+#: columns :func:`conform` fills (NaN) even when strict: added after tables were first
+#: written (an older run's tables still read), and not in the renderer's truth
+OPTIONAL = {
+    "cells": {"vx_um_s", "vy_um_s", "speed_um_s", "vx_px_frame", "vy_px_frame",
+              "speed_px_frame"},
+    "tracks": {"vx_um_s", "vy_um_s", "speed_um_s", "vx_px_frame", "vy_px_frame",
+               "speed_px_frame"},
+}
 TABLES = tuple(SCHEMAS)
 
 
@@ -104,7 +129,8 @@ def conform(df: pd.DataFrame, name: str, *, strict: bool = True) -> pd.DataFrame
     name : str
         One of :data:`TABLES`.
     strict : bool
-        Raise if a schema column is missing; otherwise fill it (NaN, -1, "" or False).
+        Raise if a schema column is missing (except those of :data:`OPTIONAL`, which
+        are filled); otherwise fill it (NaN, -1, "" or False).
 
     Returns
     -------
@@ -113,7 +139,8 @@ def conform(df: pd.DataFrame, name: str, *, strict: bool = True) -> pd.DataFrame
         are filled with -1.
     """
     schema = _schema(name)
-    missing = [c for c in schema if c not in df.columns]
+    optional = OPTIONAL.get(name, set())
+    missing = [c for c in schema if c not in df.columns and c not in optional]
     if missing and strict:
         raise RbcVisionError(f"table {name!r} lacks columns {missing}")
     out = pd.DataFrame(index=pd.RangeIndex(len(df)))

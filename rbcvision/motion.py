@@ -506,6 +506,32 @@ class _quiet_nan:
         return self._ctx.__exit__(*exc)
 
 
+def motion_notes(field: VelocityField) -> list[str]:
+    """The summary's notes about a chamber's velocity field (none when all is well).
+
+    Parameters
+    ----------
+    field : VelocityField
+        The recording's field.
+
+    Returns
+    -------
+    list of str
+        Nothing measured; tiles whose peak sat at the search limit.
+    """
+    notes = []
+    if not field.ok:
+        notes.append("no velocity field measured (no frame pair with cells, or no peak "
+                     "within the search): cells outside channels linked without a motion "
+                     "prediction")
+    if field.at_limit:
+        notes.append(f"{field.at_limit} tiles of the velocity field peak at the edge of the "
+                f"search ({field.search_px:.0f} px/frame): cells there may move further "
+                "per frame than searched and their tracks break (record at a higher frame "
+                "rate)")
+    return notes
+
+
 def estimate_motion(foreground: np.ndarray, *, cell_size_px: float, frame_index=None,
                     params: MotionParams = MotionParams(),
                     noise: float | None = None) -> VelocityField:

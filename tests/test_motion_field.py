@@ -7,7 +7,13 @@ import numpy as np
 import pytest
 
 from rbcvision.errors import RbcVisionError
-from rbcvision.motion import MotionEstimator, MotionParams, VelocityField, estimate_motion
+from rbcvision.motion import (
+    MotionEstimator,
+    MotionParams,
+    VelocityField,
+    estimate_motion,
+    motion_notes,
+)
 
 DIAMETER = 24.0
 
@@ -30,6 +36,7 @@ def test_uniform_field(uniform_scene):
     truth, frames = uniform_scene
     field = estimate_motion(frames, cell_size_px=DIAMETER, noise=0.01)
     assert field.ok and field.n_pairs == 29
+    assert motion_notes(field) == [] and field.at_limit == 0
     assert field.measured.mean() >= 0.8
     err = _errors(field, truth)
     assert np.median(err) <= 0.3     # px/frame, of 14.9
@@ -95,6 +102,7 @@ def test_no_cells_gives_an_unmeasured_zero_field():
     assert not field.ok and field.n_pairs == 0
     assert np.all(field.vx == 0) and np.all(field.vy == 0)
     assert field.to_dict()["tiles_measured"] == 0
+    assert "no velocity field measured" in motion_notes(field)[0]
 
 
 def test_chunks_and_frame_step(uniform_scene):
@@ -132,3 +140,12 @@ def test_bad_settings_and_input():
         estimate_motion(np.zeros((64, 64)), cell_size_px=10.0)
     with pytest.raises(RbcVisionError, match="foreground"):
         MotionEstimator((64, 64), 10.0).add(np.zeros((2, 32, 32)), np.arange(2))
+
+
+def test_displacements_beyond_the_search_are_flagged():
+    # 1.4 cell sizes per frame with a search of 0.8: every peak lands on the edge
+    frames, _ = cs.scene(cs.uniform(34.0, 0.0), diameter=DIAMETER, n_frames=12, seed=2)
+    field = estimate_motion(frames, cell_size_px=DIAMETER, noise=0.01,
+                            params=MotionParams(search_cells=0.8))
+    assert field.at_limit > 0
+    assert "edge of the" in " ".join(motion_notes(field))

@@ -193,6 +193,10 @@ def process_video(path, *, calibration: Calibration | None = None, config=None,
                          frames_read=col.frames_read, params=config.quality)
     t = timer.lap("clusters", t)
 
+    if col.field is not None:
+        from ..motion import motion_notes
+
+        notes += motion_notes(col.field)
     notes += diagnostics.calibration_notes(calibration)
     cells = public_cells(linked, calibration)
     pairs = public_pairs(pairs_px, calibration)
@@ -205,6 +209,8 @@ def process_video(path, *, calibration: Calibration | None = None, config=None,
         channels=col.channels, flipped=col.flipped, flow=col.flow, timings=timer.timings,
         work_s=col.work_s, parallel=col.parallel, quality=quality, notes=notes,
         config=config)
+    if col.field is not None:
+        summary["motion"] = col.field.to_dict()
     overlay = _concat(col.overlay_parts) if col.overlay_parts else pd.DataFrame()
     if len(overlay):
         cols = ["particle", "cluster", "cluster_n"]
@@ -262,7 +268,8 @@ def _stream(path: Path, rec, background, found: list, calibration: Calibration, 
                                 n_frames=len(rec.frame_indices), slot_bytes=chunk * h * w * 8,
                                 idle_cores=idle_cores)
     col = _Collector(found, (h, w), flow_est, config, calibration, timer, notes,
-                     threaded=ex.mode != "serial", parallel=ex.parallel)
+                     threaded=ex.mode != "serial", parallel=ex.parallel,
+                     noise=background.noise)
     t = timer.lap("process_start", t) if ex.mode == "process" else t
     bar = _progress_bar(len(rec.frame_indices)) if progress else None
     # "read" and "detect" time only this thread's waits for the reader and the workers.
@@ -316,13 +323,18 @@ class _Collector:
     """
 
     def __init__(self, found: list, shape, flow_est, config, calibration: Calibration,
-                 timer: _Timer, notes: list, *, threaded: bool, parallel: dict):
+                 timer: _Timer, notes: list, *, threaded: bool, parallel: dict,
+                 noise: float | None = None):
         self.found, self.shape, self.flow_est = found, shape, flow_est
         self.config, self.calibration, self.timer, self.notes = config, calibration, timer, notes
         self.threaded, self.parallel = threaded, parallel
         self.channels: list | None = None     # oriented, once the flow is final
         self.flow: dict = {}
         self.flipped: set = set()
+        # no channel found (a chamber): a 2D velocity field predicts the linking
+        self.motion = None                    # MotionEstimator, from the first cells on
+        self.background_noise = noise
+        self.field = None                     # VelocityField, once final
         self.pending: list[pd.DataFrame] = []
         self.linker = None                    # TrackLinker, from the first flush on
         self.parts: dict[str, list] = {"cells": [], "pairs": [], "clusters": []}
@@ -347,6 +359,8 @@ class _Collector:
         self.frames_read += len(index)
         if self.channels is None:
             self.flow_est.add(res.fg, index)
+            if not self.found:
+                self._add_motion(res)
             t = self.timer.lap("flow", t)
         res.fg = None
         self.skipped["cheap_test"] += int(len(res.keep) - res.keep.sum())
@@ -358,7 +372,7 @@ class _Collector:
         det.index = pd.RangeIndex(self.next_row, self.next_row + len(det))
         self.next_row += len(det)
         self.pending.append(det)
-        if self.channels is None and (self.flow_est.full
+        if self.channels is None and ((self.flow_est.full and self._motion_full)
                                       or self.frames_read >= _FLOW_MAX_FRAMES):
             self.finalise_flow()
             t = self.timer.lap("flow", t)
@@ -369,11 +383,35 @@ class _Collector:
             bar.update(len(index))
         return t
 
+    @property
+    def _motion_full(self) -> bool:
+        """Channels, or the velocity field has all its frame pairs."""
+        return bool(self.found) or (self.motion is not None and self.motion.full)
+
+    def _add_motion(self, res) -> None:
+        """A chamber: add the chunk's foreground to the velocity field (its tiles sized
+        from the first cells detected)."""
+        from ..link_chamber import cell_size
+        from ..motion import MotionEstimator
+
+        if self.motion is None:
+            size = cell_size(res.det) if len(res.det) else math.nan
+            if not math.isfinite(size):
+                return
+            self.motion = MotionEstimator(self.shape, size,
+                                          noise=self.background_noise)
+        self.motion.add(res.fg, res.index)
+
     def finalise_flow(self):
         """The flow from the frames so far; orient the channels with it."""
         from ..flow import orient_channels
+        from ..motion import VelocityField
         from ..quality import flow_notes
 
+        if not self.found:
+            self.field = (self.motion.result() if self.motion is not None
+                          else VelocityField.uniform(0.0, 0.0))
+            self.motion = None
         self.channels, self.flow, self.flipped = orient_channels(self.found,
                                                                  self.flow_est.result())
         self.notes += flow_notes(self.channels, self.flow, params=self.config.quality,
@@ -385,13 +423,18 @@ class _Collector:
         from ..clusters import find_clusters
         from ..flow import orient_detections
         from ..link import TrackLinker
+        from ..link_chamber import ChamberLinker, cell_size
 
         if self.linker is None and self.pending:
             # the search ranges come from the cells seen until the flow was final
             ref = _concat([d[["channel", "x", "y", "length", "width", "area"]]
                            for d in self.pending])
-            self.linker = TrackLinker(self.channels, self.flow, params=self.config.link,
-                                      reference=ref)
+            size = cell_size(ref) if self.field is not None else math.nan
+            if math.isfinite(size):   # a chamber: the velocity field predicts
+                self.linker = ChamberLinker(self.field, size)
+            else:
+                self.linker = TrackLinker(self.channels, self.flow, params=self.config.link,
+                                          reference=ref)
         for det in self.pending:
             det = orient_detections(det, self.channels, self.flipped)
             det["edge"] = touches_border(det, self.shape)
@@ -422,6 +465,7 @@ def _link_and_cluster(col: _Collector, config, notes: list, timer: _Timer):
     """The tracks of the linked cells, and the clusters followed over them (pixels)."""
     from ..clusters import empty_clusters, empty_pairs, track_clusters
     from ..link import link_tracks, summarize_tracks, with_tracks
+    from ..link_chamber import planar_velocities, track_planar_velocities
 
     t = time.perf_counter()
     cells = _concat(col.parts["cells"])
@@ -437,7 +481,12 @@ def _link_and_cluster(col: _Collector, config, notes: list, timer: _Timer):
     clusters = (_concat(col.parts["clusters"]) if col.parts["clusters"]
                 else empty_clusters())
     pairs, clusters = track_clusters(linked, pairs, clusters, params=config.clusters)
-    return linked, pairs, clusters, summarize_tracks(linked), t
+    if len(linked):   # velocities in the image plane, for every linked cell
+        linked[["vx", "vy", "speed"]] = planar_velocities(linked).to_numpy()
+    tracks = summarize_tracks(linked)
+    planar = track_planar_velocities(linked).set_index("particle")
+    tracks[["vx", "vy", "speed"]] = planar.reindex(tracks["particle"]).to_numpy()
+    return linked, pairs, clusters, tracks, t
 
 
 def _concat(parts: list) -> pd.DataFrame:

@@ -21,6 +21,7 @@ _INTERNAL_CELLS = {
     "x_px": "x", "y_px": "y", "s_px": "s", "offset_px": "offset", "length_px": "length",
     "width_px": "width", "front_px": "front", "rear_px": "rear", "area_px2": "area",
     "velocity_px_frame": "velocity",
+    "vx_px_frame": "vx", "vy_px_frame": "vy", "speed_px_frame": "speed",
 }
 
 
@@ -60,6 +61,7 @@ def public_cells(linked: pd.DataFrame, cal: Calibration) -> pd.DataFrame:
         "area_px2": g["area"].to_numpy(float), "blob": g["blob"].to_numpy(),
         "edge": (g["edge"].to_numpy(bool) if "edge" in g else np.zeros(len(g), bool)),
     })
+    df = df.assign(**_planar(g, cal))
     df = df.sort_values(["frame", "channel", "s_px"], kind="stable")
     return contracts.conform(df.reset_index(drop=True), "cells")
 
@@ -153,7 +155,18 @@ def public_tracks(t: pd.DataFrame, cal: Calibration) -> pd.DataFrame:
         "velocity_px_frame": t["velocity"].to_numpy(float),
         "mean_offset_px": t["mean_offset"].to_numpy(float),
     })
+    df = df.assign(**_planar(t, cal))
     return contracts.conform(df, "tracks")
+
+
+def _planar(t: pd.DataFrame, cal: Calibration) -> dict:
+    """The image-plane velocity columns (``vx``, ``vy``, ``speed`` px/frame; NaN if absent)."""
+    out = {}
+    for name in ("vx", "vy", "speed"):
+        v = t[name].to_numpy(float) if name in t else np.full(len(t), np.nan)
+        out[f"{name}_um_s"] = cal.um_per_s(v)
+        out[f"{name}_px_frame"] = v
+    return out
 
 
 def internal_cells(cells: pd.DataFrame) -> pd.DataFrame:
