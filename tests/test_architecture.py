@@ -29,7 +29,7 @@ BASE = {"errors", "files", "params", "calibration", "geometry", "shapes", "contr
 READING = {"reading"}
 #: The image-processing stages.
 STAGES = {"channel", "background", "segment", "edges", "measure", "link", "flow", "clusters",
-          "quality", "fragments"}
+          "quality", "fragments", "motion", "link_chamber"}
 #: Composing the stages into a run, and what is written beside its tables.
 COMPOSE = {"pipeline", "config", "outputs", "overlay"}
 #: Reading the output tables: statistics, figures, scoring against truth.
@@ -43,7 +43,8 @@ RENDER = {"render", "synth"}
 LAYERS = (BASE, READING, STAGES, COMPOSE, ANALYSIS, ENTRY, SIM, RENDER)
 
 #: Stage internals that statistics, figures and the renderer never reach into.
-INTERNALS = {"segment", "edges", "link", "flow", "background", "channel"}
+INTERNALS = {"segment", "edges", "link", "flow", "background", "channel", "motion",
+             "link_chamber"}
 #: What the simulator may import: generic helpers only (no tables of cells, no images).
 SIM_MAY_IMPORT = {"errors", "files", "params", "geometry"}
 #: The only module that imports dask (dask.distributed included).
