@@ -115,25 +115,30 @@ class FieldPredictor:
         pos = np.array([p.pos for p in points], float).reshape(len(points), 2)
         t = np.array([p.t for p in points], float)
         fx, fy = self.field.at(pos[:, 0], pos[:, 1])
-        res = np.zeros((len(points), 2))
-        for i, p in enumerate(points):
-            res[i] = self._residual(p, pos[i], t[i], fx[i], fy[i])
+        res = np.array([self._residual(p, xy, ti, u, v) for p, xy, ti, u, v
+                        in zip(points, pos.tolist(), t.tolist(), fx.tolist(), fy.tolist(),
+                               strict=True)])
         dt = (float(t1) - t)[:, None]
         return pos + dt * (np.c_[fx, fy] + res)
 
-    def _residual(self, point, pos, t, fx, fy) -> np.ndarray:
-        """Update the track's history with ``point`` and return its mean residual."""
-        track = point.track
-        hist = track.__dict__.setdefault("chamber_history", [])   # [(t, x, y, fx, fy)]
+    def _residual(self, point, pos, t, fx, fy) -> tuple[float, float]:
+        """Update the track's history with ``point`` and return its mean residual.
+
+        Plain Python on at most ``steps + 1`` entries: numpy's per-call overhead
+        would cost more than the arithmetic (a few dozen tracks per frame).
+        """
+        hist = point.track.__dict__.setdefault("chamber_history", [])   # (t, x, y, fx, fy)
         if not hist or hist[-1][0] < t:
             hist.append((t, pos[0], pos[1], fx, fy))
             del hist[:-(self.steps + 1)]
-        if len(hist) < 2:
-            return np.zeros(2)
-        h = np.asarray(hist)
-        dt = np.diff(h[:, 0])
-        step = np.diff(h[:, 1:3], axis=0) / dt[:, None]
-        return (step - h[:-1, 3:5]).mean(axis=0)
+        rx = ry = 0.0
+        for (t0, x0, y0, fx0, fy0), (t1, x1, y1, _, _) in zip(hist[:-1], hist[1:],
+                                                              strict=True):
+            dt = t1 - t0
+            rx += (x1 - x0) / dt - fx0
+            ry += (y1 - y0) / dt - fy0
+        n = len(hist) - 1
+        return (rx / n, ry / n) if n else (0.0, 0.0)
 
 
 class ChamberLinker:
