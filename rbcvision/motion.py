@@ -51,6 +51,10 @@ from scipy import fft as sfft
 from .errors import RbcVisionError
 
 _MAD = 1.4826  # MAD to standard deviation for Gaussian noise
+#: memory of the tiles' summed cross-spectra (complex64), and of one batch of frames'
+#: regions and spectra: a 512 x 512 view of 40-px cells needs 3 MB and 45 MB
+_SUM_BYTES = 96 * 2**20
+_BATCH_BYTES = 192 * 2**20
 
 
 @dataclass(frozen=True)
@@ -218,22 +222,49 @@ class MotionEstimator:
         if not (math.isfinite(self.cell_size_px) and self.cell_size_px > 0):
             raise RbcVisionError(f"cell_size_px must be a positive number, got "
                                  f"{self.cell_size_px!r}")
-        p = self.params
-        h, w = self.shape
-        self.block = max(1, int(self.cell_size_px / p.block_cells))
-        hb, wb = h // self.block, w // self.block
-        cell = self.cell_size_px / self.block
-        self.tile = int(max(4, min(round(p.tile_cells * cell), hb, wb)))
-        self.search = int(max(2, math.ceil(p.search_cells * cell)))
-        self.y0 = _starts(hb, self.tile)
-        self.x0 = _starts(wb, self.tile)
-        self.nfft = sfft.next_fast_len(self.tile + 2 * self.search, real=True)
+        block = max(1, int(self.cell_size_px / self.params.block_cells))
+        self._layout(block)
+        # a large view of small cells: coarser blocks (down to 4 px per cell), then tiles
+        # that do not overlap, until the summed spectra fit their budget
+        while self._bytes() > _SUM_BYTES and self.cell_size_px / (block + 1) >= 4:
+            block += 1
+            self._layout(block)
+        if self._bytes() > _SUM_BYTES:
+            self._layout(block, overlap=False)
         n = self.nfft
-        self._sum = np.zeros((len(self.y0), len(self.x0), n, n // 2 + 1), np.complex128)
+        self._sum = np.zeros((len(self.y0), len(self.x0), n, n // 2 + 1), np.complex64)
         self._energy = np.zeros((len(self.y0), len(self.x0)))   # templates' sum of squares
         self._last = None   # (frame index, template spectra, energies) of the last frame
         self._step: int | None = None     # frame step of the pairs summed
+        cell = self.cell_size_px / self.block
         self._min_blocks = max(1, int(0.25 * cell * cell))
+        # frames per batch: their regions and two spectra within the batch budget
+        per_frame = len(self.y0) * len(self.x0) * (
+            4 * (self.tile + 2 * self.search) ** 2 + 16 * n * (n // 2 + 1))
+        self._batch = int(max(1, min(16, _BATCH_BYTES // max(per_frame, 1))))
+
+    def _layout(self, block: int, overlap: bool = True) -> None:
+        """Blocks, tiles, search and FFT size for ``block`` x ``block`` block means."""
+        p = self.params
+        h, w = self.shape
+        self.block = block
+        hb, wb = h // block, w // block
+        cell = self.cell_size_px / block
+        self.tile = int(max(4, min(round(p.tile_cells * cell), hb, wb)))
+        self.search = int(max(2, math.ceil(p.search_cells * cell)))
+        step = self.tile / 2 if overlap else self.tile
+        self.y0 = _starts(hb, self.tile, step)
+        self.x0 = _starts(wb, self.tile, step)
+        self.nfft = sfft.next_fast_len(self.tile + 2 * self.search, real=True)
+
+    def _bytes(self) -> int:
+        n = self.nfft
+        return len(self.y0) * len(self.x0) * n * (n // 2 + 1) * 8
+
+    @property
+    def nbytes(self) -> int:
+        """Memory held between chunks (the tiles' summed cross-spectra), bytes."""
+        return int(self._sum.nbytes)
 
     @property
     def full(self) -> bool:
@@ -259,10 +290,11 @@ class MotionEstimator:
         if len(index) != len(foreground):
             raise RbcVisionError(f"frame_index has {len(index)} entries for "
                                  f"{len(foreground)} frames")
-        for start in range(0, len(foreground), 16):   # bounded memory per batch
+        k = self._batch   # bounded memory per batch
+        for start in range(0, len(foreground), k):
             if self.full:
                 return
-            self._add_batch(foreground[start:start + 16], index[start:start + 16])
+            self._add_batch(foreground[start:start + k], index[start:start + k])
 
     def _add_batch(self, fg: np.ndarray, index: np.ndarray) -> None:
         small = _blocks(fg, self.block)
@@ -346,11 +378,11 @@ class MotionEstimator:
                              int((edge & (match >= self.params.min_match)).sum()))
 
 
-def _starts(n: int, tile: int) -> np.ndarray:
-    """Tile origins along an axis of ``n`` pixels: half-overlapping, covering it."""
+def _starts(n: int, tile: int, step: float) -> np.ndarray:
+    """Tile origins along an axis of ``n`` pixels, about ``step`` apart, covering it."""
     if n <= tile:
         return np.zeros(1, np.int64)
-    count = int(math.ceil((n - tile) / (tile / 2))) + 1
+    count = int(math.ceil((n - tile) / step)) + 1
     return np.round(np.linspace(0, n - tile, count)).astype(np.int64)
 
 

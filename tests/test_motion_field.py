@@ -149,3 +149,10 @@ def test_displacements_beyond_the_search_are_flagged():
                             params=MotionParams(search_cells=0.8))
     assert field.at_limit > 0
     assert "edge of the" in " ".join(motion_notes(field))
+
+
+@pytest.mark.parametrize("shape, cell", [((2048, 2048), 20.0), ((4096, 4096), 12.0)])
+def test_memory_stays_bounded_on_large_views(shape, cell):
+    # coarser blocks, then tiles without overlap: the summed spectra stay under 96 MB
+    est = MotionEstimator(shape, cell)
+    assert est.nbytes <= 96 * 2**20
