@@ -26,7 +26,9 @@ if typing.TYPE_CHECKING:
     from .clusters import ClusterParams
     from .flow import FlowParams
     from .link import LinkParams
+    from .link_chamber import ChamberParams
     from .measure import MeasureParams
+    from .motion import MotionParams
     from .quality import QualityParams
     from .reading import ReadParams
     from .segment import SegmentParams
@@ -56,7 +58,9 @@ def _stage_classes() -> dict[str, type]:
     from .clusters import ClusterParams
     from .flow import FlowParams
     from .link import LinkParams
+    from .link_chamber import ChamberParams
     from .measure import MeasureParams
+    from .motion import MotionParams
     from .quality import QualityParams
     from .reading import ReadParams
     from .segment import SegmentParams
@@ -72,6 +76,8 @@ def _stage_classes() -> dict[str, type]:
         "link": LinkParams,
         "clusters": ClusterParams,
         "flow": FlowParams,
+        "motion": MotionParams,
+        "chamber": ChamberParams,
         "quality": QualityParams,
     }
 
@@ -108,6 +114,10 @@ class PipelineConfig:
         The cluster criterion and adhesion (:mod:`rbcvision.clusters`).
     flow : FlowParams
         The flow estimate (:mod:`rbcvision.flow`).
+    motion : MotionParams
+        The velocity field of a view without channels (:mod:`rbcvision.motion`).
+    chamber : ChamberParams
+        Linking cells outside every channel with it (:mod:`rbcvision.link_chamber`).
     quality : QualityParams
         Limits of the summary's warnings (:mod:`rbcvision.quality`).
     """
@@ -121,6 +131,8 @@ class PipelineConfig:
     link: LinkParams = dataclasses.field(default_factory=_default("link"))
     clusters: ClusterParams = dataclasses.field(default_factory=_default("clusters"))
     flow: FlowParams = dataclasses.field(default_factory=_default("flow"))
+    motion: MotionParams = dataclasses.field(default_factory=_default("motion"))
+    chamber: ChamberParams = dataclasses.field(default_factory=_default("chamber"))
     quality: QualityParams = dataclasses.field(default_factory=_default("quality"))
 
     def __post_init__(self):

@@ -486,7 +486,7 @@ class _Collector:
             size = cell_size(res.det) if len(res.det) else math.nan
             if not math.isfinite(size):
                 return
-            self.motion = MotionEstimator(self.shape, size,
+            self.motion = MotionEstimator(self.shape, size, params=self.config.motion,
                                           noise=self.background_noise)
         self.motion.add(res.fg, res.index)
 
@@ -519,7 +519,7 @@ class _Collector:
                            for d in self.pending])
             size = cell_size(ref) if self.field is not None else math.nan
             if math.isfinite(size):   # a chamber: the velocity field predicts
-                self.linker = ChamberLinker(self.field, size)
+                self.linker = ChamberLinker(self.field, size, params=self.config.chamber)
             else:
                 self.linker = TrackLinker(self.channels, self.flow, params=self.config.link,
                                           reference=ref)
