@@ -20,6 +20,9 @@ since retrying cannot help. Any other exception, ``MemoryError`` included, is
 retried ``retries`` times; a task whose worker dies moves to another worker
 (at most ``allowed_failures`` times). What is still failing goes to
 ``failures.csv`` and the batch carries on.
+
+(One module of ~600 lines: the run, its failure policy and the markers that make it
+resumable read the same few records; the dask calls are in ``tasks.py``.)
 """
 
 from __future__ import annotations
