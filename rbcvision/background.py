@@ -25,6 +25,7 @@ from numba import njit
 from scipy import ndimage as ndi
 
 from .errors import RbcVisionError
+from .selection import median_inplace
 
 log = logging.getLogger(__name__)
 
@@ -189,10 +190,12 @@ def _contrast(frames, inv, lo, hi, frac, gain_sel, per_frame_gain, p0, p1):
     """
     n, p = frames.shape
     out = np.empty((n, p), np.float32)
-    out[:, :p0] = 0.0
-    out[:, p1:] = 0.0
     sample = np.empty(len(gain_sel), np.float32)
     for k in range(n):
+        for j in range(p0):   # (loops, not slice assignments: cheaper to compile)
+            out[k, j] = 0.0
+        for j in range(max(p1, p0), p):
+            out[k, j] = 0.0
         a, b, t = lo[k], hi[k], frac[k]
         mix = t != 0.0
         gain = np.float32(1.0)
@@ -201,7 +204,7 @@ def _contrast(frames, inv, lo, hi, frac, gain_sel, per_frame_gain, p0, p1):
                 j = gain_sel[m]
                 v = inv[a, j] if not mix else (1 - t) * inv[a, j] + t * inv[b, j]
                 sample[m] = np.float32(frames[k, j]) * v
-            gain = np.float32(np.median(sample))
+            gain = np.float32(median_inplace(sample, len(sample)))
             if not gain > 0:
                 gain = np.float32(1.0)
         g = np.float32(1.0) / gain

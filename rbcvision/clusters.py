@@ -26,7 +26,7 @@ import numpy as np
 import pandas as pd
 from numba import njit
 
-from .geometry import line_crossings, min_distance_nb, polygon_centroid
+from .geometry import line_crossings, min_distance_nb, polygon_centroid, to_axis_nb
 
 _PAIR_COLUMNS = {
     "frame": "int64", "channel": "int64", "cluster": "int64",
@@ -250,10 +250,9 @@ def _pair_kernel(xy, start, back, front, frame_of, at):
         a = xy[start[back[k]]:start[back[k] + 1]]
         b = xy[start[front[k]]:start[front[k] + 1]]
         ox, oy, dx, dy = frame_of[k, 0], frame_of[k, 1], frame_of[k, 2], frame_of[k, 3]
-        sa = (a[:, 0] - ox) * dx + (a[:, 1] - oy) * dy
-        oa = (a[:, 0] - ox) * dy - (a[:, 1] - oy) * dx
-        sb = (b[:, 0] - ox) * dx + (b[:, 1] - oy) * dy
-        ob = (b[:, 0] - ox) * dy - (b[:, 1] - oy) * dx
+        # (loops, not array expressions: these compile several times faster)
+        sa, oa = to_axis_nb(a, ox, oy, dx, dy)
+        sb, ob = to_axis_nb(b, ox, oy, dx, dy)
         gap[k], line[k] = _gap_on_line(sa, oa, sb, ob, at[k])
         # Two boundary points ``gap`` apart on one line bound the min distance.
         ub = gap[k] if gap[k] > 0 else np.inf
@@ -263,13 +262,24 @@ def _pair_kernel(xy, start, back, front, frame_of, at):
 
 @njit(cache=True)
 def _gap_on_line(sa, oa, sb, ob, at):
-    lo = max(oa.min(), ob.min())
-    hi = min(oa.max(), ob.max())
+    oa0, oa1 = _range(oa)
+    ob0, ob1 = _range(ob)
+    lo = max(oa0, ob0)
+    hi = min(oa1, ob1)
     if lo >= hi:
-        return sb.min() - sa.max(), np.nan
+        return _range(sb)[0] - _range(sa)[1], np.nan
     margin = 1e-6 * (hi - lo)
     at = min(max(at, lo + margin), hi - margin)
     return _first_crossing(sb, ob, at) - _last_crossing(sa, oa, at), at
+
+
+@njit(cache=True)
+def _range(v):
+    """Smallest and largest of a non-empty 1-D array (a loop: cheaper to compile)."""
+    lo, hi = v[0], v[0]
+    for i in range(1, v.shape[0]):
+        lo, hi = min(lo, v[i]), max(hi, v[i])
+    return lo, hi
 
 
 @njit(cache=True)
@@ -290,13 +300,13 @@ def _crossings(su, off, at):
 @njit(cache=True)
 def _first_crossing(su, off, at):
     c = _crossings(su, off, at)
-    return c.min() if c.shape[0] else np.nan
+    return _range(c)[0] if c.shape[0] else np.nan
 
 
 @njit(cache=True)
 def _last_crossing(su, off, at):
     c = _crossings(su, off, at)
-    return c.max() if c.shape[0] else np.nan
+    return _range(c)[1] if c.shape[0] else np.nan
 
 
 def axial_gap(channel, back_xy: np.ndarray, front_xy: np.ndarray, at: float):

@@ -22,6 +22,8 @@ import math
 import numpy as np
 from numba import njit
 
+from .selection import median_inplace
+
 # Clockwise order of a square's corners on screen (y down): tl, tr, br, bl; its edges
 # top (tl-tr), right (tr-br), bottom (br-bl), left (bl-tl).
 
@@ -310,7 +312,7 @@ def cell_contrast(crop: np.ndarray, cov: np.ndarray) -> float:
                 if full[r, c]:
                     vals[n] = crop[r, c]
                     n += 1
-    return float(np.median(vals[:n])) if n else 0.0
+    return float(median_inplace(vals, n)) if n else 0.0
 
 
 def _gauss(img, sigma):

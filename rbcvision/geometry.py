@@ -214,31 +214,34 @@ def min_distance_nb(a, b, ub):
     that can come within ``ub`` of the other's, can hold the minimum: culling
     the rest makes this ~10x cheaper for cells a gap apart, and exact.
     """
-    alo, ahi = _bbox(a)
-    blo, bhi = _bbox(b)
-    overlap = (alo[0] <= bhi[0] and blo[0] <= ahi[0] and alo[1] <= bhi[1]
-               and blo[1] <= ahi[1])
+    abox = _bbox(a)
+    bbox = _bbox(b)
+    overlap = (abox[0] <= bbox[2] and bbox[0] <= abox[2] and abox[1] <= bbox[3]
+               and bbox[1] <= abox[3])
     if overlap and _intersect(a, b):
         return 0.0
-    return min(_vertex_edge(a, b, blo, bhi, alo, ahi, ub),
-               _vertex_edge(b, a, alo, ahi, blo, bhi, ub))
+    return min(_vertex_edge(a, b, bbox, abox, ub), _vertex_edge(b, a, abox, bbox, ub))
 
 
 @njit(cache=True)
 def _bbox(p):
-    lo = np.array([p[:, 0].min(), p[:, 1].min()])
-    hi = np.array([p[:, 0].max(), p[:, 1].max()])
-    return lo, hi
+    """``(x_min, y_min, x_max, y_max)`` of a (K, 2) array (loops: cheap to compile)."""
+    x0, y0 = p[0, 0], p[0, 1]
+    x1, y1 = x0, y0
+    for i in range(1, p.shape[0]):
+        x0, x1 = min(x0, p[i, 0]), max(x1, p[i, 0])
+        y0, y1 = min(y0, p[i, 1]), max(y1, p[i, 1])
+    return x0, y0, x1, y1
 
 
 @njit(cache=True)
-def _near_box(x, y, lo, hi, r):
-    return lo[0] - r <= x <= hi[0] + r and lo[1] - r <= y <= hi[1] + r
+def _near_box(x, y, box, r):
+    return box[0] - r <= x <= box[2] + r and box[1] - r <= y <= box[3] + r
 
 
 @njit(cache=True)
-def _vertex_edge(points, poly, plo, phi, qlo, qhi, ub):
-    """Min distance from ``points`` (box qlo-qhi) to the edges of ``poly`` (box plo-phi)."""
+def _vertex_edge(points, poly, pbox, qbox, ub):
+    """Min distance from ``points`` (box ``qbox``) to the edges of ``poly`` (box ``pbox``)."""
     m = poly.shape[0]
     longest = 0.0
     for j in range(m):
@@ -247,14 +250,14 @@ def _vertex_edge(points, poly, plo, phi, qlo, qhi, ub):
     cand = np.empty(points.shape[0], np.int64)
     nc = 0
     for i in range(points.shape[0]):
-        if _near_box(points[i, 0], points[i, 1], plo, phi, ub):
+        if _near_box(points[i, 0], points[i, 1], pbox, ub):
             cand[nc] = i
             nc += 1
     best = np.inf
     reach = ub + longest
     for j in range(m):
         x0, y0 = poly[j, 0], poly[j, 1]
-        if not _near_box(x0, y0, qlo, qhi, reach):
+        if not _near_box(x0, y0, qbox, reach):
             continue
         ex, ey = poly[(j + 1) % m, 0] - x0, poly[(j + 1) % m, 1] - y0
         len2 = max(ex * ex + ey * ey, 1e-300)

@@ -24,7 +24,7 @@ PACKAGE = Path(rbcvision.__file__).parent
 # --- the layers (docs/ARCHITECTURE.md, "Which way imports run") ---------------------
 #: Generic helpers every layer may use; they import only each other.
 BASE = {"errors", "files", "params", "calibration", "geometry", "shapes", "contracts",
-        "manifest"}
+        "manifest", "selection"}
 #: Frame reading: knows nothing of cells.
 READING = {"reading"}
 #: The image-processing stages.
@@ -35,7 +35,7 @@ COMPOSE = {"pipeline", "config", "outputs", "overlay"}
 #: Reading the output tables: statistics, figures, scoring against truth.
 ANALYSIS = {"stats", "figures", "validate"}
 #: Thin layers over the Python API.
-ENTRY = {"cli", "commands", "batch", "__main__"}
+ENTRY = {"cli", "commands", "batch", "__main__", "_compile"}
 #: The vesicle simulator: numerics only.
 SIM = {"sim"}
 #: Synthetic frames with known truth, drawn from the simulator's outlines.

@@ -18,11 +18,16 @@ def width_profile(su, ou):
     Returns the line positions ``s0 + 0.5 + k`` and the distance between the
     outermost crossings of each line with the outline.
     """
-    s0 = su.min()
-    n = int(su.max() - s0) + 1
-    hi = np.full(n, -np.inf)
-    lo = np.full(n, np.inf)
+    # (loops rather than array methods and np.full/np.arange: less code to compile)
     k = len(su)
+    s0, s1 = su[0], su[0]
+    for i in range(1, k):
+        s0, s1 = min(s0, su[i]), max(s1, su[i])
+    n = int(s1 - s0) + 1
+    hi = np.empty(n)
+    lo = np.empty(n)
+    for m in range(n):
+        hi[m], lo[m] = -np.inf, np.inf
     for i in range(k):
         j = (i + 1) % k
         a, b = su[i], su[j]
@@ -39,7 +44,9 @@ def width_profile(su, ou):
     for m in range(n):
         if hi[m] >= lo[m]:
             wid[m] = hi[m] - lo[m]
-    centres = s0 + 0.5 + np.arange(n)
+    centres = np.empty(n)
+    for m in range(n):
+        centres[m] = s0 + 0.5 + m
     return centres, wid
 
 
@@ -66,7 +73,7 @@ def _best_notch(wid, lo, hi, min_lo, min_hi):
 
 @njit(cache=True, nogil=True)
 def _find_cuts(su, ou, depth, min_piece_widths, min_end_lo, min_end_hi):
-    """Axial positions (ascending) where touching cells meet: deep width minima.
+    """Axial positions (in the order found) where touching cells meet: deep width minima.
 
     Pieces are at least ``min_piece_widths`` cell widths long; the end pieces
     at least ``min_end_lo`` / ``min_end_hi`` widths (less where the outline is
@@ -79,23 +86,33 @@ def _find_cuts(su, ou, depth, min_piece_widths, min_end_lo, min_end_hi):
     wid = np.empty(n)
     for i in range(n):  # 3-tap mean, edges repeated
         wid[i] = (raw[max(i - 1, 0)] + raw[i] + raw[min(i + 1, n - 1)]) / 3.0
-    wmax = wid.max()
+    wmax = wid[0]
+    for i in range(1, n):
+        wmax = max(wmax, wid[i])
     min_piece = int(np.ceil(min_piece_widths * wmax))
     end_lo = int(np.ceil(min_end_lo * wmax))
     end_hi = int(np.ceil(min_end_hi * wmax))
-    cuts = []
-    todo = [(0, n)]
-    while len(todo) > 0:
-        lo, hi = todo.pop()
+    # (arrays, not lists, and no sort here: numba's list and sort code cost more to
+    # compile than the rest of the segmentation's kernels; every cut is strictly
+    # inside its piece, so there are fewer than n, each splitting one piece in two)
+    cuts = np.empty(n)
+    n_cuts = 0
+    todo = np.empty((2 * n + 1, 2), np.int64)
+    todo[0, 0], todo[0, 1] = 0, n
+    n_todo = 1
+    while n_todo > 0:
+        n_todo -= 1
+        lo, hi = todo[n_todo, 0], todo[n_todo, 1]
         i, d = _best_notch(wid, lo, hi, end_lo if lo == 0 else min_piece,
                            end_hi if hi == n else min_piece)
         if i < 0 or d < depth * wmax:
             continue
-        cuts.append(s[i])
-        todo.append((lo, i + 1))
-        todo.append((i, hi))
-    out = np.array(cuts) if len(cuts) > 0 else np.empty(0)
-    return np.sort(out)
+        cuts[n_cuts] = s[i]
+        n_cuts += 1
+        todo[n_todo, 0], todo[n_todo, 1] = lo, i + 1
+        todo[n_todo + 1, 0], todo[n_todo + 1, 1] = i, hi
+        n_todo += 2
+    return cuts[:n_cuts]
 
 
 def notches(su, ou, depth, min_piece_widths, border=(False, False), min_border_widths=None):
@@ -107,8 +124,8 @@ def notches(su, ou, depth, min_piece_widths, border=(False, False), min_border_w
     short = min_piece_widths if min_border_widths is None else min_border_widths
     lo = short if border[0] else min_piece_widths
     hi = short if border[1] else min_piece_widths
-    return [float(c) for c in _find_cuts(su, ou, float(depth), float(min_piece_widths),
-                                         float(lo), float(hi))]
+    return sorted(float(c) for c in _find_cuts(su, ou, float(depth),
+                                               float(min_piece_widths), float(lo), float(hi)))
 
 
 def junction(su, ou, cut, profile, reach, end_cut, max_skew, limit=np.inf):
@@ -321,7 +338,11 @@ def _end_profile_kernel(su, ou, first_cut):
     if n_good < 3 or not (np.isfinite(r[0]) and np.isfinite(r[-1])):
         return flat
     corners = min(r[0], r[-1])
-    bulge = corners - np.nanmin(r[5:8])
+    middle = np.inf   # np.nanmin(r[5:8]), in a loop (cheaper to compile)
+    for i in range(5, 8):
+        if r[i] < middle:
+            middle = r[i]
+    bulge = corners - (middle if middle < np.inf else np.nan)
     offs = np.empty(n_good + 2)
     depth = np.zeros(n_good + 2)
     offs[0], offs[-1] = lo - 1e3, hi + 1e3

@@ -17,6 +17,7 @@ from scipy.ndimage import binary_fill_holes
 from ..edges import outer_contours
 from ..geometry import densify, on_border, outline_area, shift_clip
 from ..measure import MeasureParams, measure_cell
+from ..selection import select_kth
 from .candidate import Candidate
 from .settings import SegmentParams
 from .split import Splitter
@@ -245,7 +246,7 @@ def _core_median(vals, dist, core_px):
         if d[i] >= core_px:
             core[k] = v[i]
             k += 1
-    return np.partition(core, n // 2)[n // 2]   # (a selection, not a sort: 2x faster)
+    return select_kth(core, n, n // 2)   # (a selection, not a sort: 2x faster)
 
 
 @njit(cache=True, nogil=True)
