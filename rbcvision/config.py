@@ -31,8 +31,8 @@ if typing.TYPE_CHECKING:
     from .reading import ReadParams
     from .segment import SegmentParams
 
-__all__ = ["MOVED_KEYS", "PipelineConfig", "dumps_toml", "load_toml", "params_from_dict",
-           "params_to_dict"]
+__all__ = ["MOVED_KEYS", "PipelineConfig", "RunParams", "dumps_toml", "load_toml",
+           "params_from_dict", "params_to_dict"]
 
 #: (old table, old key) -> (new table, new key) of settings that moved; the old
 #: spelling is still read, with a FutureWarning naming the new one.
@@ -70,7 +70,25 @@ def _stage_classes() -> dict[str, type]:
         "clusters": ClusterParams,
         "flow": FlowParams,
         "quality": QualityParams,
+        "run": RunParams,
     }
+
+
+@dataclasses.dataclass(frozen=True)
+class RunParams:
+    """How a run uses the machine; every field is a TOML key of the ``[run]`` table."""
+
+    jobs: int = 0
+    """Cores the run may use: 1 computes every chunk in the calling thread; 2 or more
+    also in a second, forked process where forking is safe (else in worker threads),
+    whether or not other programs keep the cores busy; 0 (default) decides by itself
+    (see :func:`rbcvision.pipeline.process_video`'s ``processes``). At most the
+    cores this process may run on."""
+
+    def __post_init__(self):
+        if isinstance(self.jobs, bool) or not isinstance(self.jobs, int) or self.jobs < 0:
+            raise RbcVisionError(f"run.jobs must be a whole number of cores >= 0 (0: "
+                                 f"automatic), got {self.jobs!r}")
 
 
 def _default(name: str):
@@ -105,6 +123,8 @@ class PipelineConfig:
         The flow estimate (:mod:`rbcvision.flow`).
     quality : QualityParams
         Limits of the summary's warnings (:mod:`rbcvision.quality`).
+    run : RunParams
+        How many cores the run may use (:class:`RunParams`).
     """
 
     read: ReadParams = dataclasses.field(default_factory=_default("read"))
@@ -116,6 +136,7 @@ class PipelineConfig:
     clusters: ClusterParams = dataclasses.field(default_factory=_default("clusters"))
     flow: FlowParams = dataclasses.field(default_factory=_default("flow"))
     quality: QualityParams = dataclasses.field(default_factory=_default("quality"))
+    run: RunParams = dataclasses.field(default_factory=RunParams)
 
     def __post_init__(self):
         for name, cls in _stage_classes().items():

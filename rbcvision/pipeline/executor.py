@@ -43,11 +43,13 @@ _TAIL_CHUNKS = 2
 _MIN_IDLE_CORES = 0.5
 # Chunks decoded ahead by the reader thread (memory: this many chunks more).
 _PREFETCH_CHUNKS = 1
+# Cores this process may run on.
+_CORES = max(1, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity")
+             else (os.cpu_count() or 1))
 # Worker threads computing whole chunks (foreground, empty test, detections) at
-# once, one per core up to two; as many chunks are in flight (memory: a
-# foreground chunk each).
-_WORKERS = max(1, min(2, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity")
-                      else (os.cpu_count() or 1)))
+# once, one per core up to two (or ``jobs``); as many chunks are in flight
+# (memory: a foreground chunk each).
+_WORKERS = min(2, _CORES)
 # Process mode (``process_video(processes=...)``): detect_cells holds the GIL, so
 # a second thread gains nothing; a forked worker process computes chunks while
 # this process computes others and collects. Auto mode only from this many
@@ -81,6 +83,11 @@ class ChunkExecutor:
         Bytes of one shared-memory slot for a chunk's frames.
     idle_cores : float or None
         Idle cores measured by a :class:`CpuProbe` (None: unknown).
+    jobs : int
+        Cores the run may use (capped at the cores this process may run on): 1
+        serial; 2 or more in parallel (a worker process where ``processes`` allows
+        and forking is safe, else that many worker threads) however busy the
+        machine; 0 (default) automatic, as described under ``processes``.
 
     Attributes
     ----------
@@ -93,8 +100,10 @@ class ChunkExecutor:
     """
 
     def __init__(self, work: Callable, context, *, threads: bool, processes: bool | None,
-                 n_frames: int, slot_bytes: int, idle_cores: float | None):
+                 n_frames: int, slot_bytes: int, idle_cores: float | None, jobs: int = 0):
         self.work, self.context, self.idle_cores = work, context, idle_cores
+        self.jobs = min(jobs, _CORES)   # 0: automatic
+        threads = threads and self.jobs != 1
         # Forked before any thread of ours starts (reader, pool, tqdm's monitor): the
         # child inherits the context and the compiled numba kernels, so starting costs
         # ~15 ms and nothing is pickled but the chunks.
@@ -104,13 +113,14 @@ class ChunkExecutor:
             threads = False   # neither a process nor threads would get a core
         self.mode = ("process" if self.process is not None else
                      "threads" if threads else "serial")
-        # With threads and no process: a pool of _WORKERS threads computes whole
-        # chunks (OpenCV, decoding and nogil kernels run on both cores). With a worker
+        # With threads and no process: a pool of workers computes whole chunks
+        # (OpenCV, decoding and nogil kernels run on both cores). With a worker
         # process instead, the caller's thread computes the chunks it has no room for.
-        self.pool = (ThreadPoolExecutor(_WORKERS, thread_name_prefix="rbcvision-detect")
+        workers = self.jobs or _WORKERS
+        self.pool = (ThreadPoolExecutor(workers, thread_name_prefix="rbcvision-detect")
                      if threads and self.process is None else None)
         self.depth = (_PROCESS_QUEUE + 1 if self.process is not None
-                      else _WORKERS if threads else 0)
+                      else workers if threads else 0)
         self.prefetch = _PREFETCH_CHUNKS if threads else 0
         self.chunks_in_process = 0
 
@@ -148,8 +158,8 @@ class ChunkExecutor:
 
     def _start_process(self, want: bool | None, n_frames: int, slot_bytes: int):
         """The forked chunk worker if process mode applies and it starts, else None."""
-        if want is False or (want is None and (n_frames < _PROCESS_MIN_FRAMES
-                                               or _WORKERS < 2 or self._busy())):
+        if want is False or (want is None and not self.jobs and (
+                n_frames < _PROCESS_MIN_FRAMES or _WORKERS < 2 or self._busy())):
             return None
         why = _fork_unsafe()
         if why is None:
@@ -157,7 +167,7 @@ class ChunkExecutor:
                 return _ChunkProcess(self.work, self.context, slot_bytes)
             except (OSError, RuntimeError, AssertionError) as exc:  # start-up failure
                 why = f"the worker process did not start ({exc})"
-        if want:
+        if want:   # (asked for by processes=True; jobs >= 2 allows threads as well)
             warnings.warn(f"processes=True: {why}; computing the chunks on threads instead",
                           stacklevel=5)
         else:
@@ -165,9 +175,11 @@ class ChunkExecutor:
         return None
 
     def _busy(self) -> bool:
-        """Less than ``_MIN_IDLE_CORES`` core was idle while the background was estimated."""
+        """Automatic mode and less than ``_MIN_IDLE_CORES`` core was idle while the
+        background was estimated."""
         idle = self.idle_cores
-        return idle is not None and _WORKERS >= 2 and idle < _MIN_IDLE_CORES
+        return (not self.jobs and idle is not None and _WORKERS >= 2
+                and idle < _MIN_IDLE_CORES)
 
 
 class CpuProbe:

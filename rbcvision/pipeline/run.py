@@ -122,7 +122,8 @@ class ProcessResult:
 
 def process_video(path, *, calibration: Calibration | None = None, config=None,
                   viscosity_mPas: float | None = None, progress: bool = False,
-                  threads: bool = True, processes: bool | None = None) -> ProcessResult:
+                  threads: bool = True, processes: bool | None = None,
+                  jobs: int | None = None) -> ProcessResult:
     """Run every stage on one recording and return its tables.
 
     Parameters
@@ -157,6 +158,13 @@ def process_video(path, *, calibration: Calibration | None = None, config=None,
         where it is not (no 'fork' on the platform, other threads running, a
         daemonic process), falling back to threads. ``False``: threads only.
         Ignored without ``threads`` (batch workers must never fork).
+    jobs : int, optional
+        Cores the run may use, at most those this process may run on: 1 computes
+        every chunk in this thread (as ``threads=False``); 2 or more in parallel
+        whatever the machine's load (a forked worker process unless ``processes``
+        is False or forking is unsafe, else worker threads); 0 automatic, as
+        ``processes`` describes. None (default): the config's ``[run] jobs``.
+        Ignored without ``threads``. Same results whatever the value.
 
     Returns
     -------
@@ -167,7 +175,7 @@ def process_video(path, *, calibration: Calibration | None = None, config=None,
     from ..quality import image_notes, image_quality, track_notes
     from ..reading import open_recording
 
-    config = _validate(config, viscosity_mPas, processes)
+    config, jobs = _validate(config, viscosity_mPas, processes, jobs)
     path = Path(path)
     timer, notes = _Timer(), []
     t = time.perf_counter()
@@ -183,7 +191,7 @@ def process_video(path, *, calibration: Calibration | None = None, config=None,
         timer.lap("channels", t)
         col = _stream(path, rec, background, found, calibration, config, timer, notes,
                       threads=threads, processes=processes, idle_cores=probe.idle_cores(),
-                      progress=progress)
+                      progress=progress, jobs=jobs)
         info = diagnostics.RecordingInfo(path, n_input, shape, bit_depth, rec.truncated_at)
     notes += diagnostics.truncation_notes(info, col.frames_read)
     linked, pairs_px, clusters_px, tracks_px, t = _link_and_cluster(col, config, notes, timer)
@@ -213,9 +221,10 @@ def process_video(path, *, calibration: Calibration | None = None, config=None,
                          overlay, config.read)
 
 
-def _validate(config, viscosity_mPas, processes):
-    """The config (defaults if None), checked with the other arguments."""
-    from ..config import PipelineConfig
+def _validate(config, viscosity_mPas, processes, jobs):
+    """The config (defaults if None) and the cores to use, checked with the other
+    arguments."""
+    from ..config import PipelineConfig, RunParams
 
     config = config or PipelineConfig()
     if not isinstance(config, PipelineConfig):
@@ -226,7 +235,17 @@ def _validate(config, viscosity_mPas, processes):
     if processes not in (None, True, False):
         raise RbcVisionError(f"processes must be True, False or None (auto), got "
                              f"{processes!r}")
-    return config
+    if jobs is None:
+        jobs = config.run.jobs
+    else:   # the [run] table's check, with the argument's name
+        try:
+            RunParams(jobs=jobs)
+        except RbcVisionError:
+            raise RbcVisionError(f"jobs must be a whole number of cores >= 0 (0: automatic),"
+                                 f" got {jobs!r}") from None
+    if jobs == 1 and processes:
+        raise RbcVisionError("processes=True needs a second core: give jobs >= 2 or 0")
+    return config, jobs
 
 
 class _Timer:
@@ -247,7 +266,7 @@ class _Timer:
 
 def _stream(path: Path, rec, background, found: list, calibration: Calibration, config,
             timer: _Timer, notes: list, *, threads: bool, processes: bool | None,
-            idle_cores: float | None, progress: bool) -> _Collector:
+            idle_cores: float | None, progress: bool, jobs: int = 0) -> _Collector:
     """Every chunk through the work and, in order, through flow, clusters and linking."""
     from ..flow import FlowEstimator
 
@@ -260,7 +279,7 @@ def _stream(path: Path, rec, background, found: list, calibration: Calibration, 
     t = time.perf_counter()
     ex = executor.ChunkExecutor(chunk_work, context, threads=threads, processes=processes,
                                 n_frames=len(rec.frame_indices), slot_bytes=chunk * h * w * 8,
-                                idle_cores=idle_cores)
+                                idle_cores=idle_cores, jobs=jobs)
     col = _Collector(found, (h, w), flow_est, config, calibration, timer, notes,
                      threaded=ex.mode != "serial", parallel=ex.parallel)
     t = timer.lap("process_start", t) if ex.mode == "process" else t
