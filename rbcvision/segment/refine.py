@@ -223,7 +223,8 @@ def _close_chains(cells, members, ch: Channel, gap_range):
     return chains
 
 
-@njit(cache=True, nogil=True)
+# inline="always": compiled into its callers (a separate compilation costs more)
+@njit(cache=True, nogil=True, inline="always")
 def _crossing_range(xy, ox, oy, dx, dy, at):
     """Smallest and largest ``s`` where outline ``xy`` crosses ``offset = at``."""
     lo, hi = np.inf, -np.inf
