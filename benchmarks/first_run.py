@@ -126,8 +126,11 @@ class _CompileListener:
                     d, t, n = self._stack[-1]
                     self._stack[-1] = (d, t, n + total)
                     self.parents.setdefault(name, set()).add(_name(d))
+                else:
+                    self.top[name] = disp
 
         self._stack: list = []
+        self.top: dict[str, object] = {}   # dispatchers compiled first-hand (not nested)
         self.rows: dict[str, list] = {}
         self.parents: dict[str, set] = {}
         self.listener = Listener()
@@ -153,7 +156,15 @@ def child_kernels(video: Path, jobs: int | None) -> None:
         main(argv)
         cpu = time.process_time() - c0
     parents = {k: sorted(v) for k, v in rec.parents.items()}
-    print(json.dumps({"cpu_s": cpu, "rows": rec.rows, "parents": parents}))
+    # numba's own timers (wall s, nested compiles included) of the top-level kernels:
+    # the whole compile lock, and the part of it spent in LLVM
+    timers = {"compiler_lock": 0.0, "llvm_lock": 0.0}
+    for disp in rec.top.values():
+        for cres in disp.overloads.values():
+            for key in timers:
+                timers[key] += cres.metadata.get("timers", {}).get(key, 0.0)
+    print(json.dumps({"cpu_s": cpu, "rows": rec.rows, "parents": parents,
+                      "timers": timers}))
 
 
 def kernel_table(video: Path, jobs: int | None, top: int) -> None:
@@ -169,6 +180,10 @@ def kernel_table(video: Path, jobs: int | None, top: int) -> None:
     print(f"\nper-kernel compile CPU (one cold in-process run: {data['cpu_s']:.1f} s CPU "
           f"in all, {own:.1f} s compiling, {len(rows)} dispatchers, "
           f"{sum(r[0] for _, r in rows)} compilations)")
+    tm = data["timers"]
+    if tm["compiler_lock"] > 0:
+        print(f"LLVM's share of the compile (numba's timers, wall): "
+              f"{tm['llvm_lock'] / tm['compiler_lock']:.0%} of {tm['compiler_lock']:.1f} s")
     print(f"{'dispatcher':64s} {'n':>3s} {'own_s':>7s} {'incl_s':>7s}  called from")
     for name, (n, self_s, incl) in rows[:top]:
         called = ", ".join(p.rsplit(".", 1)[-1] for p in data["parents"].get(name, []))
