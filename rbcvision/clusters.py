@@ -273,8 +273,7 @@ def _gap_on_line(sa, oa, sb, ob, at):
     return _first_crossing(sb, ob, at) - _last_crossing(sa, oa, at), at
 
 
-# inline="always": compiled into its callers (a separate compilation costs more)
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _range(v):
     """Smallest and largest of a non-empty 1-D array (a loop: cheaper to compile)."""
     lo, hi = v[0], v[0]
@@ -283,7 +282,7 @@ def _range(v):
     return lo, hi
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _crossings(su, off, at):
     m = su.shape[0]
     out = np.empty(m)
@@ -298,13 +297,13 @@ def _crossings(su, off, at):
     return out[:c]
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _first_crossing(su, off, at):
     c = _crossings(su, off, at)
     return _range(c)[0] if c.shape[0] else np.nan
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _last_crossing(su, off, at):
     c = _crossings(su, off, at)
     return _range(c)[1] if c.shape[0] else np.nan

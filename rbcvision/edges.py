@@ -28,8 +28,7 @@ from .selection import median_inplace
 # top (tl-tr), right (tr-br), bottom (br-bl), left (bl-tl).
 
 
-# inline="always": compiled into its callers (a separate compilation costs more)
-@njit(cache=True, nogil=True, inline="always")
+@njit(cache=True, nogil=True)
 def _edge_point(img, eid, h, w, level):
     if eid < h * w:  # horizontal edge (r, c) - (r, c + 1)
         r, c = eid // w, eid % w

@@ -223,8 +223,7 @@ def min_distance_nb(a, b, ub):
     return min(_vertex_edge(a, b, bbox, abox, ub), _vertex_edge(b, a, abox, bbox, ub))
 
 
-# inline="always": compiled into its callers (a separate compilation costs more)
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _bbox(p):
     """``(x_min, y_min, x_max, y_max)`` of a (K, 2) array (loops: cheap to compile)."""
     x0, y0 = p[0, 0], p[0, 1]
@@ -235,7 +234,7 @@ def _bbox(p):
     return x0, y0, x1, y1
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _near_box(x, y, box, r):
     return box[0] - r <= x <= box[2] + r and box[1] - r <= y <= box[3] + r
 
@@ -273,7 +272,7 @@ def _vertex_edge(points, poly, pbox, qbox, ub):
     return np.sqrt(best) if np.isfinite(best) else ub
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _inside(x, y, poly):
     # Even-odd rule, as matplotlib's Path.contains_points for a simple polygon.
     m = poly.shape[0]
@@ -288,7 +287,7 @@ def _inside(x, y, poly):
     return c
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _side(ax, ay, ex, ey, px, py):
     # Orientation of p about the edge a + t e; 0 within rounding of collinear.
     c = ex * (py - ay) - ey * (px - ax)

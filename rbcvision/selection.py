@@ -16,8 +16,7 @@ import math
 from numba import njit
 
 
-# inline="always": compiled into its callers (a separate compilation costs more)
-@njit(cache=True, nogil=True, inline="always")
+@njit(cache=True, nogil=True)
 def _before(x, y):
     """``x < y`` with NaN after every number (``np.sort``'s order)."""
     return x < y or (y != y and x == x)

@@ -50,8 +50,7 @@ def width_profile(su, ou):
     return centres, wid
 
 
-# inline="always": compiled into its callers (a separate compilation costs more)
-@njit(cache=True, nogil=True, inline="always")
+@njit(cache=True, nogil=True)
 def _best_notch(wid, lo, hi, min_lo, min_hi):
     """Deepest width minimum in bins [lo, hi) with >= min_lo bins before it and
     >= min_hi bins after it."""
@@ -273,7 +272,7 @@ def _side_tips(su, ou, lo, hi, mid, min_abs):
     return 0.5 * (top + bottom)
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(cache=True, nogil=True)
 def _rear_crossings(su, ou, levels, limit):
     """Rear-most crossing (s < limit) of each line ``offset = level``; NaN if none."""
     out = np.full(len(levels), np.inf)

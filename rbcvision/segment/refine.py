@@ -223,8 +223,7 @@ def _close_chains(cells, members, ch: Channel, gap_range):
     return chains
 
 
-# inline="always": compiled into its callers (a separate compilation costs more)
-@njit(cache=True, nogil=True, inline="always")
+@njit(cache=True, nogil=True)
 def _crossing_range(xy, ox, oy, dx, dy, at):
     """Smallest and largest ``s`` where outline ``xy`` crosses ``offset = at``."""
     lo, hi = np.inf, -np.inf
