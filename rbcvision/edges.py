@@ -44,7 +44,9 @@ def _edge_point(img, eid, h, w, level):
 def _march(img, level):
     """Closed contours of ``img > level``: (n, 2) vertices (x, y) and loop start offsets."""
     h, w = img.shape
-    nxt = np.full(2 * h * w, -1, np.int64)
+    nxt = np.empty(2 * h * w, np.int64)   # (filled in a loop: np.full is one more compilation)
+    for e in range(2 * h * w):
+        nxt[e] = -1
     hi = np.empty(4, np.bool_)
     eids = np.empty(4, np.int64)
     enter = np.empty(4, np.bool_)

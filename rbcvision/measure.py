@@ -106,8 +106,10 @@ def _outline_stats(x, y, ox, oy, dx, dy, fracs):
     lv[0] = off
     for m in range(1, n_lv):
         lv[m] = omin + fracs[m - 1] * width
-    lo = np.full(n_lv, np.inf)
-    hi = np.full(n_lv, -np.inf)
+    lo = np.empty(n_lv)   # (filled in a loop: np.full is one more compilation)
+    hi = np.empty(n_lv)
+    for m in range(n_lv):
+        lo[m], hi[m] = np.inf, -np.inf
     for i in range(k):
         j = (i + 1) % k
         for m in range(n_lv):

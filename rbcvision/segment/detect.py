@@ -168,10 +168,12 @@ def _quality_sums(tracer) -> dict:
 def _label_boxes(labels, n_lab):
     """(n_lab, 5) int32 ``x, y, width, height, area`` of each label (as OpenCV's stats)."""
     h, w = labels.shape
-    x0 = np.full(n_lab, w, np.int32)
-    y0 = np.full(n_lab, h, np.int32)
-    x1 = np.full(n_lab, -1, np.int32)
-    y1 = np.full(n_lab, -1, np.int32)
+    x0 = np.empty(n_lab, np.int32)   # (filled in a loop: np.full is one more compilation)
+    y0 = np.empty(n_lab, np.int32)
+    x1 = np.empty(n_lab, np.int32)
+    y1 = np.empty(n_lab, np.int32)
+    for lab in range(n_lab):
+        x0[lab], y0[lab], x1[lab], y1[lab] = w, h, -1, -1
     area = np.zeros(n_lab, np.int32)
     for r in range(h):
         for c in range(w):

@@ -275,7 +275,9 @@ def _side_tips(su, ou, lo, hi, mid, min_abs):
 @njit(cache=True, nogil=True)
 def _rear_crossings(su, ou, levels, limit):
     """Rear-most crossing (s < limit) of each line ``offset = level``; NaN if none."""
-    out = np.full(len(levels), np.inf)
+    out = np.empty(len(levels))
+    for m in range(len(levels)):
+        out[m] = np.inf
     k = len(su)
     for i in range(k):
         j = (i + 1) % k
