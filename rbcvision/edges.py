@@ -22,6 +22,8 @@ import math
 import numpy as np
 from numba import njit
 
+from .selection import median_inplace
+
 # Clockwise order of a square's corners on screen (y down): tl, tr, br, bl; its edges
 # top (tl-tr), right (tr-br), bottom (br-bl), left (bl-tl).
 
@@ -42,7 +44,9 @@ def _edge_point(img, eid, h, w, level):
 def _march(img, level):
     """Closed contours of ``img > level``: (n, 2) vertices (x, y) and loop start offsets."""
     h, w = img.shape
-    nxt = np.full(2 * h * w, -1, np.int64)
+    nxt = np.empty(2 * h * w, np.int64)   # (filled in a loop: np.full is one more compilation)
+    for e in range(2 * h * w):
+        nxt[e] = -1
     hi = np.empty(4, np.bool_)
     eids = np.empty(4, np.int64)
     enter = np.empty(4, np.bool_)
@@ -310,7 +314,7 @@ def cell_contrast(crop: np.ndarray, cov: np.ndarray) -> float:
                 if full[r, c]:
                     vals[n] = crop[r, c]
                     n += 1
-    return float(np.median(vals[:n])) if n else 0.0
+    return float(median_inplace(vals, n)) if n else 0.0
 
 
 def _gauss(img, sigma):

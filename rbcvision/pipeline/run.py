@@ -161,7 +161,7 @@ class ProcessResult:
 def process_video(path, *, calibration: Calibration | None = None, config=None,
                   viscosity_mPas: float | None = None, progress: bool = False,
                   threads: bool = True, processes: bool | None = None,
-                  outline_frames=None) -> ProcessResult:
+                  outline_frames=None, jobs: int | None = None) -> ProcessResult:
     """Run every stage on one recording and return its tables.
 
     Parameters
@@ -200,6 +200,13 @@ def process_video(path, *, calibration: Calibration | None = None, config=None,
         Frames (input indices) whose detections keep their outlines in the result
         (``ProcessResult.detections``, for overlays); default the first 60 frames
         with cells. Outlines cost memory: ask for the frames to draw.
+    jobs : int, optional
+        Cores the run may use, at most those this process may run on: 1 computes
+        every chunk in this thread (as ``threads=False``); 2 or more in parallel
+        whatever the machine's load (a forked worker process unless ``processes``
+        is False or forking is unsafe, else worker threads); 0 automatic, as
+        ``processes`` describes. None (default): the config's ``[run] jobs``.
+        Ignored without ``threads``. Same results whatever the value.
 
     Returns
     -------
@@ -211,7 +218,7 @@ def process_video(path, *, calibration: Calibration | None = None, config=None,
     from ..reading import open_recording
     from ..view import CroppedRecording, make_view, neutralise_outside
 
-    config = _validate(config, viscosity_mPas, processes)
+    config, jobs = _validate(config, viscosity_mPas, processes, jobs)
     if calibration is not None and calibration.source == "none" and (
             calibration.spatial or calibration.temporal):
         calibration = dataclasses.replace(calibration, source="api")   # given by the caller
@@ -235,7 +242,7 @@ def process_video(path, *, calibration: Calibration | None = None, config=None,
         col = _stream(path, rec, background, found, calibration, config, timer, notes,
                       threads=threads, processes=processes, idle_cores=probe.idle_cores(),
                       progress=progress, outline_frames=outline_frames,
-                      mask=None if view is None else view.mask)
+                      mask=None if view is None else view.mask, jobs=jobs)
         info = diagnostics.RecordingInfo(path, n_input, shape, bit_depth, rec.truncated_at)
     notes += diagnostics.truncation_notes(info, col.frames_read)
     linked, pairs_px, clusters_px, tracks_px, t = _link_and_cluster(col, config, notes, timer)
@@ -303,9 +310,10 @@ def _fragments(linked: pd.DataFrame):
                            linked["particle"], edge=edge)
 
 
-def _validate(config, viscosity_mPas, processes):
-    """The config (defaults if None), checked with the other arguments."""
-    from ..config import PipelineConfig
+def _validate(config, viscosity_mPas, processes, jobs):
+    """The config (defaults if None) and the cores to use, checked with the other
+    arguments."""
+    from ..config import PipelineConfig, RunParams
 
     config = config or PipelineConfig()
     if not isinstance(config, PipelineConfig):
@@ -316,7 +324,17 @@ def _validate(config, viscosity_mPas, processes):
     if processes not in (None, True, False):
         raise RbcVisionError(f"processes must be True, False or None (auto), got "
                              f"{processes!r}")
-    return config
+    if jobs is None:
+        jobs = config.run.jobs
+    else:   # the [run] table's check, with the argument's name
+        try:
+            RunParams(jobs=jobs)
+        except RbcVisionError:
+            raise RbcVisionError(f"jobs must be a whole number of cores >= 0 (0: automatic),"
+                                 f" got {jobs!r}") from None
+    if jobs == 1 and processes:
+        raise RbcVisionError("processes=True needs a second core: give jobs >= 2 or 0")
+    return config, jobs
 
 
 class _Timer:
@@ -338,7 +356,7 @@ class _Timer:
 def _stream(path: Path, rec, background, found: list, calibration: Calibration, config,
             timer: _Timer, notes: list, *, threads: bool, processes: bool | None,
             idle_cores: float | None, progress: bool, outline_frames=None,
-            mask=None) -> _Collector:
+            mask=None, jobs: int = 0) -> _Collector:
     """Every chunk through the work and, in order, through flow, clusters and linking."""
     from ..flow import FlowEstimator
 
@@ -352,7 +370,7 @@ def _stream(path: Path, rec, background, found: list, calibration: Calibration, 
     t = time.perf_counter()
     ex = executor.ChunkExecutor(chunk_work, context, threads=threads, processes=processes,
                                 n_frames=len(rec.frame_indices), slot_bytes=chunk * h * w * 8,
-                                idle_cores=idle_cores)
+                                idle_cores=idle_cores, jobs=jobs)
     col = _Collector(found, (h, w), flow_est, config, calibration, timer, notes,
                      threaded=ex.mode != "serial", parallel=ex.parallel,
                      outline_frames=outline_frames, noise=background.noise)
