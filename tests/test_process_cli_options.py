@@ -123,3 +123,20 @@ def test_a_frame_rate_from_the_file_metadata_is_pointed_out(clip, tmp_path):
         res = process_video(avi)
     assert res.summary["calibration"]["fps"] == pytest.approx(30.0)
     assert any("playback rate" in n for n in res.summary["notes"])
+
+
+@pytest.mark.parametrize("jobs", ["1", "2"])
+def test_jobs_on_the_command_line(clip, tmp_path, capsys, jobs):
+    path, _ = clip
+    out = tmp_path / "r"
+    _run(["process", str(path), "--out", str(out), "-q", "--jobs", jobs], capsys)
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["frames_read"] == 40
+    assert (summary["parallel"]["mode"] == "serial") == (jobs == "1")
+
+
+def test_bad_jobs_is_one_line(clip, tmp_path, capsys):
+    path, _ = clip
+    code = main(["process", str(path), "--out", str(tmp_path / "r"), "-q", "--jobs", "-1"])
+    err = capsys.readouterr().err
+    assert code == 2 and err.count("\n") == 1 and "jobs must be a whole number" in err

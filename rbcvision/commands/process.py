@@ -15,6 +15,9 @@ def add_arguments(p):
                    help="table format (default parquet)")
     p.add_argument("--viscosity-mpas", type=float, default=None,
                    help="suspending-medium viscosity, for the capillary number")
+    p.add_argument("--jobs", type=int, default=None, metavar="N",
+                   help="cores the run may use: 1 serial, 2 or more in parallel, 0 automatic "
+                   "(default: the config's [run] jobs, 0)")
     frames = p.add_argument_group("frames to process (default all)")
     frames.add_argument("--first-frame", type=int, default=None, metavar="N",
                         help="first frame to process, 0-based ([read] first_frame)")
@@ -72,7 +75,7 @@ def run(args):
     result = process_video(video, calibration=calibration, config=config,
                            viscosity_mPas=args.viscosity_mpas,
                            progress=not getattr(args, "quiet", False),
-                           outline_frames=outline_frames)
+                           outline_frames=outline_frames, jobs=args.jobs)
     out = result.write(args.out, fmt=args.format, overlay=args.overlay,
                        overlay_frames=outline_frames, overlay_video=args.overlay_video,
                        quicklook=args.quicklook)
