@@ -1,0 +1,230 @@
+"""One channel's trackpy linker, its search ranges, cut cells and the stitching of pieces."""
+
+from __future__ import annotations
+
+import functools
+import math
+
+import numpy as np
+import pandas as pd
+
+from ..errors import RbcVisionError
+from .params import LinkParams
+from .predict import _TrackVelocityPredictor
+from .velocity import track_velocity
+
+#: largest group of cells within reach of each other that trackpy solves at once (its
+#: default, 15, can take minutes on one frame of a crowded view: the search is
+#: exhaustive); larger groups are split by the adaptive search, else not linked
+_MAX_SUBNET = 10
+
+
+@functools.lru_cache(maxsize=1)
+def _bounded_linker(trackpy):
+    """trackpy's ``Linker`` with ``_MAX_SUBNET`` as its adaptive subnet size."""
+    return type("BoundedLinker", (trackpy.linking.Linker,),
+                {"MAX_SUB_NET_SIZE_ADAPTIVE": _MAX_SUBNET})
+
+
+class _ChannelLinker:
+    """One channel's trackpy ``Linker``, fed frame by frame (``v`` set: de-flowed
+    ``s, offset`` and stitched; else ``x, y``)."""
+
+    def __init__(self, trackpy, search_range, params: LinkParams, neighbour_px: float, *,
+                 v: float | None = None, stitch=None, cut: _CutEnds | None = None):
+        ndim = 2
+        smallest = float(np.min(search_range))
+        self.oversize = trackpy.linking.utils.SubnetOversizeException
+        self.dense_frames = 0
+        self.linker = _bounded_linker(trackpy)(
+            search_range, memory=params.memory,
+            # pooling over a rouleau is for channels (single file); a chamber's
+            # neighbours may move apart
+            predictor=_TrackVelocityPredictor(ndim, neighbour_px, params.velocity_window,
+                                              params.pool_velocities and v is not None),
+            adaptive_stop=0.1 * smallest, adaptive_step=0.9)
+        self.v, self.stitch, self.memory, self.cut = v, stitch, params.memory, cut
+        self.last_t = None
+        self.parts: list[dict] = []
+
+    def add(self, sub: pd.DataFrame) -> None:
+        frame = sub["frame"].to_numpy(np.int64)
+        if self.v is None:
+            pos = np.c_[sub["x"].to_numpy(float), sub["y"].to_numpy(float)]
+        else:
+            s = self.cut.axial(sub) if self.cut is not None else sub["s"].to_numpy(float)
+            pos = np.c_[s - self.v * frame, sub["offset"].to_numpy(float)]
+        good = np.isfinite(pos).all(axis=1)
+        particle = np.full(len(sub), -1, np.int64)
+        where = np.flatnonzero(good)
+        if len(where):
+            fr = frame[where]
+            cuts = np.flatnonzero(np.diff(fr)) + 1
+            for idx in np.split(where, cuts):
+                self._level(int(frame[idx[0]]), pos[idx])
+                particle[idx] = self.linker.particle_ids
+        part = {"frame": frame, "particle": particle}
+        if self.v is not None:
+            part.update(s=s, offset=sub["offset"].to_numpy(float))
+        self.parts.append(part)
+
+    def _level(self, t: int, coords: np.ndarray) -> None:
+        if self.last_t is None:
+            self._start(t, coords)
+        else:
+            if t <= self.last_t:
+                raise RbcVisionError(f"TrackLinker.add needs whole frames after the last "
+                                     f"one added: got frame {t} after frame {self.last_t}")
+            for gap in range(self.last_t + 1, t):   # frames without cells count for memory
+                self.linker.next_level(np.empty((0, coords.shape[1])), gap)
+            try:
+                self.linker.next_level(coords, t)
+            except self.oversize:
+                # too many cells within reach of each other to link (even the adaptive
+                # search gives up): their tracks end here and new ones start
+                self.dense_frames += 1
+                self._start(t, coords)
+        self.last_t = t
+
+    def _start(self, t: int, coords: np.ndarray) -> None:
+        """New tracks for every point of frame ``t``."""
+        # init_level restarts trackpy's class-wide track counter, shared with the
+        # other channels' linkers: their next tracks would reuse ids they hold
+        tracks = self.linker.track_cls
+        after = next(tracks.counter) if hasattr(tracks, "counter") else 0
+        self.linker.init_level(coords, t)
+        if self.last_t is None:
+            tracks.reset_counter(max(after, len(coords)))
+            return
+        for i, point in enumerate(self.linker.hash.points):   # (init_level numbers from 0)
+            point.track.id = after + i
+        tracks.reset_counter(after + len(coords))
+
+    def particles(self) -> np.ndarray:
+        f = pd.DataFrame({k: np.concatenate([p[k] for p in self.parts]) for k in self.parts[0]})
+        if self.v is None:
+            return f["particle"].to_numpy(np.int64).copy()
+        return _stitch(f, self.v, *self.stitch, self.memory)
+
+
+class _CutEnds:
+    """Where trackpy should look for a cell cut by an end of the view: its uncut end.
+
+    A cell leaving (entering) the view loses its front (rear) to the image
+    border, so its visible centroid lags (leads) its true one by up to half a
+    length — beyond the axial search range — and the neighbour behind (ahead)
+    may take the cut cell's detection. The uncut end is where the whole cell's
+    end is: the cut cell is linked at that end plus the median end-to-centroid
+    distance of the whole cells (taken from the first rows that have them).
+
+    Parameters
+    ----------
+    view_px : float
+        Length of the channel's axis in view: ``s`` runs from 0 to it.
+    length_px : float
+        Median cell length; an end within 15 % of it from an end of the view is cut.
+    """
+
+    def __init__(self, view_px: float, length_px: float):
+        self.view_px, self.length_px = view_px, length_px
+        self.tol = 0.15 * length_px
+        self.to_front = self.to_rear = math.nan    # median centroid-to-end distances (px)
+
+    def axial(self, sub: pd.DataFrame) -> np.ndarray:
+        """``s`` of each row (px), cut cells' replaced by their uncut end's estimate."""
+        s = sub["s"].to_numpy(float)
+        if not {"edge", "front", "rear"} <= set(sub.columns) or not len(sub):
+            return s
+        edge = sub["edge"].to_numpy(bool)
+        front, rear = sub["front"].to_numpy(float), sub["rear"].to_numpy(float)
+        if not math.isfinite(self.to_front):
+            whole = ~edge & np.isfinite(front) & np.isfinite(rear) & np.isfinite(s)
+            if not whole.any():
+                return s
+            self.to_front = float(np.median(front[whole] - s[whole]))
+            self.to_rear = float(np.median(s[whole] - rear[whole]))
+        short = edge & (front - rear < self.length_px)   # longer: a merged blob, leave it
+        front_cut = short & (front >= self.view_px - self.tol) & (rear > self.tol)
+        rear_cut = short & (rear <= self.tol) & (front < self.view_px - self.tol)
+        s = s.copy()
+        s[front_cut] = rear[front_cut] + self.to_rear
+        s[rear_cut] = front[rear_cut] - self.to_front
+        return s
+
+
+def search_ranges(sub: pd.DataFrame, sigma: float, params: LinkParams) -> tuple[float, float]:
+    """Axial and cross search ranges (px) from the cells' median size and the flow spread."""
+    length, width = _median_size(sub)
+    r_s = params.search_fraction * length
+    if math.isfinite(sigma):
+        # An uncertain flow needs room, but never more than ~ half a cell spacing.
+        r_s = max(r_s, min(3.0 * sigma, 0.7 * length))
+    return max(r_s, 1.0), max(params.offset_search_fraction * width, 1.0)
+
+
+def _median_size(sub: pd.DataFrame) -> tuple[float, float]:
+    """Median cell length and width (px) in a channel; sqrt(area) where unmeasured."""
+    length = float(np.nanmedian(sub["length"])) if len(sub) else math.nan
+    width = float(np.nanmedian(sub["width"])) if "width" in sub and len(sub) else length
+    if not math.isfinite(length) or length <= 0:
+        length = math.sqrt(max(float(np.nanmedian(sub.get("area", pd.Series([25.0])))), 1.0))
+    if not math.isfinite(width) or width <= 0:
+        width = length
+    return length, width
+
+
+def _free_size(sub) -> float:
+    """Median cell size (px) outside channels: the larger extent, else sqrt(area)."""
+    ext = np.fmax(sub["length"].to_numpy(float), sub["width"].to_numpy(float)) \
+        if {"length", "width"} <= set(sub.columns) else np.full(len(sub), np.nan)
+    size = float(np.nanmedian(ext)) if np.isfinite(ext).any() else math.nan
+    if not math.isfinite(size) or size <= 0:
+        area = float(np.nanmedian(sub["area"])) if "area" in sub else math.nan
+        size = math.sqrt(area) if math.isfinite(area) and area > 0 else 5.0
+    return size
+
+
+def _stitch(f: pd.DataFrame, v0: float, r_s: float, r_o: float, memory: int) -> np.ndarray:
+    """Join track pieces: B continues A if it starts just after A ends, where A would be.
+
+    The bridge uses the fitted velocity of B (else A, else the flow ``v0``);
+    each end joins at most one start (mutual best by axial residual).
+    """
+    particle = f["particle"].to_numpy(np.int64).copy()
+    ok = particle >= 0
+    if ok.sum() < 2:
+        return particle
+    g = f[ok].assign(velocity=track_velocity(f[ok])).sort_values("frame", kind="stable")
+    by = g.groupby("particle", sort=False)
+    first, last = by.head(1).set_index("particle"), by.tail(1).set_index("particle")
+    ends = pd.DataFrame({"a": last.index, "fa": last["frame"].to_numpy(),
+                         "sa": last["s"].to_numpy(), "oa": last["offset"].to_numpy(),
+                         "va": last["velocity"].to_numpy()})
+    starts = pd.DataFrame({"b": first.index, "fb": first["frame"].to_numpy(),
+                           "sb": first["s"].to_numpy(), "ob": first["offset"].to_numpy(),
+                           "vb": first["velocity"].to_numpy()})
+    cands = []
+    for gap in range(1, memory + 2):
+        cands.append(ends.assign(fb=ends["fa"] + gap).merge(starts, on="fb"))
+    c = pd.concat(cands, ignore_index=True)
+    if len(c) == 0:
+        return particle
+    v = c["vb"].where(np.isfinite(c["vb"]), c["va"]).fillna(v0).to_numpy()
+    c["res"] = np.abs(c["sa"] + v * (c["fb"] - c["fa"]) - c["sb"])
+    c = c[(c["res"] <= r_s) & (np.abs(c["oa"] - c["ob"]) <= r_o) & (c["a"] != c["b"])]
+    c = c.sort_values("res", kind="stable")
+    c = c.drop_duplicates("a").drop_duplicates("b")
+    c = c.merge(c.drop_duplicates("b")[["a", "b"]], on=["a", "b"])
+    if len(c) == 0:
+        return particle
+    parent = dict(zip(c["b"].to_numpy().tolist(), c["a"].to_numpy().tolist(), strict=True))
+
+    def root(p):
+        while p in parent:
+            p = parent[p]
+        return p
+
+    roots = {p: root(p) for p in parent}
+    lookup = np.vectorize(lambda p: roots.get(p, p), otypes=[np.int64])
+    particle[ok] = lookup(particle[ok])
+    return particle

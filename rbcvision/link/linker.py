@@ -1,0 +1,169 @@
+"""Linking a recording's detections, chunk by chunk or at once."""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import math
+import warnings
+
+import numpy as np
+import pandas as pd
+
+from .channel import _ChannelLinker, _CutEnds, _free_size, _median_size, search_ranges
+from .params import LinkParams
+from .velocity import track_velocity
+
+
+@contextlib.contextmanager
+def _quiet_trackpy():
+    """Silence trackpy's per-frame INFO lines (it logs to stdout) and restore after."""
+    logger = logging.getLogger("trackpy")
+    level = logger.level
+    logger.setLevel(max(level, logging.WARNING))
+    try:
+        with warnings.catch_warnings():
+            warnings.filterwarnings("ignore", module="trackpy")
+            yield
+    finally:
+        logger.setLevel(level)
+
+
+def link_tracks(detections: pd.DataFrame, channels, flow, *, params: LinkParams = LinkParams()):  # noqa: B008 (frozen)
+    """Give every detection a track id and every track its axial velocity.
+
+    Parameters
+    ----------
+    detections : DataFrame
+        The detections table (``frame``, ``x``, ``y``, ``channel``, ``s``,
+        ``offset``, ``length``, ``width``, ``area``, ...), with ``s`` increasing
+        downstream (channels oriented by :func:`rbcvision.flow.orient_channels`).
+    channels : sequence of Channel
+        The oriented channels.
+    flow : dict
+        Channel id -> :class:`~rbcvision.flow.ChannelFlow` (px per frame,
+        downstream); a missing or unmeasured channel is linked without de-flowing.
+    params : LinkParams
+        Memory and search ranges.
+
+    Returns
+    -------
+    DataFrame
+        A copy of ``detections`` (same index) with ``particle`` (int64, unique
+        across channels, -1 if the row could not be linked) and ``velocity``
+        (float64, px per frame along the axis from a line fit of ``s`` against
+        ``frame`` over the track; NaN for single-frame tracks and cells outside
+        every channel).
+
+    Notes
+    -----
+    Cells outside every channel (a wide chamber) are linked in ``(x, y)`` with
+    the same predictor and ``free_search_fraction`` of the median cell size.
+    The same as :class:`TrackLinker` fed the whole table at once.
+    """
+    out = detections.copy()
+    if len(out) == 0:
+        out["particle"] = np.full(0, -1, np.int64)
+        out["velocity"] = np.full(0, np.nan)
+        return out
+    order = np.argsort(out["frame"].to_numpy(np.int64), kind="stable")
+    linker = TrackLinker(channels, flow, params=params, reference=detections)
+    linker.add(out.iloc[order])
+    particle = np.empty(len(out), np.int64)
+    particle[order] = linker.particles()
+    return with_tracks(out, particle, channels)
+
+
+def with_tracks(cells: pd.DataFrame, particle: np.ndarray, channels) -> pd.DataFrame:
+    """``cells`` (modified) with ``particle`` and the tracks' ``velocity`` columns."""
+    cells["particle"] = np.asarray(particle, np.int64)
+    inside = cells["channel"].isin({c.id for c in channels}).to_numpy()
+    cells["velocity"] = (np.where(inside, track_velocity(cells), np.nan) if len(cells)
+                         else np.full(0, np.nan))
+    return cells
+
+
+class TrackLinker:
+    """Link detections into tracks chunk by chunk, as they are found.
+
+    Each channel is linked with its own trackpy ``Linker`` in de-flowed
+    coordinates (cells outside every channel in ``x, y``), one frame after the
+    other, so that a long recording is linked while it is still being read;
+    track pieces are stitched when :meth:`particles` is called. Fed the whole
+    table at once it is :func:`link_tracks`.
+
+    Parameters
+    ----------
+    channels, flow, params
+        As for :func:`link_tracks`.
+    reference : DataFrame
+        Detections whose median cell sizes set each channel's search ranges
+        (the pipeline: those seen before the flow was final); a channel without
+        reference rows takes its first chunk's.
+    """
+
+    def __init__(self, channels, flow, *, params: LinkParams = LinkParams(),  # noqa: B008 (frozen)
+                 reference: pd.DataFrame | None = None):
+        import trackpy
+
+        self.trackpy = trackpy
+        self.params = params
+        self.flow = flow or {}
+        self.ids = {c.id for c in channels}
+        self.view_px = {c.id: float(c.length_px) for c in channels}
+        self.reference = reference
+        self._channels: dict[int, _ChannelLinker] = {}
+        self._rows: list[tuple[int, np.ndarray]] = []   # (channel, positions) per add
+        self._n = 0
+
+    def add(self, detections: pd.DataFrame) -> None:
+        """Link the next detections: whole frames, after every frame added before."""
+        channel = detections["channel"].to_numpy(np.int64)
+        for ch_id in np.unique(channel):
+            rows = np.flatnonzero(channel == ch_id)
+            sub = detections.iloc[rows]
+            linker = self._channels.get(int(ch_id))
+            if linker is None:
+                linker = self._channels[int(ch_id)] = self._new(int(ch_id), sub)
+            with _quiet_trackpy():
+                linker.add(sub)
+            self._rows.append((int(ch_id), rows + self._n))
+        self._n += len(detections)
+
+    @property
+    def dense_frames(self) -> int:
+        """Frames whose cells were too many within reach of each other to link (their
+        tracks end there and new ones start), summed over the channels."""
+        return sum(c.dense_frames for c in self._channels.values())
+
+    def particles(self) -> np.ndarray:
+        """Track id (int64, unique across channels, -1 unlinked) of every row added."""
+        out = np.full(self._n, -1, np.int64)
+        next_id = 0
+        for ch_id in sorted(self._channels):
+            rows = np.concatenate([r for c, r in self._rows if c == ch_id])
+            particle = self._channels[ch_id].particles()
+            ok = particle >= 0
+            uniq, local = np.unique(particle[ok], return_inverse=True)
+            particle[ok] = local + next_id
+            next_id += len(uniq)
+            out[rows] = particle
+        return out
+
+    def _new(self, ch_id: int, first: pd.DataFrame) -> _ChannelLinker:
+        ref = self.reference
+        sub = ref[ref["channel"] == ch_id] if ref is not None else first
+        sub = sub if len(sub) else first
+        p = self.params
+        if ch_id in self.ids:
+            f = self.flow.get(ch_id)
+            v = f.displacement_px if (f is not None and f.measured) else 0.0
+            sigma = f.uncertainty_px if (f is not None and f.measured) else math.nan
+            r_s, r_o = search_ranges(sub, sigma, p)
+            length = _median_size(sub)[0]
+            return _ChannelLinker(self.trackpy, (r_s, r_o), p, 2.0 * length, v=v,
+                                  stitch=(p.stitch_fraction * length, r_o),
+                                  cut=(_CutEnds(self.view_px[ch_id], length)
+                                       if p.uncut_ends else None))
+        size = _free_size(sub)
+        return _ChannelLinker(self.trackpy, p.free_search_fraction * size, p, 2.0 * size)

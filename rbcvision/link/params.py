@@ -1,0 +1,59 @@
+"""Settings of the linking stage (the ``[link]`` table of the configuration)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from ..errors import RbcVisionError
+
+
+@dataclass(frozen=True)
+class LinkParams:
+    """Settings of the linking; every field is a TOML key of its ``[link]`` table.
+
+    Only what linking reads: the flow estimate's settings are
+    :class:`rbcvision.flow.FlowParams`, the limits of the summary's warnings
+    :class:`rbcvision.quality.QualityParams`.
+    """
+
+    memory: int = 1
+    """Frames a cell may vanish for and keep its id."""
+    velocity_window: int = 5
+    """Latest detections of a track whose line fit predicts its next position (2:
+    the last step's velocity, trackpy's ``NearestVelocityPredict``). A longer fit
+    keeps one misplaced detection from throwing the next prediction twice as far."""
+    pool_velocities: bool = True
+    """Predict each track with the median fitted velocity of the tracks within two
+    median cell lengths (its rouleau, itself included) rather than its own: a
+    cluster's cells move together, and a young track's own velocity carries a
+    misplaced detection's full error. Channels only (not cells outside them)."""
+    uncut_ends: bool = True
+    """Link a cell cut by an end of the view (leaving or entering) at its uncut end
+    plus the whole cells' median end-to-centroid distance, not at its visible
+    centroid, which lags (leads) by up to half a length."""
+    search_fraction: float = 0.5
+    """Search range along the axis, as a fraction of the median cell length,
+    around the predicted position (cells in a cluster are about one length apart)."""
+    offset_search_fraction: float = 0.4
+    """Search range across the axis, as a fraction of the median cell width."""
+    stitch_fraction: float = 0.25
+    """After linking, a track that starts where another ended (within ``memory`` + 1
+    frames) continues it when the gap, bridged with the tracks' fitted velocities,
+    is below this fraction of the median cell length. It mends the first step of a
+    cell whose speed departs from the flow by more than the search range."""
+    free_search_fraction: float = 0.9
+    """Cells outside every channel (a wide chamber: no flow axis to de-flow along)
+    are linked in x, y with this fraction of the median cell size as search range."""
+
+    def __post_init__(self):
+        if not isinstance(self.memory, int) or self.memory < 0:
+            raise RbcVisionError(f"link.memory must be an integer >= 0, got {self.memory!r}")
+        if not isinstance(self.velocity_window, int) or self.velocity_window < 2:
+            raise RbcVisionError(f"link.velocity_window must be an integer >= 2 (frames), "
+                                 f"got {self.velocity_window!r}")
+        for name in ("search_fraction", "offset_search_fraction", "stitch_fraction",
+                     "free_search_fraction"):
+            value = getattr(self, name)
+            if not math.isfinite(value) or value <= 0:
+                raise RbcVisionError(f"link.{name} must be a positive number, got {value!r}")

@@ -1,0 +1,123 @@
+"""The per-track predictor trackpy calls to place each track in the next frame."""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+
+class _TrackVelocityPredictor:
+    """trackpy predictor: each track continues along a line fitted to its latest positions.
+
+    The line is a least-squares fit of position on frame over the track's last
+    ``window`` detections. Extrapolating from the last position at the last
+    step's velocity (trackpy's :class:`~trackpy.predict.NearestVelocityPredict`)
+    doubles a misplaced detection's error in the prediction, and a split line
+    that flips the other way the frame after triples it (inside a rouleau a
+    wrong split puts a centroid 5-6 px off: 17 px, beyond the 14-px search
+    range). With ``pool`` the slope is the median of the fitted slopes of the
+    tracks within ``neighbour_px`` (itself included): a rouleau's cells move
+    together, and a young track's own slope carries its misplaced detection in
+    full. A track seen once takes that median (without ``pool``: the nearest
+    fitted track's slope), else zero: the mean flow, in de-flowed coordinates.
+    Only the tracks trackpy passes in (alive, or within memory) are kept, so the
+    state does not grow with the recording.
+    """
+
+    def __init__(self, ndim: int, neighbour_px: float, window: int, pool: bool):
+        self.ndim, self.neighbour_px, self.window, self.pool = ndim, neighbour_px, window, pool
+        self.index: dict[int, int] = {}                 # track id -> row of the arrays
+        self.t = np.empty((0, window))                  # frames, oldest first, NaN-padded
+        self.pos = np.empty((0, window, ndim))
+
+    def __call__(self, t1, points):
+        points = list(points)
+        n = len(points)
+        tid = [p.track.id for p in points]
+        pos = np.array([p.pos for p in points], dtype=float).reshape(n, self.ndim)
+        t = np.array([p.t for p in points], dtype=float)
+        row = np.array([self.index.get(i, -1) for i in tid], dtype=np.int64)
+        self.t, self.pos, out = _line_predict(self.t, self.pos, row, pos, t, float(t1),
+                                              self.neighbour_px**2, self.pool)
+        self.index = dict(zip(tid, range(n), strict=True))
+        return out
+
+
+@njit(cache=True)
+def _line_predict(old_t, old_p, row, pos, t, t1, near2, pool):
+    """Histories joined by the new detections, and each row's position at ``t1``.
+
+    ``old_t`` (m, k) frames (NaN: none, oldest first) and ``old_p`` (m, k, d)
+    positions of the tracks of the last call; ``row`` (n,) each point's row in
+    them (-1: new track), ``pos`` (n, d) and ``t`` (n,) its last detection.
+    Returns the new ``(n, k)`` and ``(n, k, d)`` histories and the ``(n, d)``
+    predictions. A kernel: ~10 small tracks a frame, where numpy's per-call
+    overhead would cost ten times the arithmetic.
+    """
+    n, k = row.shape[0], old_t.shape[1]
+    d = pos.shape[1]
+    hist_t = np.full((n, k), np.nan)
+    hist_p = np.full((n, k, d), np.nan)
+    vel = np.full((n, d), np.nan)
+    base = np.empty((n, d))      # the fitted line's mean position, at frame tm
+    tm = t.copy()
+    for i in range(n):
+        j = row[i]
+        if j >= 0:
+            hist_t[i] = old_t[j]
+            hist_p[i] = old_p[j]
+        if not (j >= 0 and t[i] <= hist_t[i, k - 1]):   # a new detection (not memory)
+            hist_t[i, :k - 1] = hist_t[i, 1:].copy()
+            hist_p[i, :k - 1] = hist_p[i, 1:].copy()
+            hist_t[i, k - 1] = t[i]
+            hist_p[i, k - 1] = pos[i]
+        cnt, st = 0, 0.0
+        for q in range(k):
+            if hist_t[i, q] == hist_t[i, q]:
+                cnt += 1
+                st += hist_t[i, q]
+        tm[i] = st / cnt
+        stt = 0.0
+        for q in range(k):
+            if hist_t[i, q] == hist_t[i, q]:
+                stt += (hist_t[i, q] - tm[i]) ** 2
+        for c in range(d):
+            sp = 0.0
+            for q in range(k):
+                if hist_t[i, q] == hist_t[i, q]:
+                    sp += hist_p[i, q, c]
+            base[i, c] = sp / cnt
+            if stt > 0:
+                sv = 0.0
+                for q in range(k):
+                    if hist_t[i, q] == hist_t[i, q]:
+                        sv += (hist_t[i, q] - tm[i]) * (hist_p[i, q, c] - base[i, c])
+                vel[i, c] = sv / stt
+        if stt == 0:         # seen once: extrapolate from the detection itself
+            tm[i] = t[i]
+            base[i] = pos[i]
+    out = np.empty((n, d))
+    buf = np.empty(n)
+    for i in range(n):
+        for c in range(d):
+            v = vel[i, c]
+            if pool or v != v:
+                # the median over fitted tracks within reach (pool), or the nearest one's
+                m, best, vbest = 0, np.inf, np.nan
+                for j in range(n):
+                    if vel[j, 0] != vel[j, 0]:
+                        continue
+                    r2 = 0.0
+                    for e in range(d):
+                        r2 += (pos[j, e] - pos[i, e]) ** 2
+                    if r2 <= near2:
+                        buf[m] = vel[j, c]
+                        m += 1
+                        if r2 < best:
+                            best, vbest = r2, vel[j, c]
+                if pool:
+                    v = np.median(buf[:m]) if m else 0.0
+                else:
+                    v = vbest if m else 0.0
+            out[i, c] = base[i, c] + v * (t1 - tm[i])
+    return hist_t, hist_p, out

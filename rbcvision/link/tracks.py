@@ -1,0 +1,35 @@
+"""The tracks table: one row per track."""
+
+from __future__ import annotations
+
+import pandas as pd
+
+
+def summarize_tracks(linked: pd.DataFrame) -> pd.DataFrame:
+    """One row per track, in pixels and frames.
+
+    Returns
+    -------
+    DataFrame
+        ``particle``, ``channel``, ``first_frame``, ``last_frame``, ``n_frames``,
+        ``velocity`` (px/frame), ``mean_offset`` (px), ``shape`` (most frequent label).
+    """
+    cols = {"particle": "int64", "channel": "int64", "first_frame": "int64",
+            "last_frame": "int64", "n_frames": "int64", "velocity": "float64",
+            "mean_offset": "float64", "shape": "string"}
+    tracked = linked[linked["particle"] >= 0]
+    if len(tracked) == 0:
+        return pd.DataFrame({c: pd.Series(dtype=d) for c, d in cols.items()})
+    g = tracked.groupby("particle", sort=True)
+    shape = (tracked.groupby(["particle", "shape"]).size().rename("k").reset_index()
+             .sort_values(["particle", "k", "shape"], ascending=[True, False, True])
+             .drop_duplicates("particle").set_index("particle")["shape"]
+             if "shape" in tracked else None)
+    table = pd.DataFrame({
+        "channel": g["channel"].first(),   # linked per channel: one per track
+        "first_frame": g["frame"].min(), "last_frame": g["frame"].max(),
+        "n_frames": g["frame"].nunique(), "velocity": g["velocity"].first(),
+        "mean_offset": g["offset"].mean(),
+    })
+    table["shape"] = shape.reindex(table.index) if shape is not None else ""
+    return table.reset_index()[list(cols)].astype(cols)
