@@ -30,7 +30,10 @@ CELLS = {
     "length_um": ("float64", "extent along the axis"),
     "width_um": ("float64", "extent across the axis"),
     "area_um2": ("float64", "area inside the outline"),
-    "velocity_um_s": ("float64", "ds/dt of the cell's track, + downstream"),
+    "velocity_um_s": ("float64", "the cell's own ds/dt: line fit of s over the frames around "
+                      "this one on its track, + downstream"),
+    "velocity_err_um_s": ("float64", "standard error of velocity_um_s from the fit's residuals "
+                          "(NaN from two frames)"),
     "cluster": ("int64", "cluster id within the frame and channel, -1 if none (outside "
                 "every channel, or cut by the image border)"),
     "cluster_n": ("int64", "cells in that cluster; 1 = single, -1 if in none"),
@@ -43,6 +46,7 @@ CELLS = {
     "front_px": ("float64", "downstream edge along the axis, on the line through the centroid"),
     "rear_px": ("float64", "upstream edge along the axis, on the line through the centroid"),
     "velocity_px_frame": ("float64", "velocity_um_s in pixels per frame"),
+    "velocity_err_px_frame": ("float64", "velocity_err_um_s in pixels per frame"),
 }
 
 PAIRS = {
@@ -58,6 +62,9 @@ PAIRS = {
     "adhering": ("bool", "gap_um below the adhesion threshold"),
     "center_distance_px": ("float64", "center_distance_um in pixels"),
     "gap_px": ("float64", "gap_um in pixels"),
+    "gap_rate_um_s": ("float64", "d gap_um/dt of the two tracks: slope of gap over the frames "
+                      "they form this pair, + opening (NaN if unlinked or seen once)"),
+    "gap_rate_px_frame": ("float64", "gap_rate_um_s in pixels per frame"),
 }
 
 CLUSTERS = {
@@ -78,10 +85,13 @@ TRACKS = {
     "first_frame": ("int64", "first frame the cell is seen in"),
     "last_frame": ("int64", "last frame the cell is seen in"),
     "n_frames": ("int64", "number of frames with a detection"),
-    "velocity_um_s": ("float64", "velocity along the axis from a line fit of s(t), + downstream"),
+    "velocity_um_s": ("float64", "mean of its cells' own velocities along the axis, "
+                      "+ downstream"),
+    "velocity_sd_um_s": ("float64", "spread (SD) of its cells' velocities along the track"),
     "mean_offset_um": ("float64", "mean offset from the axis"),
     "shape": ("string", "most frequent shape label along the track"),
     "velocity_px_frame": ("float64", "velocity_um_s in pixels per frame"),
+    "velocity_sd_px_frame": ("float64", "velocity_sd_um_s in pixels per frame"),
 }
 
 SCHEMAS = {"cells": CELLS, "pairs": PAIRS, "clusters": CLUSTERS, "tracks": TRACKS}

@@ -18,7 +18,7 @@ from .channel import search_ranges
 from .linker import TrackLinker, link_tracks, with_tracks
 from .params import LinkParams
 from .tracks import summarize_tracks
-from .velocity import track_velocity
+from .velocity import cell_velocities, track_velocity
 
-__all__ = ["LinkParams", "TrackLinker", "link_tracks", "search_ranges", "summarize_tracks",
-           "track_velocity", "with_tracks"]
+__all__ = ["LinkParams", "TrackLinker", "cell_velocities", "link_tracks", "search_ranges",
+           "summarize_tracks", "track_velocity", "with_tracks"]

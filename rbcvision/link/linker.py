@@ -12,7 +12,7 @@ import pandas as pd
 
 from .channel import _ChannelLinker, _CutEnds, _free_size, _median_size, search_ranges
 from .params import LinkParams
-from .velocity import track_velocity
+from .velocity import cell_velocities
 
 
 @contextlib.contextmanager
@@ -50,10 +50,11 @@ def link_tracks(detections: pd.DataFrame, channels, flow, *, params: LinkParams 
     -------
     DataFrame
         A copy of ``detections`` (same index) with ``particle`` (int64, unique
-        across channels, -1 if the row could not be linked) and ``velocity``
-        (float64, px per frame along the axis from a line fit of ``s`` against
-        ``frame`` over the track; NaN for single-frame tracks and cells outside
-        every channel).
+        across channels, -1 if the row could not be linked), ``velocity``
+        (float64, the cell's own px per frame along the axis: a line fit of ``s``
+        against ``frame`` over ``params.cell_velocity_frames`` detections of its
+        track around it; NaN for single-frame tracks and cells outside every
+        channel) and ``velocity_err`` (its standard error from the residuals).
 
     Notes
     -----
@@ -65,21 +66,26 @@ def link_tracks(detections: pd.DataFrame, channels, flow, *, params: LinkParams 
     if len(out) == 0:
         out["particle"] = np.full(0, -1, np.int64)
         out["velocity"] = np.full(0, np.nan)
+        out["velocity_err"] = np.full(0, np.nan)
         return out
     order = np.argsort(out["frame"].to_numpy(np.int64), kind="stable")
     linker = TrackLinker(channels, flow, params=params, reference=detections)
     linker.add(out.iloc[order])
     particle = np.empty(len(out), np.int64)
     particle[order] = linker.particles()
-    return with_tracks(out, particle, channels)
+    return with_tracks(out, particle, channels, window=params.cell_velocity_frames)
 
 
-def with_tracks(cells: pd.DataFrame, particle: np.ndarray, channels) -> pd.DataFrame:
-    """``cells`` (modified) with ``particle`` and the tracks' ``velocity`` columns."""
+def with_tracks(cells: pd.DataFrame, particle: np.ndarray, channels, *,
+                window: int = LinkParams.cell_velocity_frames) -> pd.DataFrame:
+    """``cells`` (modified) with ``particle`` and each cell's own ``velocity`` and
+    ``velocity_err`` (px/frame, :func:`~rbcvision.link.velocity.cell_velocities`
+    over ``window`` detections; NaN outside every channel)."""
     cells["particle"] = np.asarray(particle, np.int64)
     inside = cells["channel"].isin({c.id for c in channels}).to_numpy()
-    cells["velocity"] = (np.where(inside, track_velocity(cells), np.nan) if len(cells)
-                         else np.full(0, np.nan))
+    v, e = cell_velocities(cells, window)
+    cells["velocity"] = np.where(inside, v, np.nan)
+    cells["velocity_err"] = np.where(inside, e, np.nan)
     return cells
 
 

@@ -28,6 +28,9 @@ class LinkParams:
     median cell lengths (its rouleau, itself included) rather than its own: a
     cluster's cells move together, and a young track's own velocity carries a
     misplaced detection's full error. Channels only (not cells outside them)."""
+    cell_velocity_frames: int = 5
+    """Detections of a track in the line fit that gives each cell its own velocity
+    (centred on the cell's frame, shifted inside the track at its ends); >= 2."""
     uncut_ends: bool = True
     """Link a cell cut by an end of the view (leaving or entering) at its uncut end
     plus the whole cells' median end-to-centroid distance, not at its visible
@@ -52,6 +55,9 @@ class LinkParams:
         if not isinstance(self.velocity_window, int) or self.velocity_window < 2:
             raise RbcVisionError(f"link.velocity_window must be an integer >= 2 (frames), "
                                  f"got {self.velocity_window!r}")
+        if not isinstance(self.cell_velocity_frames, int) or self.cell_velocity_frames < 2:
+            raise RbcVisionError(f"link.cell_velocity_frames must be an integer >= 2 "
+                                 f"(detections), got {self.cell_velocity_frames!r}")
         for name in ("search_fraction", "offset_search_fraction", "stitch_fraction",
                      "free_search_fraction"):
             value = getattr(self, name)

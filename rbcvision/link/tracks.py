@@ -12,11 +12,13 @@ def summarize_tracks(linked: pd.DataFrame) -> pd.DataFrame:
     -------
     DataFrame
         ``particle``, ``channel``, ``first_frame``, ``last_frame``, ``n_frames``,
-        ``velocity`` (px/frame), ``mean_offset`` (px), ``shape`` (most frequent label).
+        ``velocity`` (px/frame: the mean of its rows' ``velocity``), ``velocity_sd``
+        (their standard deviation along the track; NaN from one row),
+        ``mean_offset`` (px), ``shape`` (most frequent label).
     """
     cols = {"particle": "int64", "channel": "int64", "first_frame": "int64",
             "last_frame": "int64", "n_frames": "int64", "velocity": "float64",
-            "mean_offset": "float64", "shape": "string"}
+            "velocity_sd": "float64", "mean_offset": "float64", "shape": "string"}
     tracked = linked[linked["particle"] >= 0]
     if len(tracked) == 0:
         return pd.DataFrame({c: pd.Series(dtype=d) for c, d in cols.items()})
@@ -28,7 +30,8 @@ def summarize_tracks(linked: pd.DataFrame) -> pd.DataFrame:
     table = pd.DataFrame({
         "channel": g["channel"].first(),   # linked per channel: one per track
         "first_frame": g["frame"].min(), "last_frame": g["frame"].max(),
-        "n_frames": g["frame"].nunique(), "velocity": g["velocity"].first(),
+        "n_frames": g["frame"].nunique(), "velocity": g["velocity"].mean(),
+        "velocity_sd": g["velocity"].std(),
         "mean_offset": g["offset"].mean(),
     })
     table["shape"] = shape.reindex(table.index) if shape is not None else ""

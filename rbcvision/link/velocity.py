@@ -44,3 +44,93 @@ def _slopes(p, t, s) -> pd.Series:
     with np.errstate(invalid="ignore", divide="ignore"):
         slope = np.where(stt > 0, sts / stt, np.nan)
     return pd.Series(slope, index=uniq)
+
+
+def cell_velocities(linked: pd.DataFrame, window: int = 5) -> tuple[np.ndarray, np.ndarray]:
+    """Each row's own velocity (px/frame) and its standard error, from its own track.
+
+    Parameters
+    ----------
+    linked : DataFrame
+        ``particle`` (-1: unlinked), ``frame``, ``s`` (px, sub-pixel), optional
+        ``edge`` (outline cut by the image border).
+    window : int
+        Detections of the track in each line fit (>= 2): centred on the row, shifted
+        to lie inside the track at its ends (one-sided there); the whole track if
+        it is shorter.
+
+    Returns
+    -------
+    velocity, error : (n,) ndarray
+        Slope of the least-squares line of ``s`` on ``frame`` over the row's window,
+        and its standard error from the fit's residuals (NaN with fewer than three
+        detections in the window); both NaN for unlinked rows and tracks seen once.
+
+    Notes
+    -----
+    As in :func:`track_velocity`, rows flagged ``edge`` (centroid biased) are left
+    out of the fits of a track with at least two other rows; they take the
+    velocity of the nearest fitted row of their track. Sums are taken over the
+    window's offsets (``window`` vector passes), each centred on the row's own
+    detection, so the residuals keep their sub-pixel precision.
+    """
+    n = len(linked)
+    vel, err = np.full(n, np.nan), np.full(n, np.nan)
+    if not n:
+        return vel, err
+    p = linked["particle"].to_numpy(np.int64)
+    t = linked["frame"].to_numpy(float)
+    s = linked["s"].to_numpy(float)
+    ok = (p >= 0) & np.isfinite(s)
+    if not ok.any():
+        return vel, err
+    fit = ok.copy()
+    if "edge" in linked:
+        inner = ok & ~linked["edge"].to_numpy(bool)
+        n_inner = np.bincount(p[inner], minlength=p.max() + 1)
+        fit = inner | (ok & (n_inner[np.maximum(p, 0)] < 2))
+    rows = np.flatnonzero(fit)
+    rows = rows[np.lexsort((t[rows], p[rows]))]
+    fv, fe = _window_fits(p[rows], t[rows], s[rows], int(window))
+    vel[rows], err[rows] = fv, fe
+    rest = np.flatnonzero(ok & ~fit)
+    if len(rest):
+        span = t.max() - t.min() + 2.0
+        key = p[rows] * span + (t[rows] - t.min())
+        want = p[rest] * span + (t[rest] - t.min())
+        j = np.clip(np.searchsorted(key, want), 1, max(len(key) - 1, 1))
+        lo = np.clip(j - 1, 0, len(key) - 1)
+        hi = np.clip(j, 0, len(key) - 1)
+        near = np.where(np.abs(key[lo] - want) <= np.abs(key[hi] - want), lo, hi)
+        same = p[rows][near] == p[rest]
+        vel[rest[same]] = fv[near[same]]
+        err[rest[same]] = fe[near[same]]
+    return vel, err
+
+
+def _window_fits(p, t, s, window: int):
+    """Line fits over each row's window of its track (rows sorted by track, frame)."""
+    n = len(p)
+    start = np.flatnonzero(np.r_[True, p[1:] != p[:-1]])
+    length = np.diff(np.r_[start, n])
+    track = np.repeat(np.arange(len(start)), length)
+    first, size = start[track], length[track]
+    m = np.minimum(window, size)                          # points in each window
+    i = np.arange(n) - first                              # position in the track
+    a = first + np.clip(i - (m - 1) // 2, 0, size - m)    # window start (shifted at ends)
+    st = ss = stt = sts = sss = np.zeros(n)
+    for j in range(min(window, int(size.max()))):
+        use = j < m
+        k = np.where(use, a + j, 0)
+        dt = np.where(use, t[k] - t, 0.0)
+        ds = np.where(use, s[k] - s, 0.0)
+        st, ss = st + dt, ss + ds
+        stt, sts, sss = stt + dt * dt, sts + dt * ds, sss + ds * ds
+    with np.errstate(invalid="ignore", divide="ignore"):
+        ctt = stt - st * st / m
+        cts = sts - st * ss / m
+        css = sss - ss * ss / m
+        slope = np.where(ctt > 0, cts / ctt, np.nan)
+        rss = np.maximum(css - slope * cts, 0.0)
+        se = np.where((m > 2) & (ctt > 0), np.sqrt(rss / np.maximum(m - 2, 1) / ctt), np.nan)
+    return slope, se

@@ -82,6 +82,33 @@ def dense_frames_note(dense_frames: int) -> list[str]:
             "restart there"]
 
 
+def velocity_distribution(tracks) -> dict:
+    """The recording's velocities over its moving tracks (in channels, seen twice or more).
+
+    Returns
+    -------
+    dict
+        ``n_tracks``; ``median``, ``q1``, ``q3`` (quartiles) and ``sd`` (spread
+        between the tracks' mean velocities) in ``_um_s`` and ``_px_frame``;
+        ``relative_sd`` = sd / median; NaN without moving tracks.
+    """
+    import numpy as np
+
+    moving = tracks[(tracks["n_frames"] >= 2) & (tracks["channel"] >= 0)]
+    out = {"n_tracks": 0}
+    for unit in ("um_s", "px_frame"):
+        v = moving[f"velocity_{unit}"].to_numpy(float)
+        v = v[np.isfinite(v)]
+        out["n_tracks"] = max(out["n_tracks"], int(v.size))
+        q1, med, q3 = (np.percentile(v, [25, 50, 75]) if v.size else (math.nan,) * 3)
+        out.update({f"median_{unit}": float(med), f"q1_{unit}": float(q1),
+                    f"q3_{unit}": float(q3),
+                    f"sd_{unit}": float(np.std(v, ddof=1)) if v.size > 1 else math.nan})
+    med = out["median_px_frame"]
+    out["relative_sd"] = out["sd_px_frame"] / med if med and math.isfinite(med) else math.nan
+    return out
+
+
 def summary(*, info: RecordingInfo, calibration: Calibration, cells, clusters, tracks,
             viscosity_mPas: float | None, frames_read: int, skipped: dict, channels: list,
             flipped: set, flow: dict, timings: dict, work_s: dict, parallel: dict,
@@ -159,6 +186,7 @@ def summary(*, info: RecordingInfo, calibration: Calibration, cells, clusters, t
                                           "cluster_track"].nunique()),
         "mean_velocity_um_s": v_um,
         "mean_velocity_px_frame": v_px,
+        "velocity_distribution": velocity_distribution(tracks),
         "viscosity_mPas": viscosity_mPas,
         "capillary_number": ca,
         "channels": [dict(c.to_dict(), flipped=c.id in flipped) for c in channels],

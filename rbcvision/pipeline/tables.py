@@ -20,7 +20,7 @@ from ..calibration import Calibration
 _INTERNAL_CELLS = {
     "x_px": "x", "y_px": "y", "s_px": "s", "offset_px": "offset", "length_px": "length",
     "width_px": "width", "front_px": "front", "rear_px": "rear", "area_px2": "area",
-    "velocity_px_frame": "velocity",
+    "velocity_px_frame": "velocity", "velocity_err_px_frame": "velocity_err",
 }
 
 
@@ -51,12 +51,14 @@ def public_cells(linked: pd.DataFrame, cal: Calibration) -> pd.DataFrame:
         "width_um": cal.um(g["width"].to_numpy(float)),
         "area_um2": cal.um2(g["area"].to_numpy(float)),
         "velocity_um_s": cal.um_per_s(g["velocity"].to_numpy(float)),
+        "velocity_err_um_s": cal.um_per_s(_column(g, "velocity_err")),
         "cluster": g["cluster"].to_numpy(), "cluster_n": g["cluster_n"].to_numpy(),
         "shape": g["shape"].astype(str).to_numpy(),
         "s_px": g["s"].to_numpy(float), "offset_px": g["offset"].to_numpy(float),
         "length_px": g["length"].to_numpy(float), "width_px": g["width"].to_numpy(float),
         "front_px": g["front"].to_numpy(float), "rear_px": g["rear"].to_numpy(float),
         "velocity_px_frame": g["velocity"].to_numpy(float),
+        "velocity_err_px_frame": _column(g, "velocity_err"),
         "area_px2": g["area"].to_numpy(float), "blob": g["blob"].to_numpy(),
         "edge": (g["edge"].to_numpy(bool) if "edge" in g else np.zeros(len(g), bool)),
     })
@@ -93,6 +95,9 @@ def public_pairs(p: pd.DataFrame, cal: Calibration) -> pd.DataFrame:
         "center_distance_px": p["center_distance_px"].to_numpy(float),
         "gap_px": p["gap_px"].to_numpy(float), "min_gap_px": p["min_gap_px"].to_numpy(float),
     })
+    rate = gap_rates(p)
+    df["gap_rate_um_s"] = cal.um_per_s(rate)
+    df["gap_rate_px_frame"] = rate
     return contracts.conform(df, "pairs")
 
 
@@ -148,12 +153,39 @@ def public_tracks(t: pd.DataFrame, cal: Calibration) -> pd.DataFrame:
         "first_frame": t["first_frame"].to_numpy(), "last_frame": t["last_frame"].to_numpy(),
         "n_frames": t["n_frames"].to_numpy(),
         "velocity_um_s": cal.um_per_s(t["velocity"].to_numpy(float)),
+        "velocity_sd_um_s": cal.um_per_s(_column(t, "velocity_sd")),
         "mean_offset_um": cal.um(t["mean_offset"].to_numpy(float)),
         "shape": t["shape"].astype(str).to_numpy(),
         "velocity_px_frame": t["velocity"].to_numpy(float),
+        "velocity_sd_px_frame": _column(t, "velocity_sd"),
         "mean_offset_px": t["mean_offset"].to_numpy(float),
     })
     return contracts.conform(df, "tracks")
+
+
+def _column(df: pd.DataFrame, name: str) -> np.ndarray:
+    """``df[name]`` as float64, NaN where the stage did not give it."""
+    return df[name].to_numpy(float) if name in df else np.full(len(df), np.nan)
+
+
+def gap_rates(p: pd.DataFrame) -> np.ndarray:
+    """Per pairs row: the slope (px/frame) of ``gap_px`` over ``frame`` of its pair of tracks.
+
+    Rows of one ``channel``, ``front_particle`` and ``back_particle`` (both
+    linked) share one least-squares slope; NaN for unlinked cells and pairs seen
+    in one frame.
+    """
+    from ..link.velocity import track_velocity
+
+    if not len(p):
+        return np.full(0, np.nan)
+    key = p[["channel", "front_particle", "back_particle"]].to_numpy(np.int64)
+    linked = (key[:, 1] >= 0) & (key[:, 2] >= 0)
+    _, pair = np.unique(key, axis=0, return_inverse=True)
+    rows = pd.DataFrame({"particle": np.where(linked, pair.reshape(-1), -1),
+                         "frame": p["frame"].to_numpy(np.int64),
+                         "s": p["gap_px"].to_numpy(float)})
+    return track_velocity(rows)
 
 
 def internal_cells(cells: pd.DataFrame) -> pd.DataFrame:
@@ -170,7 +202,8 @@ def internal_cells(cells: pd.DataFrame) -> pd.DataFrame:
         Same rows and index: ``frame``, ``particle``, ``channel``, ``cluster``,
         ``cluster_n``, ``shape``, ``blob``, ``edge`` and the pixel columns under the
         stages' names (``x``, ``y``, ``s``, ``offset``, ``length``, ``width``,
-        ``front``, ``rear``, ``area``, ``velocity``); the physical twins are dropped.
+        ``front``, ``rear``, ``area``, ``velocity``, ``velocity_err``); the physical
+        twins are dropped.
     """
     keep = ["frame", "particle", "channel", "cluster", "cluster_n", "shape", "blob", "edge"]
     out = cells[[c for c in keep if c in cells]].copy()

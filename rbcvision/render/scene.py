@@ -3,7 +3,9 @@
 A :class:`SceneSpec` holds the view (size, pixel size, frame rate), its
 channels (:class:`ChannelSpec`: horizontal or vertical, a small tilt, flow
 either way) and groups of cells (:class:`GroupSpec`: one cell or a rigid
-cluster at a constant velocity). :func:`render_recording` renders every frame
+cluster, each at its own velocity; :class:`~rbcvision.render.motion.MotionSpec`
+adds the Poiseuille lag, a fluctuation along the track and a minimum gap to the
+group ahead). :func:`render_recording` renders every frame
 with :class:`~rbcvision.render.optics.Microscope` and measures the truth on the
 outlines (:mod:`~rbcvision.render.truth`). :func:`random_train` fills a channel
 with a random train of singles, hydrodynamic and adhering pairs and clusters;
@@ -30,6 +32,7 @@ from ..errors import RbcVisionError
 from ..geometry import Channel, polygon_centroid
 from ..shapes import BULLET, OTHER, PARACHUTE, SLIPPER
 from .io import spec_to_dict, write_recording  # noqa: F401  (re-exported)
+from .motion import MotionSpec, group_motion
 from .optics import Microscope, Optics
 from .shapes import CellShape, default_shape, place_cluster
 from .truth import (
@@ -163,6 +166,9 @@ class SceneSpec:
     not in the truth, for the background model to remove."""
     n_points: int = 96
     """Vertices per cell outline."""
+    motion: MotionSpec = field(default_factory=MotionSpec)
+    """Departures from one constant velocity per group (Poiseuille lag, fluctuation
+    along a track, a minimum gap to the group ahead); default none."""
 
     def __post_init__(self):
         if self.width_px < 8 or self.height_px < 8:
@@ -226,9 +232,11 @@ class _Placed:
         hi = max(o[:, 0].max() for o in self.local)
         self.extent = (lo, hi)
 
-    def outlines_at(self, frame: float):
-        """Member outlines in image pixels: (n, K, 2) array, or a list if K differs."""
-        s_front = self.s0_px + self.v_px_frame * frame
+    def outlines_at(self, frame: float, s_front: float | None = None):
+        """Member outlines in image pixels: (n, K, 2) array, or a list if K differs
+        (front centroid at ``s_front``, px; default where the constant velocity puts it)."""
+        if s_front is None:
+            s_front = self.s0_px + self.v_px_frame * frame
         if self.stack is not None:
             x, y = self.channel.from_axis(s_front + self.stack[..., 0], self.stack[..., 1])
             return np.stack([x, y], -1)
@@ -291,26 +299,41 @@ def render_recording(spec: SceneSpec, *, seed: int = 0, frames_out=None,
     # which groups can show in a frame: their axial extent overlaps the view
     s0 = np.array([p.s0_px for p in placed])
     v = np.array([p.v_px_frame for p in placed])
-    lo = np.array([p.extent[0] for p in placed]) - 5 - np.abs(v) * exposure_frames
-    hi = np.array([p.extent[1] for p in placed]) + 5 + np.abs(v) * exposure_frames
+    moving = None if spec.motion.constant else _group_motion(spec, placed)
+    vmax = np.abs(v) if moving is None else np.abs(moving[1]).max(1, initial=0.0)
+    lo = np.array([p.extent[0] for p in placed]) - 5 - vmax * exposure_frames
+    hi = np.array([p.extent[1] for p in placed]) + 5 + vmax * exposure_frames
     length = np.array([p.channel.length_px for p in placed])
     parts = []
     for k in range(spec.n_frames):
         outlines, motion, dens = [], [], []
-        front = s0 + v * k
+        front = s0 + v * k if moving is None else moving[0][:, k]
         show = np.flatnonzero((front + hi > 0) & (front + lo < length)) if placed else []
         for gi in show:
             p = placed[gi]
-            d = np.asarray(p.channel.direction) * p.v_px_frame * exposure_frames
-            xy = p.outlines_at(k)
+            vk = p.v_px_frame if moving is None else float(moving[1][gi, k])
+            d = np.asarray(p.channel.direction) * vk * exposure_frames
+            xy = p.outlines_at(k, None if moving is None else float(front[gi]))
             outlines.extend(xy)
             motion.extend([d] * len(xy))
             dens.extend(density[p.ids])
-            parts.append(_truth_rows(k, xy, p, gi, w, h))
+            parts.append(_truth_rows(k, xy, p, gi, w, h, vk))
         frames[k] = mic.frame(outlines, t_s=k / spec.fps,
                               motion_px=np.array(motion) if motion else None,
                               density=np.array(dens) if dens else None)
     return _finish(spec, paths, frames, [r for part in parts for r in part], cluster_params)
+
+
+def _group_motion(spec: SceneSpec, placed: list[_Placed]):
+    """(front px, velocity px/frame), each ``(G, n_frames)``, of the placed groups."""
+    offsets = [np.mean(p.group.offsets_um) if p.group.offsets_um else 0.0 for p in placed]
+    return group_motion(
+        spec.motion, s0_px=[p.s0_px for p in placed], v_px_frame=[p.v_px_frame for p in placed],
+        offset_px=np.array(offsets, float) / spec.um_per_px,
+        half_width_px=[p.channel.half_width_px for p in placed],
+        extent_px=np.array([p.extent for p in placed], float).reshape(-1, 2),
+        channel=np.array([p.group.channel for p in placed], np.int64), n_frames=spec.n_frames,
+        fps=spec.fps, um_per_px=spec.um_per_px)
 
 
 def _setup(spec: SceneSpec, seed: int, frames_out):
@@ -439,8 +462,9 @@ def _runs(values):
     return zip(edges[:-1], edges[1:], strict=True)
 
 
-def _truth_rows(k, xy, p: _Placed, gi, w, h) -> list[dict]:
-    """Truth rows of the members of group ``p`` that show in frame ``k``."""
+def _truth_rows(k, xy, p: _Placed, gi, w, h, velocity: float) -> list[dict]:
+    """Truth rows of the members of group ``p`` that show in frame ``k`` (moving at
+    ``velocity`` px per frame)."""
     if isinstance(xy, np.ndarray):
         m = measure_outlines(xy, p.channel)
         ms = [{key: float(v[i]) for key, v in m.items()} for i in range(len(xy))]
@@ -453,7 +477,7 @@ def _truth_rows(k, xy, p: _Placed, gi, w, h) -> list[dict]:
         if _touches(o, w, h):
             rows.append({"frame": k, **m, "channel": -1 if p.chamber else p.channel.id,
                          "shape": kind, "blob": gi,
-                         "outline": o, "particle": int(pid), "velocity": p.v_px_frame,
+                         "outline": o, "particle": int(pid), "velocity": velocity,
                          "group": gi, "edge": not _inside(o, w, h)})
     return rows
 
@@ -515,7 +539,8 @@ def random_train(rng: np.random.Generator, *, view_length_um: float, duration_s:
                  spacing_um: tuple[float, float] = (25.0, 60.0),
                  hydro_gap_um: tuple[float, float] = (1.0, 3.0),
                  adhering_gap_um: tuple[float, float] = (0.025, 0.3),
-                 offset_sd_um: float = 0.3, size_sd: float = 0.04) -> tuple[GroupSpec, ...]:
+                 offset_sd_um: float = 0.3, size_sd: float = 0.04,
+                 velocity_sd: float = 0.0) -> tuple[GroupSpec, ...]:
     """Groups of cells filling a channel for ``duration_s``, at random headways.
 
     Parameters
@@ -526,7 +551,7 @@ def random_train(rng: np.random.Generator, *, view_length_um: float, duration_s:
     duration_s : float
         Recording length; groups are placed so that the channel stays fed.
     velocity_um_s : float
-        Common velocity (> 0); one velocity per channel keeps groups from colliding.
+        Mean velocity of the groups (> 0).
     mix : dict, optional
         Probabilities of :data:`TRAIN_KINDS` (default mostly singles, some pairs).
     kinds : sequence of str
@@ -545,6 +570,13 @@ def random_train(rng: np.random.Generator, *, view_length_um: float, duration_s:
         their default +-1.5 um).
     size_sd : float
         Relative spread of the cell sizes.
+    velocity_sd : float
+        Relative standard deviation of the groups' velocities about
+        ``velocity_um_s`` (normal, clipped to 3 SD; the paper's Table 1 gives means
+        +- such spreads); in [0, 0.3). 0: one velocity for all, which keeps groups
+        from colliding; otherwise give the scene a :class:`MotionSpec` with a
+        ``min_gap_um`` so followers cannot pass through their leaders. The layout
+        of the train is the same for every ``velocity_sd``.
 
     Returns
     -------
@@ -553,6 +585,8 @@ def random_train(rng: np.random.Generator, *, view_length_um: float, duration_s:
     if velocity_um_s <= 0 or duration_s <= 0 or view_length_um <= 0:
         raise RbcVisionError("random_train needs velocity_um_s, duration_s and "
                              "view_length_um > 0")
+    if not 0 <= velocity_sd < 0.3:
+        raise RbcVisionError(f"random_train velocity_sd must lie in [0, 0.3), got {velocity_sd!r}")
     mix = mix or {"single": 0.6, "hydrodynamic": 0.2, "adhering": 0.15, "cluster3": 0.05}
     names = list(mix)
     bad = sorted(set(names) - set(TRAIN_KINDS))
@@ -602,6 +636,10 @@ def random_train(rng: np.random.Generator, *, view_length_um: float, duration_s:
         s0 = rear - float(rng.uniform(*spacing_um)) - front if groups else rear
         groups.append(replace(g, s0_um=s0))
         rear = s0 + min(o[:, 0].min() for o in outs)
+    if velocity_sd > 0:   # drawn after the layout, so that it does not depend on the spread
+        z = np.clip(rng.standard_normal(len(groups)), -3, 3)
+        groups = [replace(g, velocity_um_s=float(velocity_um_s * (1 + velocity_sd * zi)))
+                  for g, zi in zip(groups, z, strict=True)]
     return tuple(groups)
 
 

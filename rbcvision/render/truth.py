@@ -95,7 +95,8 @@ def truth_tables(det: pd.DataFrame, channels, calibration: Calibration, *,
     ----------
     det : DataFrame
         Columns :data:`DETECTION_COLUMNS` (one row per visible true cell and frame;
-        ``particle`` = true cell id, ``velocity`` in px/frame along the axis).
+        ``particle`` = true cell id, ``velocity``: instantaneous, px/frame along
+        the axis).
     channels : list of Channel
     calibration : Calibration
     cluster_params : rbcvision.clusters.ClusterParams, optional
@@ -106,7 +107,8 @@ def truth_tables(det: pd.DataFrame, channels, calibration: Calibration, *,
     -------
     dict of DataFrame
         ``cells``, ``pairs``, ``clusters`` and ``tracks`` in the public contract
-        columns. ``cells`` keeps the extra columns ``edge`` (the outline leaves the
+        columns (velocities instantaneous, their errors 0; pairs' ``gap_rate`` the
+        instantaneous d gap/dt). ``cells`` keeps the extra columns ``edge`` (the outline leaves the
         image: scored as "don't care") and ``group`` (the group the scene placed).
     """
     from ..clusters import ClusterParams, find_clusters
@@ -120,7 +122,8 @@ def truth_tables(det: pd.DataFrame, channels, calibration: Calibration, *,
             det.drop(columns="edge", errors="ignore"), channels,
             params=cluster_params or ClusterParams(), calibration=calibration)
         det["edge"] = edge
-        pairs, clusters = _pairs(pairs_px, calibration), _clusters(clusters_px, calibration)
+        pairs = _pairs(_with_gap_rates(pairs_px, det), calibration)
+        clusters = _clusters(clusters_px, calibration)
     else:
         pairs, clusters = contracts.empty("pairs"), contracts.empty("clusters")
     return {"cells": _cells(det, calibration), "pairs": pairs, "clusters": clusters,
@@ -140,12 +143,14 @@ def _cells(det: pd.DataFrame, cal: Calibration) -> pd.DataFrame:
         "length_um": cal.um(det["length"]), "width_um": cal.um(det["width"]),
         "area_um2": cal.um2(det["area"]),
         "velocity_um_s": cal.um_per_s(det["velocity"]),
+        "velocity_err_um_s": 0.0,    # the truth's velocity is exact
         "cluster": det.get("cluster", -1),
         "cluster_n": det.get("cluster_n", -1),
         "shape": det["shape"],
         "s_px": det["s"], "offset_px": det["offset"], "length_px": det["length"],
         "width_px": det["width"], "front_px": det["front"], "rear_px": det["rear"],
-        "velocity_px_frame": det["velocity"], "edge": det["edge"], "group": det["group"],
+        "velocity_px_frame": det["velocity"], "velocity_err_px_frame": 0.0,
+        "edge": det["edge"], "group": det["group"],
     })
     return contracts.conform(df, "cells")
 
@@ -158,9 +163,11 @@ def _tracks(det: pd.DataFrame, cal: Calibration) -> pd.DataFrame:
         "particle": g["particle"].first(), "channel": g["channel"].first(),
         "first_frame": g["frame"].min(), "last_frame": g["frame"].max(),
         "n_frames": g["frame"].count(), "velocity_px_frame": g["velocity"].mean(),
+        "velocity_sd_px_frame": g["velocity"].std(),
         "mean_offset_px": g["offset"].mean(), "shape": g["shape"].first(),
     }).reset_index(drop=True)
     df["velocity_um_s"] = cal.um_per_s(df["velocity_px_frame"])
+    df["velocity_sd_um_s"] = cal.um_per_s(df["velocity_sd_px_frame"])
     df["mean_offset_um"] = cal.um(df.pop("mean_offset_px"))
     return contracts.conform(df, "tracks")
 
@@ -174,9 +181,20 @@ def _to_um(df: pd.DataFrame, cal: Calibration, names) -> pd.DataFrame:
     return df
 
 
+def _with_gap_rates(p: pd.DataFrame, det: pd.DataFrame) -> pd.DataFrame:
+    """``p`` with ``gap_rate_px_frame``: the instantaneous d gap/dt, the front cell's
+    velocity minus the back cell's (true outlines move rigidly along the axis)."""
+    v = det.drop_duplicates(["frame", "particle"]).set_index(["frame", "particle"])["velocity"]
+    front = v.reindex(pd.MultiIndex.from_arrays([p["frame"], p["front_particle"]])).to_numpy()
+    back = v.reindex(pd.MultiIndex.from_arrays([p["frame"], p["back_particle"]])).to_numpy()
+    return p.assign(gap_rate_px_frame=front - back)
+
+
 def _pairs(p: pd.DataFrame, cal: Calibration) -> pd.DataFrame:
     # the adhesion threshold per pair is the pipeline's working column, not truth
     p = _to_um(p.drop(columns=["adhering_gap_px"]), cal, ("center_distance", "gap", "min_gap"))
+    if "gap_rate_px_frame" in p:
+        p["gap_rate_um_s"] = cal.um_per_s(p["gap_rate_px_frame"])
     return contracts.conform(p, "pairs", strict=False)
 
 
