@@ -17,7 +17,9 @@ Definitions
 precision = TP / (TP + FP), recall = TP / (TP + FN), over non-edge true cells.
 ``centroid_err_um``, ``length_err_um``, ``offset_err_um``: medians of the absolute
 differences over the true positives; ``velocity_rel_err``: median of
-``|v - v_true| / |v_true|``. ``cluster_n_acc``: share of true positives with the
+``|v - v_true| / |v_true|`` (each cell's own velocity against its true
+instantaneous one), ``velocity_rel_err_p90`` its 90th percentile.
+``cluster_n_acc``: share of true positives with the
 true ``cluster_n``, over those whose true cluster lies wholly in view (a cluster
 cut by the border has no measurable size in that frame). ``link_acc``: over
 consecutive matched detections of one true cell (in frame order, so frame
@@ -50,7 +52,8 @@ from .shapes import KINDS
 TARGETS = {
     "precision": (">=", 0.99), "recall": (">=", 0.99), "centroid_err_um": ("<=", 0.1),
     "length_err_um": ("<=", 0.2), "gap_err_um": ("<=", 0.25), "offset_err_um": ("<=", 0.15),
-    "velocity_rel_err": ("<=", 0.01), "cluster_n_acc": (">=", 0.98),
+    "velocity_rel_err": ("<=", 0.01), "velocity_rel_err_p90": ("<=", 0.03),
+    "cluster_n_acc": (">=", 0.98),
     "link_acc": (">=", 0.995), "adhering_acc": (">=", 0.95),
 }
 METRICS = tuple(TARGETS)
@@ -157,7 +160,9 @@ def score_tables(truth_cells: pd.DataFrame, result_cells: pd.DataFrame, *,
     vt = t["velocity_um_s"].to_numpy(float)
     vr = r["velocity_um_s"].to_numpy(float)
     with np.errstate(divide="ignore", invalid="ignore"):
-        out["velocity_rel_err"] = _median(np.abs(vr - vt) / np.abs(vt))
+        rel = np.abs(vr - vt) / np.abs(vt)
+    out["velocity_rel_err"] = _median(rel)
+    out["velocity_rel_err_p90"] = _percentile(rel, 90)
     pair_scores = _score_pairs(truth_cells, result_cells, tp, edge, truth_pairs, result_pairs)
     out["gap_err_um"] = pair_scores.pop("gap_err_um")
     out["offset_err_um"] = _median(np.abs(r["offset_um"] - t["offset_um"]))
@@ -200,6 +205,12 @@ def _median(x) -> float:
     x = np.asarray(x, float)
     x = x[np.isfinite(x)]
     return float(np.median(x)) if x.size else math.nan
+
+
+def _percentile(x, q: float) -> float:
+    x = np.asarray(x, float)
+    x = x[np.isfinite(x)]
+    return float(np.percentile(x, q)) if x.size else math.nan
 
 
 def _in_cut_cluster(truth_cells: pd.DataFrame, edge: np.ndarray) -> np.ndarray:

@@ -26,23 +26,35 @@ def _bounded_linker(trackpy):
                 {"MAX_SUB_NET_SIZE_ADAPTIVE": _MAX_SUBNET})
 
 
+#: a track seen once may depart from the median track velocity by this many spreads
+SPREAD_SIGMAS = 3.0
+
+
 class _ChannelLinker:
     """One channel's trackpy ``Linker``, fed frame by frame (``v`` set: de-flowed
     ``s, offset`` and stitched; else ``x, y``)."""
 
     def __init__(self, trackpy, search_range, params: LinkParams, neighbour_px: float, *,
-                 v: float | None = None, stitch=None, cut: _CutEnds | None = None):
+                 v: float | None = None, stitch=None, cut: _CutEnds | None = None,
+                 length_px: float = math.inf):
         ndim = 2
-        smallest = float(np.min(search_range))
         self.oversize = trackpy.linking.utils.SubnetOversizeException
         self.dense_frames = 0
+        # pooling over a rouleau is for channels (single file); a chamber's
+        # neighbours may move apart
+        self.predictor = _TrackVelocityPredictor(ndim, neighbour_px, params.velocity_window,
+                                                 params.pool_velocities and v is not None)
+        # trackpy measures distances in units of the search range (so that it is 1):
+        # ``scale`` (px per unit along s, offset) is read at every frame, and the
+        # axial range widens with the measured spread of the tracks' velocities
+        self.base = np.broadcast_to(np.asarray(search_range, float), (ndim,)).copy()
+        self.scale = self.base[None, :].copy()
+        self.spread_range = (params.spread_search and v is not None)
+        self.max_axial = params.max_search_fraction * length_px
+        scale = self.scale
         self.linker = _bounded_linker(trackpy)(
-            search_range, memory=params.memory,
-            # pooling over a rouleau is for channels (single file); a chamber's
-            # neighbours may move apart
-            predictor=_TrackVelocityPredictor(ndim, neighbour_px, params.velocity_window,
-                                              params.pool_velocities and v is not None),
-            adaptive_stop=0.1 * smallest, adaptive_step=0.9)
+            1.0, memory=params.memory, predictor=self.predictor,
+            to_eucl=lambda x: x / scale, adaptive_stop=0.1, adaptive_step=0.9)
         self.v, self.stitch, self.memory, self.cut = v, stitch, params.memory, cut
         self.last_t = None
         self.parts: list[dict] = []
@@ -77,6 +89,7 @@ class _ChannelLinker:
                                      f"one added: got frame {t} after frame {self.last_t}")
             for gap in range(self.last_t + 1, t):   # frames without cells count for memory
                 self.linker.next_level(np.empty((0, coords.shape[1])), gap)
+            self._widen()
             try:
                 self.linker.next_level(coords, t)
             except self.oversize:
@@ -85,6 +98,15 @@ class _ChannelLinker:
                 self.dense_frames += 1
                 self._start(t, coords)
         self.last_t = t
+
+    def _widen(self) -> None:
+        """Axial search range: the base, or room for a track without a velocity of its
+        own (predicted at the established tracks' median) to move at another pace:
+        ``SPREAD_SIGMAS`` times the spread of velocities between tracks, capped."""
+        spread = self.predictor.spread
+        if self.spread_range and math.isfinite(spread):
+            self.scale[0, 0] = min(max(self.base[0], SPREAD_SIGMAS * spread),
+                                   max(self.base[0], self.max_axial))
 
     def _start(self, t: int, coords: np.ndarray) -> None:
         """New tracks for every point of frame ``t``."""

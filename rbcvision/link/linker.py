@@ -17,16 +17,46 @@ from .velocity import cell_velocities
 
 @contextlib.contextmanager
 def _quiet_trackpy():
-    """Silence trackpy's per-frame INFO lines (it logs to stdout) and restore after."""
+    """Silence trackpy's per-frame INFO lines (it logs to stdout) and make its linking
+    deterministic (:func:`_points_hashed_by_uuid`), restoring both after."""
+    import trackpy
+
     logger = logging.getLogger("trackpy")
     level = logger.level
     logger.setLevel(max(level, logging.WARNING))
     try:
-        with warnings.catch_warnings():
+        with warnings.catch_warnings(), _points_hashed_by_uuid(trackpy.linking.utils.Point):
             warnings.filterwarnings("ignore", module="trackpy")
             yield
     finally:
         logger.setLevel(level)
+
+
+def _uuid_hash(point) -> int:
+    return point.uuid
+
+
+@contextlib.contextmanager
+def _points_hashed_by_uuid(point_cls):
+    """Within the block, trackpy's ``Point`` hashes by its creation number, not by ``id``.
+
+    trackpy keeps candidate points in sets and iterates over them to build and solve
+    subnets; hashed by ``id`` (memory address), that order, and so the links chosen
+    among equal costs in a crowded subnet, changes from run to run (trackpy issue
+    776; its fix hashes by ``uuid``). ``uuid`` numbers points in creation order,
+    which is the same in every run. Equality stays identity, so sets stay correct
+    where a restart of trackpy's counter gives two points one number. Nothing is
+    changed if the class already defines its hash (a trackpy with the fix), and the
+    class is restored on leaving: other users of trackpy see it unchanged.
+    """
+    if "__hash__" in vars(point_cls):
+        yield
+        return
+    point_cls.__hash__ = _uuid_hash
+    try:
+        yield
+    finally:
+        del point_cls.__hash__
 
 
 def link_tracks(detections: pd.DataFrame, channels, flow, *, params: LinkParams = LinkParams()):  # noqa: B008 (frozen)
@@ -167,8 +197,8 @@ class TrackLinker:
             sigma = f.uncertainty_px if (f is not None and f.measured) else math.nan
             r_s, r_o = search_ranges(sub, sigma, p)
             length = _median_size(sub)[0]
-            return _ChannelLinker(self.trackpy, (r_s, r_o), p, 2.0 * length, v=v,
-                                  stitch=(p.stitch_fraction * length, r_o),
+            return _ChannelLinker(self.trackpy, (r_s, r_o), p, p.pool_reach * length, v=v,
+                                  stitch=(p.stitch_fraction * length, r_o), length_px=length,
                                   cut=(_CutEnds(self.view_px[ch_id], length)
                                        if p.uncut_ends else None))
         size = _free_size(sub)

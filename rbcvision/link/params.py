@@ -24,13 +24,24 @@ class LinkParams:
     the last step's velocity, trackpy's ``NearestVelocityPredict``). A longer fit
     keeps one misplaced detection from throwing the next prediction twice as far."""
     pool_velocities: bool = True
-    """Predict each track with the median fitted velocity of the tracks within two
-    median cell lengths (its rouleau, itself included) rather than its own: a
-    cluster's cells move together, and a young track's own velocity carries a
+    """Predict each track with the median fitted velocity of the tracks within
+    ``pool_reach`` median cell lengths (its rouleau, itself included) rather than
+    its own: a cluster's cells move together, and a young track's own velocity carries a
     misplaced detection's full error. Channels only (not cells outside them)."""
     cell_velocity_frames: int = 5
     """Detections of a track in the line fit that gives each cell its own velocity
     (centred on the cell's frame, shifted inside the track at its ends); >= 2."""
+    pool_reach: float = 1.25
+    """Tracks pooled by ``pool_velocities``: those within this many median cell
+    lengths (touching cells: one rouleau, one pace), > 0."""
+    spread_search: bool = True
+    """Widen the axial search range to three times the measured spread of velocities
+    between tracks (robust, from the established tracks) when that is larger: a
+    track without a velocity of its own yet is predicted at the median track
+    velocity. Channels only."""
+    max_search_fraction: float = 1.6
+    """Largest axial search range the spread may ask for, as a fraction of the
+    median cell length, > 0."""
     uncut_ends: bool = True
     """Link a cell cut by an end of the view (leaving or entering) at its uncut end
     plus the whole cells' median end-to-centroid distance, not at its visible
@@ -59,7 +70,7 @@ class LinkParams:
             raise RbcVisionError(f"link.cell_velocity_frames must be an integer >= 2 "
                                  f"(detections), got {self.cell_velocity_frames!r}")
         for name in ("search_fraction", "offset_search_fraction", "stitch_fraction",
-                     "free_search_fraction"):
+                     "free_search_fraction", "pool_reach", "max_search_fraction"):
             value = getattr(self, name)
             if not math.isfinite(value) or value <= 0:
                 raise RbcVisionError(f"link.{name} must be a positive number, got {value!r}")

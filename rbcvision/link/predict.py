@@ -18,17 +18,30 @@ class _TrackVelocityPredictor:
     range). With ``pool`` the slope is the median of the fitted slopes of the
     tracks within ``neighbour_px`` (itself included): a rouleau's cells move
     together, and a young track's own slope carries its misplaced detection in
-    full. A track seen once takes that median (without ``pool``: the nearest
-    fitted track's slope), else zero: the mean flow, in de-flowed coordinates.
-    Only the tracks trackpy passes in (alive, or within memory) are kept, so the
-    state does not grow with the recording.
+    full. ``neighbour_px`` is about one cell length: only touching cells (one
+    rouleau, one pace) are pooled, never a follower that closes in on its leader
+    at its own pace. A track seen once takes that median (without ``pool``: the
+    nearest fitted track's slope), else the prior: the median slope of the
+    established tracks (three detections or more; zero without: the mean flow, in
+    de-flowed coordinates). Only the tracks trackpy passes in (alive, or within
+    memory) are kept, so the state does not grow with the recording.
+
+    After each call :attr:`spread` holds the robust spread (px per frame: 1.4826
+    times the median absolute deviation) of the established tracks' axial slopes,
+    over the latest calls: the spread of velocities between tracks, which sets the
+    search range of the tracks that have no velocity of their own yet.
     """
+
+    #: calls whose spreads are pooled into :attr:`spread`
+    HISTORY = 50
 
     def __init__(self, ndim: int, neighbour_px: float, window: int, pool: bool):
         self.ndim, self.neighbour_px, self.window, self.pool = ndim, neighbour_px, window, pool
         self.index: dict[int, int] = {}                 # track id -> row of the arrays
         self.t = np.empty((0, window))                  # frames, oldest first, NaN-padded
         self.pos = np.empty((0, window, ndim))
+        self._spreads: list[tuple[float, int]] = []     # (spread, tracks) of latest calls
+        self.spread = np.nan
 
     def __call__(self, t1, points):
         points = list(points)
@@ -37,10 +50,24 @@ class _TrackVelocityPredictor:
         pos = np.array([p.pos for p in points], dtype=float).reshape(n, self.ndim)
         t = np.array([p.t for p in points], dtype=float)
         row = np.array([self.index.get(i, -1) for i in tid], dtype=np.int64)
-        self.t, self.pos, out = _line_predict(self.t, self.pos, row, pos, t, float(t1),
-                                              self.neighbour_px**2, self.pool)
+        self.t, self.pos, out, vel, cnt = _line_predict(self.t, self.pos, row, pos, t,
+                                                        float(t1), self.neighbour_px**2,
+                                                        self.pool)
         self.index = dict(zip(tid, range(n), strict=True))
+        self._observe(vel[cnt >= 3, 0])
         return out
+
+    def _observe(self, slopes: np.ndarray) -> None:
+        """Add this call's spread of established slopes to :attr:`spread`."""
+        slopes = slopes[np.isfinite(slopes)]
+        if slopes.size >= 3:
+            mad = float(np.median(np.abs(slopes - np.median(slopes))))
+            self._spreads = (self._spreads + [(1.4826 * mad, slopes.size)])[-self.HISTORY:]
+            spread = np.array([a for a, _ in self._spreads])
+            weight = np.array([b for _, b in self._spreads], float)
+            order = np.argsort(spread)
+            cum = np.cumsum(weight[order])
+            self.spread = float(spread[order][np.searchsorted(cum, 0.5 * cum[-1])])
 
 
 @njit(cache=True)
@@ -50,8 +77,9 @@ def _line_predict(old_t, old_p, row, pos, t, t1, near2, pool):
     ``old_t`` (m, k) frames (NaN: none, oldest first) and ``old_p`` (m, k, d)
     positions of the tracks of the last call; ``row`` (n,) each point's row in
     them (-1: new track), ``pos`` (n, d) and ``t`` (n,) its last detection.
-    Returns the new ``(n, k)`` and ``(n, k, d)`` histories and the ``(n, d)``
-    predictions. A kernel: ~10 small tracks a frame, where numpy's per-call
+    Returns the new ``(n, k)`` and ``(n, k, d)`` histories, the ``(n, d)``
+    predictions, the ``(n, d)`` fitted slopes and ``(n,)`` detections in each fit.
+    A kernel: ~10 small tracks a frame, where numpy's per-call
     overhead would cost ten times the arithmetic.
     """
     n, k = row.shape[0], old_t.shape[1]
@@ -61,6 +89,7 @@ def _line_predict(old_t, old_p, row, pos, t, t1, near2, pool):
     vel = np.full((n, d), np.nan)
     base = np.empty((n, d))      # the fitted line's mean position, at frame tm
     tm = t.copy()
+    count = np.zeros(n, np.int64)
     for i in range(n):
         j = row[i]
         if j >= 0:
@@ -77,6 +106,7 @@ def _line_predict(old_t, old_p, row, pos, t, t1, near2, pool):
                 cnt += 1
                 st += hist_t[i, q]
         tm[i] = st / cnt
+        count[i] = cnt
         stt = 0.0
         for q in range(k):
             if hist_t[i, q] == hist_t[i, q]:
@@ -96,8 +126,17 @@ def _line_predict(old_t, old_p, row, pos, t, t1, near2, pool):
         if stt == 0:         # seen once: extrapolate from the detection itself
             tm[i] = t[i]
             base[i] = pos[i]
-    out = np.empty((n, d))
+    prior = np.zeros(d)          # the established tracks' median slope
     buf = np.empty(n)
+    for c in range(d):
+        m = 0
+        for i in range(n):
+            if count[i] >= 3 and vel[i, c] == vel[i, c]:
+                buf[m] = vel[i, c]
+                m += 1
+        if m:
+            prior[c] = np.median(buf[:m])
+    out = np.empty((n, d))
     for i in range(n):
         for c in range(d):
             v = vel[i, c]
@@ -116,8 +155,8 @@ def _line_predict(old_t, old_p, row, pos, t, t1, near2, pool):
                         if r2 < best:
                             best, vbest = r2, vel[j, c]
                 if pool:
-                    v = np.median(buf[:m]) if m else 0.0
+                    v = np.median(buf[:m]) if m else prior[c]
                 else:
-                    v = vbest if m else 0.0
+                    v = vbest if m else prior[c]
             out[i, c] = base[i, c] + v * (t1 - tm[i])
-    return hist_t, hist_p, out
+    return hist_t, hist_p, out, vel, count

@@ -62,9 +62,10 @@ def cell_velocities(linked: pd.DataFrame, window: int = 5) -> tuple[np.ndarray, 
     Returns
     -------
     velocity, error : (n,) ndarray
-        Slope of the least-squares line of ``s`` on ``frame`` over the row's window,
-        and its standard error from the fit's residuals (NaN with fewer than three
-        detections in the window); both NaN for unlinked rows and tracks seen once.
+        ds/dframe at the row's frame of a least-squares fit of ``s`` on ``frame``
+        over the row's window (a parabola from four detections, else a line), and
+        its standard error from the fit's residuals (NaN without residual degrees
+        of freedom); both NaN for unlinked rows and tracks seen once.
 
     Notes
     -----
@@ -109,7 +110,13 @@ def cell_velocities(linked: pd.DataFrame, window: int = 5) -> tuple[np.ndarray, 
 
 
 def _window_fits(p, t, s, window: int):
-    """Line fits over each row's window of its track (rows sorted by track, frame)."""
+    """Local fits over each row's window of its track (rows sorted by track, frame).
+
+    The model is ``s = b0 + b1 dt + b2 dt^2`` with ``dt`` from the row's own frame
+    (a line with fewer than four points), so ``b1`` is the velocity at the row
+    itself: at the ends of a track, where the window is one-sided, a velocity that
+    changes along the track does not bias it as a line's slope would.
+    """
     n = len(p)
     start = np.flatnonzero(np.r_[True, p[1:] != p[:-1]])
     length = np.diff(np.r_[start, n])
@@ -118,19 +125,31 @@ def _window_fits(p, t, s, window: int):
     m = np.minimum(window, size)                          # points in each window
     i = np.arange(n) - first                              # position in the track
     a = first + np.clip(i - (m - 1) // 2, 0, size - m)    # window start (shifted at ends)
-    st = ss = stt = sts = sss = np.zeros(n)
+    sums = np.zeros((n, 5))                               # sum of dt^k, k = 0..4
+    mom = np.zeros((n, 3))                                # sum of dt^k ds, k = 0..2
+    sss = np.zeros(n)
     for j in range(min(window, int(size.max()))):
         use = j < m
         k = np.where(use, a + j, 0)
         dt = np.where(use, t[k] - t, 0.0)
         ds = np.where(use, s[k] - s, 0.0)
-        st, ss = st + dt, ss + ds
-        stt, sts, sss = stt + dt * dt, sts + dt * ds, sss + ds * ds
+        powers = use[:, None] * dt[:, None] ** np.arange(5)
+        sums += powers
+        mom += powers[:, :3] * ds[:, None]
+        sss += ds * ds
+    quad = m >= 4
+    deg = np.where(quad, 3, 2)                            # coefficients fitted
+    a_mat = sums[:, [[0, 1, 2], [1, 2, 3], [2, 3, 4]]]    # normal equations (n, 3, 3)
+    a_mat[~quad, 2, :] = a_mat[~quad, :, 2] = 0.0
+    a_mat[~quad, 2, 2] = 1.0
+    rhs = np.where(quad[:, None], mom, mom * [1.0, 1.0, 0.0])
+    ok = (m >= 2) & (np.abs(np.linalg.det(a_mat)) > 1e-12)
+    a_mat[~ok] = np.eye(3)
+    coef = np.linalg.solve(a_mat, rhs[..., None])[..., 0]
+    inv11 = np.linalg.inv(a_mat)[:, 1, 1]
+    dof = m - deg
     with np.errstate(invalid="ignore", divide="ignore"):
-        ctt = stt - st * st / m
-        cts = sts - st * ss / m
-        css = sss - ss * ss / m
-        slope = np.where(ctt > 0, cts / ctt, np.nan)
-        rss = np.maximum(css - slope * cts, 0.0)
-        se = np.where((m > 2) & (ctt > 0), np.sqrt(rss / np.maximum(m - 2, 1) / ctt), np.nan)
-    return slope, se
+        rss = np.maximum(sss - (coef * rhs).sum(1), 0.0)
+        se = np.where(dof > 0, np.sqrt(rss / np.maximum(dof, 1) * inv11), np.nan)
+    slope = np.where(ok, coef[:, 1], np.nan)
+    return slope, np.where(ok, se, np.nan)

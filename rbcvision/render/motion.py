@@ -33,7 +33,7 @@ class MotionSpec:
     fluctuation: float = 0.0
     """Largest relative departure of a group's velocity from its mean along its
     track (0.03: +-3 %), a smooth random series; in [0, 0.5)."""
-    fluctuation_time_s: float = 0.5
+    fluctuation_time_s: float = 1.0
     """Typical period of the fluctuation (s): its sinusoids' periods lie within a
     factor 2 of it; > 0."""
     min_gap_um: float | None = None
