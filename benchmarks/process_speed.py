@@ -358,6 +358,10 @@ def main_benchmark(args, tmp: Path):
         print("\nspeed-up over serial (same run): " + "; ".join(
             f"{r[0].split()[0]} {r[1]} {r[3] / s[3]:.2f}x" for r in rows
             for s in rows if s[0] == r[0] and s[1] == "serial" and r[1] != "serial"))
+    print("\nlinker (summary.json timings_s['link'], last runs), ms/frame: " + "; ".join(
+        f"{FORMATS[key][0].split()[0]} {mode} "
+        f"{1e3 * res.summary['timings_s'].get('link', float('nan')) / args.frames:.3f}"
+        for (key, mode), res in last.items()))
     if args.quick:
         return
     for (key, mode), res in last.items():
