@@ -27,7 +27,7 @@ def _bounded_linker(trackpy):
 
 
 #: a track seen once may depart from the median track velocity by this many spreads
-SPREAD_SIGMAS = 3.0
+SPREAD_SIGMAS = 4.0
 
 
 class _ChannelLinker:
@@ -50,6 +50,7 @@ class _ChannelLinker:
         self.base = np.broadcast_to(np.asarray(search_range, float), (ndim,)).copy()
         self.scale = self.base[None, :].copy()
         self.spread_range = (params.spread_search and v is not None)
+        self.spread_prior = params.velocity_spread * abs(v) if v is not None else math.nan
         self.max_axial = params.max_search_fraction * length_px
         scale = self.scale
         self.linker = _bounded_linker(trackpy)(
@@ -103,7 +104,7 @@ class _ChannelLinker:
         """Axial search range: the base, or room for a track without a velocity of its
         own (predicted at the established tracks' median) to move at another pace:
         ``SPREAD_SIGMAS`` times the spread of velocities between tracks, capped."""
-        spread = self.predictor.spread
+        spread = np.nanmax([self.predictor.spread, self.spread_prior])
         if self.spread_range and math.isfinite(spread):
             self.scale[0, 0] = min(max(self.base[0], SPREAD_SIGMAS * spread),
                                    max(self.base[0], self.max_axial))

@@ -39,6 +39,10 @@ class LinkParams:
     between tracks (robust, from the established tracks) when that is larger: a
     track without a velocity of its own yet is predicted at the median track
     velocity. Channels only."""
+    velocity_spread: float = 0.1
+    """Least spread of velocities between cells assumed by ``spread_search``, as a
+    fraction of the flow velocity (the paper's Table 1: about +-10 %), before (and
+    while) the tracks measure a larger one; >= 0."""
     max_search_fraction: float = 1.6
     """Largest axial search range the spread may ask for, as a fraction of the
     median cell length, > 0."""
@@ -69,6 +73,9 @@ class LinkParams:
         if not isinstance(self.cell_velocity_frames, int) or self.cell_velocity_frames < 2:
             raise RbcVisionError(f"link.cell_velocity_frames must be an integer >= 2 "
                                  f"(detections), got {self.cell_velocity_frames!r}")
+        if not (math.isfinite(self.velocity_spread) and self.velocity_spread >= 0):
+            raise RbcVisionError(f"link.velocity_spread must be a number >= 0, got "
+                                 f"{self.velocity_spread!r}")
         for name in ("search_fraction", "offset_search_fraction", "stitch_fraction",
                      "free_search_fraction", "pool_reach", "max_search_fraction"):
             value = getattr(self, name)

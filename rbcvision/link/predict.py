@@ -21,10 +21,11 @@ class _TrackVelocityPredictor:
     full. ``neighbour_px`` is about one cell length: only touching cells (one
     rouleau, one pace) are pooled, never a follower that closes in on its leader
     at its own pace. A track seen once takes that median (without ``pool``: the
-    nearest fitted track's slope), else the prior: the median slope of the
-    established tracks (three detections or more; zero without: the mean flow, in
-    de-flowed coordinates). Only the tracks trackpy passes in (alive, or within
-    memory) are kept, so the state does not grow with the recording.
+    nearest fitted track's slope), else zero: the flow prior, in de-flowed
+    coordinates (the established tracks' median would follow whichever group of
+    cells fills the view, not the channel's mean). Only the tracks trackpy passes
+    in (alive, or within memory) are kept, so the state does not grow with the
+    recording.
 
     After each call :attr:`spread` holds the robust spread (px per frame: 1.4826
     times the median absolute deviation) of the established tracks' axial slopes,
@@ -126,16 +127,8 @@ def _line_predict(old_t, old_p, row, pos, t, t1, near2, pool):
         if stt == 0:         # seen once: extrapolate from the detection itself
             tm[i] = t[i]
             base[i] = pos[i]
-    prior = np.zeros(d)          # the established tracks' median slope
+    prior = np.zeros(d)          # the flow, in de-flowed coordinates
     buf = np.empty(n)
-    for c in range(d):
-        m = 0
-        for i in range(n):
-            if count[i] >= 3 and vel[i, c] == vel[i, c]:
-                buf[m] = vel[i, c]
-                m += 1
-        if m:
-            prior[c] = np.median(buf[:m])
     out = np.empty((n, d))
     for i in range(n):
         for c in range(d):
