@@ -1,0 +1,125 @@
+"""Each cell's own velocity from its own track, and links when cells move at different paces."""
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from rbcvision.flow import ChannelFlow
+from rbcvision.link import cell_velocities, link_tracks, summarize_tracks
+from rbcvision.pipeline.tables import gap_rates
+from rbcvision.render.motion import MotionSpec
+from rbcvision.render.scene import ChannelSpec, SceneSpec, random_train, render_recording
+
+
+def test_local_fit_follows_a_changing_velocity_to_the_ends_of_the_track():
+    t = np.arange(12.0)
+    s = 5.0 + 3.0 * t + 0.1 * t**2                   # accelerating: v = 3 + 0.2 t
+    det = pd.DataFrame({"particle": 0, "frame": t, "s": s})
+    v, err = cell_velocities(det, 5)
+    np.testing.assert_allclose(v, 3.0 + 0.2 * t, atol=1e-9)
+    assert np.nanmax(err) < 1e-5
+
+
+def test_uncertainty_matches_the_scatter_of_noisy_tracks():
+    rng = np.random.default_rng(0)
+    n_tracks, n = 400, 9
+    t = np.tile(np.arange(n, dtype=float), n_tracks)
+    p = np.repeat(np.arange(n_tracks), n)
+    v_true = np.repeat(rng.uniform(50, 150, n_tracks), n)
+    s = v_true * t + rng.normal(0, 0.2, len(t))
+    v, err = cell_velocities(pd.DataFrame({"particle": p, "frame": t, "s": s}), 5)
+    z = np.abs(v - v_true) / err
+    # the standard error from the residuals (5 points, a parabola: 2 degrees of freedom)
+    # scales the errors as Student's t with 2 dof, whose median |t| is 0.816
+    assert 0.816 * 0.85 <= np.nanmedian(z) <= 0.816 * 1.15
+    assert np.median(np.abs(v - v_true)) < 0.2
+
+
+def test_edge_rows_take_their_nearest_fit_and_short_tracks_are_nan():
+    det = pd.DataFrame({
+        "particle": [0, 0, 0, 0, 1, 2, 2, -1],
+        "frame": [0, 1, 2, 3, 0, 0, 1, 0],
+        "s": [-40.0, 10.0, 20.0, 30.0, 5.0, 0.0, 7.0, 1.0],   # row 0 cut by the border
+        "edge": [True, False, False, False, False, False, False, False],
+    })
+    v, err = cell_velocities(det, 5)
+    np.testing.assert_allclose(v[:4], 10.0)          # the cut row does not bias the fit
+    assert np.isnan(v[4]) and np.isnan(v[7])          # seen once; unlinked
+    np.testing.assert_allclose(v[5:7], 7.0)           # two frames: a line, no error
+    assert np.isnan(err[5:7]).all()
+
+
+def test_tracks_carry_their_mean_velocity_and_its_spread():
+    det = pd.DataFrame({"particle": [0, 0, 0, 1], "channel": 0, "frame": [0, 1, 2, 0],
+                        "velocity": [9.0, 10.0, 11.0, np.nan], "offset": 0.0,
+                        "shape": "parachute"})
+    tr = summarize_tracks(det)
+    assert tr["velocity"].tolist()[0] == pytest.approx(10.0)
+    assert tr["velocity_sd"].tolist()[0] == pytest.approx(1.0)
+    assert np.isnan(tr["velocity_sd"].iloc[1])
+
+
+def test_gap_rate_is_the_slope_of_a_pair_of_tracks_gap():
+    frame = np.arange(6)
+    pairs = pd.DataFrame({"frame": np.r_[frame, frame[:1], frame[:3]],
+                          "channel": 0,
+                          "front_particle": np.r_[[3] * 6, [5], [-1] * 3],
+                          "back_particle": np.r_[[4] * 6, [6], [7] * 3],
+                          "gap_px": np.r_[10.0 - 1.5 * frame, 2.0, 1.0, 2.0, 3.0]})
+    rate = gap_rates(pairs)
+    np.testing.assert_allclose(rate[:6], -1.5)
+    assert np.isnan(rate[6:]).all()                  # seen once; unlinked
+
+
+UM, V = 0.3, 920.0
+
+
+def spread_detections(spread, fps, n_frames, seed=3):
+    """True detections (0.1 px of noise on s) of a Dex70-like train whose groups move
+    at paces spread by ``spread``, +-3 % along a track, Poiseuille lag, 1 um gaps."""
+    rng = np.random.default_rng(seed)
+    groups = random_train(rng, view_length_um=800 * UM, duration_s=n_frames / fps,
+                          velocity_um_s=V, kinds=("parachute",),
+                          adhering_kinds=("parachute", "bullet"), velocity_sd=spread,
+                          mix={"single": 0.5, "hydrodynamic": 0.2, "adhering": 0.2,
+                               "cluster3": 0.1})
+    spec = SceneSpec(width_px=800, height_px=73, um_per_px=UM, fps=fps, n_frames=n_frames,
+                     channels=(ChannelSpec(),), groups=groups,
+                     motion=MotionSpec(poiseuille=True, fluctuation=0.03, min_gap_um=1.0,
+                                       seed=1))
+    _, truth, channels = render_recording(spec, seed=seed + 1)
+    det = truth["detections"].copy()
+    det["s"] += np.random.default_rng(seed).normal(0, 0.1, len(det))
+    return det, channels
+
+
+def link_scores(det, channels, fps):
+    v = V / UM / fps
+    flow = {0: ChannelFlow(0, v, 0.05 * v, 50, 0.8)}
+    out = link_tracks(det.drop(columns=["particle", "velocity"]), channels, flow)
+    d = pd.DataFrame({"tp": det["particle"], "f": det["frame"], "rp": out["particle"]})
+    d = d.sort_values(["tp", "f"])
+    step = d["tp"].diff().eq(0)
+    kept = float((d["rp"].diff().eq(0) & (d["rp"] >= 0))[step].mean())
+    rel = np.abs(out["velocity"] / det["velocity"] - 1).to_numpy()
+    return kept, float(np.nanmedian(rel)), float(np.nanpercentile(rel, 90))
+
+
+@pytest.mark.parametrize(("spread", "fps", "n_frames"), [
+    (0.05, 30.0, 90),           # ~100 px (3-4 cell spacings) per frame
+    (0.12, 300.0, 150),         # ~10 px per frame
+])
+def test_links_and_own_velocities_with_spread_paces(spread, fps, n_frames):
+    det, channels = spread_detections(spread, fps, n_frames)
+    kept, med, p90 = link_scores(det, channels, fps)
+    assert kept >= 0.995, f"{kept:.4f} of consecutive detections kept their id"
+    assert med <= 0.01 and p90 <= 0.03, (med, p90)
+
+
+@pytest.mark.xfail(strict=True, reason="issue 24, open: at 30 fps with 12 % spread, platoons "
+                   "of touching cells entering together are linked one spacing off "
+                   "(aliasing at 3-4 cell spacings per frame)")
+def test_links_hold_with_12_percent_spread_at_30_fps():
+    det, channels = spread_detections(0.12, 30.0, 90)
+    kept, med, p90 = link_scores(det, channels, 30.0)
+    assert kept >= 0.995 and med <= 0.01 and p90 <= 0.03, (kept, med, p90)
