@@ -102,10 +102,14 @@ class _ChannelLinker:
 
     def _widen(self) -> None:
         """Axial search range: the base, or room for a track without a velocity of its
-        own (predicted at the established tracks' median) to move at another pace:
-        ``SPREAD_SIGMAS`` times the spread of velocities between tracks, capped."""
-        spread = np.nanmax([self.predictor.spread, self.spread_prior])
-        if self.spread_range and math.isfinite(spread):
+        own (predicted at the flow) to move at another pace: ``SPREAD_SIGMAS`` times
+        the spread of velocities between tracks (measured, or the assumed least),
+        capped at ``max_search_fraction`` cell lengths."""
+        if not self.spread_range:
+            return
+        spread = max((x for x in (self.predictor.spread, self.spread_prior)
+                      if math.isfinite(x)), default=math.nan)
+        if math.isfinite(spread):
             self.scale[0, 0] = min(max(self.base[0], SPREAD_SIGMAS * spread),
                                    max(self.base[0], self.max_axial))
 

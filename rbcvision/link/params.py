@@ -35,10 +35,10 @@ class LinkParams:
     """Tracks pooled by ``pool_velocities``: those within this many median cell
     lengths (touching cells: one rouleau, one pace), > 0."""
     spread_search: bool = True
-    """Widen the axial search range to three times the measured spread of velocities
-    between tracks (robust, from the established tracks) when that is larger: a
-    track without a velocity of its own yet is predicted at the median track
-    velocity. Channels only."""
+    """Widen the axial search range to four times the spread of velocities between
+    tracks (robust, from the established tracks; at least ``velocity_spread``) when
+    that is larger: a track without a velocity of its own yet is predicted at the
+    flow. Channels only."""
     velocity_spread: float = 0.1
     """Least spread of velocities between cells assumed by ``spread_search``, as a
     fraction of the flow velocity (the paper's Table 1: about +-10 %), before (and
