@@ -26,6 +26,19 @@ def _bounded_linker(trackpy):
                 {"MAX_SUB_NET_SIZE_ADAPTIVE": _MAX_SUBNET})
 
 
+def _costlier_unlinked(trackpy, factor: float):
+    """trackpy's subnet solver with a track left unlinked costing ``factor`` squared
+    search ranges (trackpy: one), so that a train of cells shifted by one spacing
+    (one cell unlinked, the others on their neighbours' detections) costs more than
+    every cell on its own detection, each a fraction of a search range away."""
+    solve = trackpy.linking.subnetlinker.subnet_linker_numba
+
+    def subnet_linker(source_set, dest_set, search_range, **kwargs):
+        return solve(source_set, dest_set, factor * search_range, **kwargs)
+
+    return subnet_linker
+
+
 #: a track seen once may depart from the median track velocity by this many spreads
 SPREAD_SIGMAS = 4.0
 
@@ -53,9 +66,12 @@ class _ChannelLinker:
         self.spread_prior = params.velocity_spread * abs(v) if v is not None else math.nan
         self.max_axial = params.max_search_fraction * length_px
         scale = self.scale
+        extra = {}
+        if params.unlinked_cost != 1.0:
+            extra["link_strategy"] = _costlier_unlinked(trackpy, params.unlinked_cost)
         self.linker = _bounded_linker(trackpy)(
             1.0, memory=params.memory, predictor=self.predictor,
-            to_eucl=lambda x: x / scale, adaptive_stop=0.1, adaptive_step=0.9)
+            to_eucl=lambda x: x / scale, adaptive_stop=0.1, adaptive_step=0.9, **extra)
         self.v, self.stitch, self.memory, self.cut = v, stitch, params.memory, cut
         self.last_t = None
         self.parts: list[dict] = []

@@ -46,6 +46,12 @@ class LinkParams:
     max_search_fraction: float = 1.6
     """Largest axial search range the spread may ask for, as a fraction of the
     median cell length, > 0."""
+    unlinked_cost: float = 2.0
+    """Distance (in search ranges) that trackpy charges for a track it leaves
+    unlinked in a frame (trackpy: 1); >= 1. Above 1, a train of touching cells
+    that enters at a pace of its own is not linked one cell spacing off (one track
+    dropped, the others on their neighbours' detections) rather than each cell
+    on its own detection, a fraction of a search range away."""
     uncut_ends: bool = True
     """Link a cell cut by an end of the view (leaving or entering) at its uncut end
     plus the whole cells' median end-to-centroid distance, not at its visible
@@ -76,6 +82,9 @@ class LinkParams:
         if not (math.isfinite(self.velocity_spread) and self.velocity_spread >= 0):
             raise RbcVisionError(f"link.velocity_spread must be a number >= 0, got "
                                  f"{self.velocity_spread!r}")
+        if not (math.isfinite(self.unlinked_cost) and self.unlinked_cost >= 1):
+            raise RbcVisionError(f"link.unlinked_cost must be a number >= 1, got "
+                                 f"{self.unlinked_cost!r}")
         for name in ("search_fraction", "offset_search_fraction", "stitch_fraction",
                      "free_search_fraction", "pool_reach", "max_search_fraction"):
             value = getattr(self, name)

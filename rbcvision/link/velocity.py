@@ -63,7 +63,8 @@ def cell_velocities(linked: pd.DataFrame, window: int = 5) -> tuple[np.ndarray, 
     -------
     velocity, error : (n,) ndarray
         ds/dframe at the row's frame of a least-squares fit of ``s`` on ``frame``
-        over the row's window (a parabola from four detections, else a line), and
+        over the row's window (a parabola where its curvature is measured, else a
+        line), and
         its standard error from the fit's residuals (NaN without residual degrees
         of freedom); both NaN for unlinked rows and tracks seen once.
 
@@ -112,10 +113,12 @@ def cell_velocities(linked: pd.DataFrame, window: int = 5) -> tuple[np.ndarray, 
 def _window_fits(p, t, s, window: int):
     """Local fits over each row's window of its track (rows sorted by track, frame).
 
-    The model is ``s = b0 + b1 dt + b2 dt^2`` with ``dt`` from the row's own frame
-    (a line with fewer than four points), so ``b1`` is the velocity at the row
-    itself: at the ends of a track, where the window is one-sided, a velocity that
-    changes along the track does not bias it as a line's slope would.
+    The model is ``s = b0 + b1 dt + b2 dt^2`` with ``dt`` from the row's own frame,
+    so ``b1`` is the velocity at the row itself: at the ends of a track, where the
+    window is one-sided, a velocity that changes along the track does not bias it
+    as a line's slope would. Where the curvature ``b2`` is not measured (within two
+    standard errors of zero, or fewer than four points) the line's slope is
+    taken: it is the less noisy.
     """
     n = len(p)
     start = np.flatnonzero(np.r_[True, p[1:] != p[:-1]])
@@ -147,9 +150,19 @@ def _window_fits(p, t, s, window: int):
     a_mat[~ok] = np.eye(3)
     coef = np.linalg.solve(a_mat, rhs[..., None])[..., 0]
     inv11 = np.linalg.inv(a_mat)[:, 1, 1]
+    inv22 = np.linalg.inv(a_mat)[:, 2, 2]
     dof = m - deg
     with np.errstate(invalid="ignore", divide="ignore"):
         rss = np.maximum(sss - (coef * rhs).sum(1), 0.0)
-        se = np.where(dof > 0, np.sqrt(rss / np.maximum(dof, 1) * inv11), np.nan)
-    slope = np.where(ok, coef[:, 1], np.nan)
-    return slope, np.where(ok, se, np.nan)
+        var = rss / np.maximum(dof, 1)
+        # the parabola only where its curvature is measured (> 2 standard errors): a
+        # line's slope is the less noisy where the velocity does not change
+        curved = quad & (dof > 0) & (coef[:, 2] ** 2 > 4.0 * var * inv22)
+        ctt = sums[:, 2] - sums[:, 1] ** 2 / m
+        line = (mom[:, 1] - sums[:, 1] * mom[:, 0] / m) / ctt
+        line_rss = np.maximum(sss - mom[:, 0] ** 2 / m - line * (mom[:, 1] - sums[:, 1]
+                                                                  * mom[:, 0] / m), 0.0)
+        line_se = np.where(m > 2, np.sqrt(line_rss / np.maximum(m - 2, 1) / ctt), np.nan)
+        se = np.where(curved, np.sqrt(var * inv11), line_se)
+        slope = np.where(curved, coef[:, 1], line)
+    return np.where(ok, slope, np.nan), np.where(ok, se, np.nan)
