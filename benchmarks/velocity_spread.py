@@ -64,10 +64,10 @@ def gap_rate_scores(truth: dict, cells: pd.DataFrame, pairs: pd.DataFrame) -> di
     j = p.merge(truth["pairs"], left_on=["frame", "front_true", "back_true"],
                 right_on=["frame", "front_particle", "back_particle"], suffixes=("", "_t"))
     rows = []
-    for _, g in j.groupby(["front_particle", "back_particle"]):
-        if len(g) < 2 or np.ptp(g["gap_um_t"]) <= 0.5:
-            continue
+    for _, g in j.groupby(["front_particle", "back_particle", "front_true", "back_true"]):
         truth_rate = float(g["gap_rate_um_s_t"].mean())
+        if len(g) < 2 or np.ptp(g["gap_um_t"]) <= 0.5 or truth_rate == 0:
+            continue
         rows.append(abs(float(g["gap_rate_um_s"].iloc[0]) / truth_rate - 1))
     rel = np.array(rows)
     return {"gap_rate_pairs": len(rel),
