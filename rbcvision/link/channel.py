@@ -67,7 +67,7 @@ class _ChannelLinker:
         self.max_axial = params.max_search_fraction * length_px
         scale = self.scale
         extra = {}
-        if params.unlinked_cost != 1.0:
+        if params.unlinked_cost != 1.0 and v is not None:    # trains: channels only
             extra["link_strategy"] = _costlier_unlinked(trackpy, params.unlinked_cost)
         self.linker = _bounded_linker(trackpy)(
             1.0, memory=params.memory, predictor=self.predictor,

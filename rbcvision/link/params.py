@@ -51,7 +51,7 @@ class LinkParams:
     unlinked in a frame (trackpy: 1); >= 1. Above 1, a train of touching cells
     that enters at a pace of its own is not linked one cell spacing off (one track
     dropped, the others on their neighbours' detections) rather than each cell
-    on its own detection, a fraction of a search range away."""
+    on its own detection, a fraction of a search range away. Channels only."""
     uncut_ends: bool = True
     """Link a cell cut by an end of the view (leaving or entering) at its uncut end
     plus the whole cells' median end-to-centroid distance, not at its visible
