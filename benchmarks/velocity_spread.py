@@ -13,8 +13,9 @@ At 30 fps a cell moves ~100 px (3-4 cell spacings) per frame.
 
 Default: every scene rendered and processed by ``process_video``, scored with
 ``rbcvision validate``'s ``score_tables``, and the gap rates of the pairs
-checked against the truth (pairs whose true gap changes by more than 0.5 um over
-the frames measured: share within 10 % and the median relative error), with
+checked against the truth (the mean measured rate over the frames a pair's gap
+closes, where it closes by more than 0.5 um: share of pairs within 10 % of the
+true mean rate, and the median relative error), with
 the linker's cost per frame from ``summary.json``. ``--link-only``: the linker
 alone on the true detections with 0.1 px of noise on ``s`` (fast; no images).
 """
@@ -65,10 +66,11 @@ def gap_rate_scores(truth: dict, cells: pd.DataFrame, pairs: pd.DataFrame) -> di
                 right_on=["frame", "front_particle", "back_particle"], suffixes=("", "_t"))
     rows = []
     for _, g in j.groupby(["front_particle", "back_particle", "front_true", "back_true"]):
-        truth_rate = float(g["gap_rate_um_s_t"].mean())
-        if len(g) < 2 or np.ptp(g["gap_um_t"]) <= 0.5 or truth_rate == 0:
+        closing = g[g["gap_rate_um_s_t"] != 0]          # before the follower is held
+        if len(closing) < 2 or np.ptp(closing["gap_um_t"]) <= 0.5:
             continue
-        rows.append(abs(float(g["gap_rate_um_s"].iloc[0]) / truth_rate - 1))
+        truth_rate = float(closing["gap_rate_um_s_t"].mean())
+        rows.append(abs(float(closing["gap_rate_um_s"].mean()) / truth_rate - 1))
     rel = np.array(rows)
     return {"gap_rate_pairs": len(rel),
             "gap_rate_within_10pct": float((rel <= 0.1).mean()) if len(rel) else np.nan,

@@ -59,7 +59,7 @@ def test_tracks_carry_their_mean_velocity_and_its_spread():
     assert np.isnan(tr["velocity_sd"].iloc[1])
 
 
-def test_gap_rate_is_the_slope_of_a_pair_of_tracks_gap():
+def test_gap_rate_is_the_local_slope_of_a_pair_of_tracks_gap():
     frame = np.arange(6)
     pairs = pd.DataFrame({"frame": np.r_[frame, frame[:1], frame[:3]],
                           "channel": 0,

@@ -168,14 +168,16 @@ def _column(df: pd.DataFrame, name: str) -> np.ndarray:
     return df[name].to_numpy(float) if name in df else np.full(len(df), np.nan)
 
 
-def gap_rates(p: pd.DataFrame) -> np.ndarray:
-    """Per pairs row: the slope (px/frame) of ``gap_px`` over ``frame`` of its pair of tracks.
+def gap_rates(p: pd.DataFrame, window: int = 5) -> np.ndarray:
+    """Per pairs row: d gap_px/dframe of its pair of tracks at that frame.
 
     Rows of one ``channel``, ``front_particle`` and ``back_particle`` (both
-    linked) share one least-squares slope; NaN for unlinked cells and pairs seen
-    in one frame.
+    linked) form a series of gaps, fitted as each cell's velocity is
+    (:func:`rbcvision.link.velocity.cell_velocities`, ``window`` rows around each):
+    a gap that closes and then holds has its rate where it closes and ~0 where
+    it holds. NaN for unlinked cells and pairs seen in one frame.
     """
-    from ..link.velocity import track_velocity
+    from ..link.velocity import cell_velocities
 
     if not len(p):
         return np.full(0, np.nan)
@@ -185,7 +187,7 @@ def gap_rates(p: pd.DataFrame) -> np.ndarray:
     rows = pd.DataFrame({"particle": np.where(linked, pair.reshape(-1), -1),
                          "frame": p["frame"].to_numpy(np.int64),
                          "s": p["gap_px"].to_numpy(float)})
-    return track_velocity(rows)
+    return cell_velocities(rows, window)[0]
 
 
 def internal_cells(cells: pd.DataFrame) -> pd.DataFrame:
