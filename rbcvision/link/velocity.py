@@ -1,0 +1,168 @@
+"""Velocities of the cells along their tracks."""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+
+
+def track_velocity(linked: pd.DataFrame) -> np.ndarray:
+    """Per-row velocity (px/frame) of its track: least-squares slope of ``s`` on ``frame``.
+
+    Rows flagged ``edge`` (outline cut by the image border: centroid biased) are
+    left out of a track's fit when it has at least two other rows. NaN for rows
+    with ``particle`` -1 and for tracks seen in one frame only.
+    """
+    p = linked["particle"].to_numpy(np.int64)
+    t = linked["frame"].to_numpy(float)
+    s = linked["s"].to_numpy(float)
+    ok = (p >= 0) & np.isfinite(s)
+    out = np.full(len(linked), np.nan)
+    if not ok.any():
+        return out
+    if "edge" in linked:
+        inner = ok & ~linked["edge"].to_numpy(bool)
+        n_inner = np.bincount(p[inner], minlength=p.max() + 1)
+        fit = inner | (ok & (n_inner[np.maximum(p, 0)] < 2))
+    else:
+        fit = ok
+    slope = _slopes(p[fit], t[fit], s[fit])
+    out[ok] = slope.reindex(p[ok]).to_numpy()
+    return out
+
+
+def _slopes(p, t, s) -> pd.Series:
+    """Least-squares slope of s on t per id (NaN with fewer than two distinct t)."""
+    uniq, inv = np.unique(p, return_inverse=True)
+    n = np.bincount(inv).astype(float)
+    t0 = np.bincount(inv, t) / n        # centre first: sums of squares stay small
+    s0 = np.bincount(inv, s) / n
+    dt = t - t0[inv]
+    ds = s - s0[inv]
+    stt = np.bincount(inv, dt * dt)
+    sts = np.bincount(inv, dt * ds)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        slope = np.where(stt > 0, sts / stt, np.nan)
+    return pd.Series(slope, index=uniq)
+
+
+def cell_velocities(linked: pd.DataFrame, window: int = 5) -> tuple[np.ndarray, np.ndarray]:
+    """Each row's own velocity (px/frame) and its standard error, from its own track.
+
+    Parameters
+    ----------
+    linked : DataFrame
+        ``particle`` (-1: unlinked), ``frame``, ``s`` (px, sub-pixel), optional
+        ``edge`` (outline cut by the image border).
+    window : int
+        Detections of the track in each line fit (>= 2): centred on the row, shifted
+        to lie inside the track at its ends (one-sided there); the whole track if
+        it is shorter.
+
+    Returns
+    -------
+    velocity, error : (n,) ndarray
+        ds/dframe at the row's frame of a least-squares fit of ``s`` on ``frame``
+        over the row's window (a parabola where its curvature is measured, else a
+        line), and
+        its standard error from the fit's residuals (NaN without residual degrees
+        of freedom); both NaN for unlinked rows and tracks seen once.
+
+    Notes
+    -----
+    As in :func:`track_velocity`, rows flagged ``edge`` (centroid biased) are left
+    out of the fits of a track with at least two other rows; they take the
+    velocity of the nearest fitted row of their track. Sums are taken over the
+    window's offsets (``window`` vector passes), each centred on the row's own
+    detection, so the residuals keep their sub-pixel precision.
+    """
+    n = len(linked)
+    vel, err = np.full(n, np.nan), np.full(n, np.nan)
+    if not n:
+        return vel, err
+    p = linked["particle"].to_numpy(np.int64)
+    t = linked["frame"].to_numpy(float)
+    s = linked["s"].to_numpy(float)
+    ok = (p >= 0) & np.isfinite(s)
+    if not ok.any():
+        return vel, err
+    fit = ok.copy()
+    if "edge" in linked:
+        inner = ok & ~linked["edge"].to_numpy(bool)
+        n_inner = np.bincount(p[inner], minlength=p.max() + 1)
+        fit = inner | (ok & (n_inner[np.maximum(p, 0)] < 2))
+    rows = np.flatnonzero(fit)
+    rows = rows[np.lexsort((t[rows], p[rows]))]
+    fv, fe = _window_fits(p[rows], t[rows], s[rows], int(window))
+    vel[rows], err[rows] = fv, fe
+    rest = np.flatnonzero(ok & ~fit)
+    if len(rest):
+        span = t.max() - t.min() + 2.0
+        key = p[rows] * span + (t[rows] - t.min())
+        want = p[rest] * span + (t[rest] - t.min())
+        j = np.clip(np.searchsorted(key, want), 1, max(len(key) - 1, 1))
+        lo = np.clip(j - 1, 0, len(key) - 1)
+        hi = np.clip(j, 0, len(key) - 1)
+        near = np.where(np.abs(key[lo] - want) <= np.abs(key[hi] - want), lo, hi)
+        same = p[rows][near] == p[rest]
+        vel[rest[same]] = fv[near[same]]
+        err[rest[same]] = fe[near[same]]
+    return vel, err
+
+
+def _window_fits(p, t, s, window: int):
+    """Local fits over each row's window of its track (rows sorted by track, frame).
+
+    The model is ``s = b0 + b1 dt + b2 dt^2`` with ``dt`` from the row's own frame,
+    so ``b1`` is the velocity at the row itself: at the ends of a track, where the
+    window is one-sided, a velocity that changes along the track does not bias it
+    as a line's slope would. Where the curvature ``b2`` is not measured (within two
+    standard errors of zero, or fewer than four points) the line's slope is
+    taken: it is the less noisy.
+    """
+    n = len(p)
+    start = np.flatnonzero(np.r_[True, p[1:] != p[:-1]])
+    length = np.diff(np.r_[start, n])
+    track = np.repeat(np.arange(len(start)), length)
+    first, size = start[track], length[track]
+    m = np.minimum(window, size)                          # points in each window
+    i = np.arange(n) - first                              # position in the track
+    a = first + np.clip(i - (m - 1) // 2, 0, size - m)    # window start (shifted at ends)
+    sums = np.zeros((n, 5))                               # sum of dt^k, k = 0..4
+    mom = np.zeros((n, 3))                                # sum of dt^k ds, k = 0..2
+    sss = np.zeros(n)
+    for j in range(min(window, int(size.max()))):
+        use = j < m
+        k = np.where(use, a + j, 0)
+        dt = np.where(use, t[k] - t, 0.0)
+        ds = np.where(use, s[k] - s, 0.0)
+        powers = use[:, None] * dt[:, None] ** np.arange(5)
+        sums += powers
+        mom += powers[:, :3] * ds[:, None]
+        sss += ds * ds
+    quad = m >= 4
+    deg = np.where(quad, 3, 2)                            # coefficients fitted
+    a_mat = sums[:, [[0, 1, 2], [1, 2, 3], [2, 3, 4]]]    # normal equations (n, 3, 3)
+    a_mat[~quad, 2, :] = a_mat[~quad, :, 2] = 0.0
+    a_mat[~quad, 2, 2] = 1.0
+    rhs = np.where(quad[:, None], mom, mom * [1.0, 1.0, 0.0])
+    ok = (m >= 2) & (np.abs(np.linalg.det(a_mat)) > 1e-12)
+    a_mat[~ok] = np.eye(3)
+    coef = np.linalg.solve(a_mat, rhs[..., None])[..., 0]
+    inv11 = np.linalg.inv(a_mat)[:, 1, 1]
+    inv22 = np.linalg.inv(a_mat)[:, 2, 2]
+    dof = m - deg
+    with np.errstate(invalid="ignore", divide="ignore"):
+        rss = np.maximum(sss - (coef * rhs).sum(1), 0.0)
+        var = rss / np.maximum(dof, 1)
+        # the parabola only where its curvature is measured (> 2 standard errors): a
+        # line's slope is the less noisy where the velocity does not change
+        curved = quad & (dof > 0) & (coef[:, 2] ** 2 > 4.0 * var * inv22)
+        ctt = sums[:, 2] - sums[:, 1] ** 2 / m
+        line = (mom[:, 1] - sums[:, 1] * mom[:, 0] / m) / ctt
+        line_rss = np.maximum(sss - mom[:, 0] ** 2 / m - line * (mom[:, 1] - sums[:, 1]
+                                                                  * mom[:, 0] / m), 0.0)
+        line_se = np.where(m > 2, np.sqrt(line_rss / np.maximum(m - 2, 1) / ctt), np.nan)
+        se = np.where(curved, np.sqrt(var * inv11), line_se)
+        slope = np.where(curved, coef[:, 1], line)
+    return np.where(ok, slope, np.nan), np.where(ok, se, np.nan)
