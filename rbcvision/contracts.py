@@ -117,9 +117,10 @@ SCHEMAS = {"cells": CELLS, "pairs": PAIRS, "clusters": CLUSTERS, "tracks": TRACK
 #: written (an older run's tables still read), and not in the renderer's truth
 OPTIONAL = {
     "cells": {"vx_um_s", "vy_um_s", "speed_um_s", "vx_px_frame", "vy_px_frame",
-              "speed_px_frame"},
+              "speed_px_frame", "velocity_err_um_s", "velocity_err_px_frame"},
+    "pairs": {"gap_rate_um_s", "gap_rate_px_frame"},
     "tracks": {"vx_um_s", "vy_um_s", "speed_um_s", "vx_px_frame", "vy_px_frame",
-               "speed_px_frame"},
+               "speed_px_frame", "velocity_sd_um_s", "velocity_sd_px_frame"},
 }
 TABLES = tuple(SCHEMAS)
 

@@ -416,3 +416,13 @@ def _window_slopes(p, t, x, y, w, window):
             out.append(np.where(stt > 1e-12, (ww * dt * (vv - vm[:, None])).sum(1) / stt,
                                 np.nan))
     return out[0], out[1]
+
+
+def add_planar_velocities(linked: pd.DataFrame, tracks: pd.DataFrame) -> None:
+    """Give ``linked`` and its ``tracks`` table (both modified) ``vx``, ``vy``, ``speed``
+    (px/frame): each cell's from :func:`planar_velocities`, each track's from
+    :func:`track_planar_velocities`."""
+    if len(linked):
+        linked[["vx", "vy", "speed"]] = planar_velocities(linked).to_numpy()
+    planar = track_planar_velocities(linked).set_index("particle")
+    tracks[["vx", "vy", "speed"]] = planar.reindex(tracks["particle"]).to_numpy()

@@ -226,7 +226,8 @@ def stitch(parts: list[ChunkTables], *, viscosity_mPas: float | None = None,
     """
     from .. import contracts
     from ..clusters import cluster_tracks
-    from ..link import summarize_tracks, track_velocity
+    from ..link import cell_velocities, summarize_tracks
+    from ..link_chamber import add_planar_velocities
     from ..pipeline import ProcessResult, internal_cells, public_tracks
 
     cal = _calibration(parts[0].summary)
@@ -272,12 +273,23 @@ def stitch(parts: list[ChunkTables], *, viscosity_mPas: float | None = None,
     # the stages' functions on the stages' columns (pixels, bare names)
     linked = internal_cells(cells)
     inside = linked["channel"].to_numpy() >= 0
-    v = np.where(inside, track_velocity(linked), np.nan)
-    cells["velocity_px_frame"] = v
-    cells["velocity_um_s"] = cal.um_per_s(v)
+    window = (config.link.cell_velocity_frames if config is not None
+              else parts[0].summary.get("config", {}).get("link", {}).get(
+                  "cell_velocity_frames", 5))
+    v, err = cell_velocities(linked, int(window))   # each cell's own, over the whole track
+    v, err = np.where(inside, v, np.nan), np.where(inside, err, np.nan)
+    for name, values in (("velocity", v), ("velocity_err", err)):
+        cells[f"{name}_px_frame"] = values
+        cells[f"{name}_um_s"] = cal.um_per_s(values)
     if len(clusters):
         clusters["cluster_track"] = cluster_tracks(linked, clusters)
-    tracks = public_tracks(summarize_tracks(linked.assign(velocity=v)), cal)
+    linked = linked.assign(velocity=v, velocity_err=err)
+    tracks_px = summarize_tracks(linked)
+    add_planar_velocities(linked, tracks_px)
+    for name in ("vx", "vy", "speed"):
+        cells[f"{name}_px_frame"] = linked[name].to_numpy(float)
+        cells[f"{name}_um_s"] = cal.um_per_s(linked[name].to_numpy(float))
+    tracks = public_tracks(tracks_px, cal)
     cells = contracts.conform(cells, "cells")
     pairs = contracts.conform(pairs, "pairs")
     clusters = contracts.conform(clusters, "clusters")

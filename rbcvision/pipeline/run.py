@@ -582,7 +582,7 @@ def _link_and_cluster(col: _Collector, config, notes: list, timer: _Timer):
     """The tracks of the linked cells, and the clusters followed over them (pixels)."""
     from ..clusters import empty_clusters, empty_pairs, track_clusters
     from ..link import link_tracks, summarize_tracks, with_tracks
-    from ..link_chamber import planar_velocities, track_planar_velocities
+    from ..link_chamber import add_planar_velocities
 
     t = time.perf_counter()
     cells = _concat(col.parts["cells"])
@@ -591,18 +591,16 @@ def _link_and_cluster(col: _Collector, config, notes: list, timer: _Timer):
     if col.linker is None:
         linked = link_tracks(cells, col.channels, col.flow, params=config.link)
     else:
-        linked = with_tracks(cells, col.linker.particles(), col.channels)
+        linked = with_tracks(cells, col.linker.particles(), col.channels,
+                             window=config.link.cell_velocity_frames)
         notes += diagnostics.dense_frames_note(col.linker.dense_frames)
     t = timer.lap("link", t)
     pairs = _concat(col.parts["pairs"]) if col.parts["pairs"] else empty_pairs()
     clusters = (_concat(col.parts["clusters"]) if col.parts["clusters"]
                 else empty_clusters())
     pairs, clusters = track_clusters(linked, pairs, clusters, params=config.clusters)
-    if len(linked):   # velocities in the image plane, for every linked cell
-        linked[["vx", "vy", "speed"]] = planar_velocities(linked).to_numpy()
     tracks = summarize_tracks(linked)
-    planar = track_planar_velocities(linked).set_index("particle")
-    tracks[["vx", "vy", "speed"]] = planar.reindex(tracks["particle"]).to_numpy()
+    add_planar_velocities(linked, tracks)   # in the image plane, for every linked cell
     return linked, pairs, clusters, tracks, t
 
 
