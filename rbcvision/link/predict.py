@@ -5,6 +5,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from ..selection import median_inplace
+
 
 class _TrackVelocityPredictor:
     """trackpy predictor: each track continues along a line fitted to its latest positions.
@@ -85,22 +87,31 @@ def _line_predict(old_t, old_p, row, pos, t, t1, near2, pool):
     """
     n, k = row.shape[0], old_t.shape[1]
     d = pos.shape[1]
-    hist_t = np.full((n, k), np.nan)
-    hist_p = np.full((n, k, d), np.nan)
-    vel = np.full((n, d), np.nan)
+    # Element loops and no np.full/np.median: numba compiles those generic array
+    # functions (their shape checks format error strings) in seconds on a first run.
+    hist_t = np.empty((n, k))
+    hist_p = np.empty((n, k, d))
+    vel = np.empty((n, d))
     base = np.empty((n, d))      # the fitted line's mean position, at frame tm
-    tm = t.copy()
+    tm = np.empty(n)
     count = np.zeros(n, np.int64)
     for i in range(n):
+        tm[i] = t[i]
+        for c in range(d):
+            vel[i, c] = np.nan
         j = row[i]
-        if j >= 0:
-            hist_t[i] = old_t[j]
-            hist_p[i] = old_p[j]
+        for q in range(k):
+            hist_t[i, q] = old_t[j, q] if j >= 0 else np.nan
+            for c in range(d):
+                hist_p[i, q, c] = old_p[j, q, c] if j >= 0 else np.nan
         if not (j >= 0 and t[i] <= hist_t[i, k - 1]):   # a new detection (not memory)
-            hist_t[i, :k - 1] = hist_t[i, 1:].copy()
-            hist_p[i, :k - 1] = hist_p[i, 1:].copy()
+            for q in range(k - 1):
+                hist_t[i, q] = hist_t[i, q + 1]
+                for c in range(d):
+                    hist_p[i, q, c] = hist_p[i, q + 1, c]
             hist_t[i, k - 1] = t[i]
-            hist_p[i, k - 1] = pos[i]
+            for c in range(d):
+                hist_p[i, k - 1, c] = pos[i, c]
         cnt, st = 0, 0.0
         for q in range(k):
             if hist_t[i, q] == hist_t[i, q]:
@@ -126,7 +137,8 @@ def _line_predict(old_t, old_p, row, pos, t, t1, near2, pool):
                 vel[i, c] = sv / stt
         if stt == 0:         # seen once: extrapolate from the detection itself
             tm[i] = t[i]
-            base[i] = pos[i]
+            for c in range(d):
+                base[i, c] = pos[i, c]
     prior = np.zeros(d)          # the flow, in de-flowed coordinates
     buf = np.empty(n)
     out = np.empty((n, d))
@@ -148,7 +160,7 @@ def _line_predict(old_t, old_p, row, pos, t, t1, near2, pool):
                         if r2 < best:
                             best, vbest = r2, vel[j, c]
                 if pool:
-                    v = np.median(buf[:m]) if m else prior[c]
+                    v = median_inplace(buf, m) if m else prior[c]
                 else:
                     v = vbest if m else prior[c]
             out[i, c] = base[i, c] + v * (t1 - tm[i])
