@@ -54,7 +54,7 @@ class ChannelSpec:
     """Row (horizontal) or column (vertical) of the axis at the view centre;
     None = the view centre."""
     tilt_deg: float = 0.0
-    """Small rotation of the axis, degrees (clockwise on screen)."""
+    """Rotation of the axis from its orientation, degrees (clockwise on screen), in (-45, 45)."""
     flow: int = 1
     """+1: left to right (horizontal) or top to bottom (vertical); -1: the other way."""
     width_um: float = 11.9
@@ -72,8 +72,8 @@ class ChannelSpec:
                                  f"got {self.orientation!r}")
         if self.flow not in (1, -1):
             raise RbcVisionError(f"channel flow must be +1 or -1, got {self.flow!r}")
-        if not abs(self.tilt_deg) <= 20:
-            raise RbcVisionError(f"channel tilt_deg must lie in [-20, 20], got {self.tilt_deg}")
+        if not abs(self.tilt_deg) < 45:
+            raise RbcVisionError(f"channel tilt_deg must lie in (-45, 45), got {self.tilt_deg}")
         if self.width_um <= 0 or self.wall_um < 0:
             raise RbcVisionError("channel width_um must be > 0 and wall_um >= 0")
 
