@@ -209,6 +209,7 @@ def process_video(path, *, calibration: Calibration | None = None, config=None,
     from ..channel import find_channels
     from ..quality import image_notes, image_quality, track_notes
     from ..reading import open_recording
+    from ..segment.optics import optics_of_recording
     from ..view import CroppedRecording, make_view, neutralise_outside
 
     config = _validate(config, viscosity_mPas, processes)
@@ -231,11 +232,14 @@ def process_video(path, *, calibration: Calibration | None = None, config=None,
             neutralise_outside(background, view.mask)
         t = timer.lap("background", t)
         found = _noting(notes, find_channels, background, params=config.channel)
-        timer.lap("channels", t)
+        t = timer.lap("channels", t)
+        optics = optics_of_recording(rec, background, config.segment.optics,
+                                     None if view is None else view.mask)
+        timer.lap("optics", t)
         col = _stream(path, rec, background, found, calibration, config, timer, notes,
                       threads=threads, processes=processes, idle_cores=probe.idle_cores(),
                       progress=progress, outline_frames=outline_frames,
-                      mask=None if view is None else view.mask)
+                      mask=None if view is None else view.mask, optics=optics)
         info = diagnostics.RecordingInfo(path, n_input, shape, bit_depth, rec.truncated_at)
     notes += diagnostics.truncation_notes(info, col.frames_read)
     linked, pairs_px, clusters_px, tracks_px, t = _link_and_cluster(col, config, notes, timer)
@@ -265,6 +269,7 @@ def process_video(path, *, calibration: Calibration | None = None, config=None,
         work_s=col.work_s, parallel=col.parallel, quality=quality, notes=notes,
         config=config)
     summary["fragments"] = fragments.to_dict()
+    summary["optics"] = optics.to_dict()
     summary["view"] = (None if view is None else
                        {"box": list(view.box), "masked": view.mask is not None})
     overlay = _concat(col.overlay_parts) if col.overlay_parts else pd.DataFrame()
@@ -332,7 +337,7 @@ class _Timer:
 def _stream(path: Path, rec, background, found: list, calibration: Calibration, config,
             timer: _Timer, notes: list, *, threads: bool, processes: bool | None,
             idle_cores: float | None, progress: bool, outline_frames=None,
-            mask=None) -> _Collector:
+            mask=None, optics=None) -> _Collector:
     """Every chunk through the work and, in order, through flow, clusters and linking."""
     from ..flow import FlowEstimator
 
@@ -342,7 +347,7 @@ def _stream(path: Path, rec, background, found: list, calibration: Calibration, 
                              max_pairs=config.flow.pairs)
     context = ChunkContext(background, found, config.segment, config.measure,
                            calibration.um_per_px, EmptyFrameTest(found, (h, w), config.segment),
-                           mask)
+                           mask, optics)
     t = time.perf_counter()
     ex = executor.ChunkExecutor(chunk_work, context, threads=threads, processes=processes,
                                 n_frames=len(rec.frame_indices), slot_bytes=chunk * h * w * 8,

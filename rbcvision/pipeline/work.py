@@ -22,6 +22,7 @@ if TYPE_CHECKING:
     from ..geometry import Channel
     from ..measure import MeasureParams
     from ..segment import SegmentParams
+    from ..segment.optics import CellOptics
 
 
 @dataclass(frozen=True)
@@ -44,6 +45,8 @@ class ChunkContext:
         The cheap empty-frame test.
     mask : (H, W) bool ndarray or None
         Pixels measured (``[view] mask``); the foreground elsewhere is 0.
+    optics : CellOptics or None
+        The recording's optics as the segmenter uses them (None: dark cells).
     """
 
     background: Background
@@ -53,6 +56,7 @@ class ChunkContext:
     um_per_px: float | None
     empty: EmptyFrameTest
     mask: np.ndarray | None = None
+    optics: CellOptics | None = None
 
 
 @dataclass
@@ -120,7 +124,7 @@ def chunk_work(ctx: ChunkContext, frames: np.ndarray, index: np.ndarray,
     det = segment.detect_cells(fg if keep.all() else fg[keep], 0, ctx.channels,
                                segment=ctx.segment, measure=ctx.measure, frame_step=1,
                                noise=ctx.background.noise, um_per_px=ctx.um_per_px,
-                               stats=stats)
+                               stats=stats, optics=ctx.optics)
     t3 = time.perf_counter()
     return ChunkResult(index, keep, det, stats, fg if keep_fg else None,
                        {"foreground": t1 - t0, "empty_test": t2 - t1, "detect": t3 - t2})

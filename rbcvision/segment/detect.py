@@ -9,6 +9,7 @@ and fit them; the steps are in :mod:`rbcvision.segment`'s docstring.
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pandas as pd
@@ -16,6 +17,7 @@ from numba import njit
 
 from ..errors import RbcVisionError
 from ..measure import MeasureParams
+from .optics import CellOptics, inset_candidate
 from .refine import RefineSettings, refine_outlines
 from .settings import SegmentParams
 from .trace import RegionTracer
@@ -35,7 +37,8 @@ def empty_detections() -> pd.DataFrame:
 def detect_cells(foreground: np.ndarray, start_index: int, channels, *,
                  segment: SegmentParams | None = None, measure: MeasureParams | None = None,
                  frame_step: int = 1, noise: float | None = None,
-                 um_per_px: float | None = None, stats: dict | None = None) -> pd.DataFrame:
+                 um_per_px: float | None = None, stats: dict | None = None,
+                 optics: CellOptics | None = None) -> pd.DataFrame:
     """Cells of a chunk of foreground frames, with outlines.
 
     Parameters
@@ -63,6 +66,11 @@ def detect_cells(foreground: np.ndarray, start_index: int, channels, *,
         quality as sums over chunks, for means weighted by cells: ``contrast_cells``
         and ``contrast_sum`` (the chunk's median interior contrast times its cells),
         ``edge_cells`` and ``edge_px_sum`` (the same for :func:`edge_width_px`).
+    optics : CellOptics, optional
+        The recording's optics (:func:`rbcvision.segment.optics.recognise_optics`);
+        default dark cells. Phase optics (relief, defocus) trace
+        :meth:`CellOptics.transform`'s image, unrefined, outlines moved inward by
+        ``optics.inset_px``.
 
     Returns
     -------
@@ -83,7 +91,16 @@ def detect_cells(foreground: np.ndarray, start_index: int, channels, *,
               "corrected_pairs": 0, "fitted": 0, "fitted_alone_chunks": 0}
     (y0, y1, x0, x1), inside = _region(channels if segment.crop_to_channels else [],
                                        (h, w), segment.channel_margin_px)
-    work = _smooth(fg[:, y0:y1, x0:x1], segment.smooth_px)
+    phase = optics is not None and optics.phase
+    if phase:
+        # every cell one positive blob; its noise is measured on it, and the dark-cell
+        # rules (rings, the optics' kernel fit) do not apply to it
+        work = optics.transform(fg[:, y0:y1, x0:x1])
+        noise = None
+        segment = replace(segment, fill_rings=False, correct_neighbours=False,
+                          fit_outlines=False)
+    else:
+        work = _smooth(fg[:, y0:y1, x0:x1], segment.smooth_px)
     if inside is not None:
         work *= inside[y0:y1, x0:x1]
     sigma = _smoothed_noise(work, noise, segment.smooth_px)
@@ -98,6 +115,8 @@ def detect_cells(foreground: np.ndarray, start_index: int, channels, *,
         tracer = RegionTracer(segment, measure, channels, (h, w), (y0, x0))
         cells = _trace_frames(tracer, work, active, thr, start_index, frame_step,
                               segment.min_area_px, counts)
+        if phase and optics.inset_px > 0:
+            cells = [inset_candidate(c, optics.inset_px, channels, measure) for c in cells]
         counts.update(_quality_sums(tracer))
         # lone cells are fitted or not by the chunk's edge width ("auto"): known only
         # now that its cells are traced, so the refinement's settings are resolved here

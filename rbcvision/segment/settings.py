@@ -108,6 +108,12 @@ class SegmentParams:
     FutureWarning."""
     fit_steps: int = 1
     """Fit steps of a cell with no close neighbour (>= 1; in a chain each re-tracing is one)."""
+    optics: Literal["auto", "dark", "relief", "defocus"] = "auto"
+    """How cells look: ``"auto"`` recognises it per recording from the background's
+    sample frames (:func:`rbcvision.segment.optics.recognise_optics`, in summary.json
+    ``optics``); ``"dark"``: absorbing cells darker than the background; ``"relief"``
+    (oblique light) and ``"defocus"`` (rings): cells traced as one blob of contrast of
+    either sign (docs/image_stages.md, "Cells under other optics")."""
 
     def __post_init__(self):
         if not 0 < self.edge_level < 1:
@@ -127,6 +133,9 @@ class SegmentParams:
         if self.split_method not in ("notch", "watershed"):
             raise RbcVisionError("segment.split_method must be \"notch\" or \"watershed\", "
                                  f"got {self.split_method!r}")
+        if self.optics not in ("auto", "dark", "relief", "defocus"):
+            raise RbcVisionError("segment.optics must be \"auto\", \"dark\", \"relief\" or "
+                                 f"\"defocus\", got {self.optics!r}")
         if self.deblend_iterations < 1 or not self.deblend_tol_px >= 0:
             raise RbcVisionError("segment.deblend_iterations must be >= 1 and "
                                  f"deblend_tol_px >= 0, got {self.deblend_iterations} and "

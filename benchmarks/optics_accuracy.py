@@ -1,0 +1,85 @@
+"""Accuracy of the pipeline under each bright-field optics preset of the renderer.
+
+For each preset (``rbcvision.render.optics_preset``) and pixel size, a channel scene
+(single cells and hydrodynamic pairs, as scene A of tests/test_pipeline_scenes.py) is
+rendered with the wave image model, processed with ``[segment] optics = "auto"`` and
+scored against the truth (the physical boundary) with
+:func:`rbcvision.validate.score_tables`. Prints one row per preset: the recognised
+optics and the image-stage metrics of ``rbcvision.validate.TARGETS``.
+
+    python benchmarks/optics_accuracy.py [--presets relief,defocus_above] [--um 0.25,0.2]
+        [--frames 40] [--optics auto]
+"""
+
+from __future__ import annotations
+
+import argparse
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from rbcvision.config import PipelineConfig
+from rbcvision.pipeline import process_video
+from rbcvision.render import (ChannelSpec, SceneSpec, optics_preset, render_recording,
+                              write_recording)
+from rbcvision.render.scene import random_train
+from rbcvision.validate import score_tables
+
+PRESETS = ("dark", "in_focus", "relief", "defocus_above", "defocus_below")
+METRICS = ("precision", "recall", "centroid_err_um", "length_err_um", "gap_err_um",
+           "cluster_n_acc")
+
+
+def scene(preset: str, um: float, n_frames: int, seed: int = 0) -> SceneSpec:
+    """A channel scene of singles and hydrodynamic pairs, 240 um long, under ``preset``."""
+    rng = np.random.default_rng(seed)
+    fps, v = 30.0, 1390.0
+    w = int(round(240 / um))
+    groups = random_train(rng, view_length_um=w * um, duration_s=n_frames / fps,
+                          velocity_um_s=v, mix={"single": 0.5, "hydrodynamic": 0.5},
+                          kinds=("parachute",))
+    return SceneSpec(width_px=w, height_px=int(round(22 / um)), um_per_px=um, fps=fps,
+                     n_frames=n_frames, channels=(ChannelSpec(flow=1),), groups=groups,
+                     optics=optics_preset(preset, um_per_px=um))
+
+
+def run_one(preset: str, um: float, n_frames: int, optics: str, folder: Path,
+            seed: int = 0) -> dict:
+    """Render, process and score one preset at one pixel size."""
+    spec = scene(preset, um, n_frames, seed)
+    frames, truth, _ = render_recording(spec, seed=seed + 1)
+    path = write_recording(frames, folder / f"{preset}_{um}.tif", um_per_px=um, fps=spec.fps)
+    config = PipelineConfig.from_dict(({"segment": {"optics": optics}} if optics != "auto" else {}))
+    t0 = time.process_time()
+    res = process_video(path, config=config)
+    cpu = time.process_time() - t0
+    s = score_tables(truth["cells"], res.cells, truth_pairs=truth.get("pairs"),
+                     result_pairs=res.pairs, um_per_px=um)
+    s["optics"] = res.summary.get("optics", {}).get("kind", "?")
+    s["cpu_s"] = cpu
+    return s
+
+
+def main(argv=None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--presets", default=",".join(PRESETS))
+    ap.add_argument("--um", default="0.25")
+    ap.add_argument("--frames", type=int, default=40)
+    ap.add_argument("--optics", default="auto")
+    args = ap.parse_args(argv)
+    head = f"{'preset':14s} {'um/px':>5s} {'found':8s} " + " ".join(
+        f"{m[:12]:>12s}" for m in METRICS) + f" {'n_truth':>7s} {'cpu_s':>6s}"
+    print(head)
+    with tempfile.TemporaryDirectory() as tmp:
+        for um in (float(u) for u in args.um.split(",")):
+            for preset in args.presets.split(","):
+                s = run_one(preset, um, args.frames, args.optics, Path(tmp))
+                print(f"{preset:14s} {um:5.2f} {s['optics']:8s} " + " ".join(
+                    f"{s[m]:12.3f}" for m in METRICS) + f" {s['n_truth']:7d} "
+                    f"{s['cpu_s']:6.1f}", flush=True)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,363 @@
+"""How cells look under the recording's optics, and the image the segmenter traces.
+
+The segmenter outlines cells as regions darker than the background: the image of an
+absorbing cell in focus. Under other bright-field optics a cell is mostly a phase
+object and its contrast changes sign across it: with oblique light (relief) one side
+is dark and the other bright and the inside is near the background; out of focus a
+bright ring lies just inside the edge and a dark one outside (or the reverse on the
+other side of focus). Thresholding the darkness then outlines the dark crescent or
+ring only: half cells.
+
+What every such image has is contrast of *either* sign over the whole cell and none
+outside it. :func:`recognise_optics` compares, per blob of that contrast energy on a
+few sample frames, the area the darkness alone covers (thresholded and filled, as
+the dark-cell segmenter sees it) with the blob's area: about 1 for absorbing cells,
+about half or less for a crescent or a ring (``dark_cover``). For phase optics it
+then tells relief (the dark part's centroid lies to one side of the bright part's,
+the same side in every cell: ``agreement`` near 1) from defocus (around it: near 0).
+
+:class:`CellOptics` gives the segmenter an image in which every cell is one positive
+blob: the foreground itself (dark cells), or for phase optics the contrast energy
+``G_s * |G_1 * fg|`` less its background level with its enclosed basins filled
+(grey-level reconstruction: the pale inside of a ring rises to the ring's lowest
+point, a gap open to the outside, between two cells, stays). Its half-level contour
+lies outside the physical boundary by the blur ``G_s`` and the optics' own ring; the
+segmenter moves the outline inward by :attr:`CellOptics.inset_px`, calibrated on the
+renderer's wave-model truth (docs/image_stages.md, "Cells under other optics").
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, replace
+
+import numpy as np
+from scipy import ndimage as ndi
+
+#: the values of ``[segment] optics``; "auto" recognises one per recording
+OPTICS = ("auto", "dark", "relief", "defocus")
+#: a median ``dark_cover`` below this: the darkness covers only part of each cell
+_PHASE_COVER = 0.7
+#: a median ``dark_offset`` at least this (and agreeing): the darkness lies to one side
+_RELIEF_OFFSET = 0.04
+#: blobs smaller than this fraction of the 90th percentile of the blobs' areas are
+#: debris, not cells
+_CELL_AREA_FRACTION = 0.25
+#: the dark-to-bright offsets of the cells agree in direction at least this much
+#: (length of the mean unit vector): relief
+_RELIEF_AGREEMENT = 0.5
+#: fewer measured blobs than this: too few to say, the cells are taken as dark
+_MIN_CELLS = 3
+#: blobs of the energy image above this many of its noise sigmas are measured
+_BLOB_SIGMAS = 6.0
+#: outward bias of the energy's half-level contour (px) at energy_sigma_px = 2.5,
+#: per kind, from benchmarks/optics_accuracy.py on the wave model's presets
+_INSET_PX = {"relief": 2.0, "defocus": 2.0}
+
+
+@dataclass(frozen=True)
+class CellOptics:
+    """The optics of a recording as far as segmentation needs them.
+
+    Attributes
+    ----------
+    kind : str
+        One of ``dark``, ``relief``, ``defocus``.
+    dark_cover : float
+        Median over the blobs of the area the darkness covers over the blob's area
+        (about 1 for absorbing cells; NaN if none was measured).
+    dark_offset : float
+        Median offset of the darkness' centroid from the blob's, over the blob's
+        equivalent radius (NaN if none was measured).
+    agreement : float
+        Length of the mean unit vector of the cells' bright-to-dark directions, [0, 1].
+    relief_direction_deg : float
+        Direction of that mean (image x, y; degrees), NaN unless ``kind`` is ``relief``.
+    cells : int
+        Blobs the recognition measured.
+    energy_sigma_px : float
+        Smoothing of the contrast energy (phase optics), px.
+    forced : bool
+        Set by ``[segment] optics`` rather than recognised.
+    """
+
+    kind: str = "dark"
+    dark_cover: float = math.nan
+    dark_offset: float = math.nan
+    agreement: float = math.nan
+    relief_direction_deg: float = math.nan
+    cells: int = 0
+    energy_sigma_px: float = 2.5
+    forced: bool = False
+
+    @property
+    def phase(self) -> bool:
+        """Cells seen by their contrast of either sign (relief, defocus)."""
+        return self.kind in ("relief", "defocus")
+
+    @property
+    def inset_px(self) -> float:
+        """How far inside the traced outline the cell's physical edge lies, px."""
+        return _INSET_PX.get(self.kind, 0.0) * self.energy_sigma_px / 2.5
+
+    def transform(self, fg: np.ndarray) -> np.ndarray:
+        """The image the segmenter traces: every cell one positive blob.
+
+        Parameters
+        ----------
+        fg : (n, H, W) or (H, W) float32
+            Foreground, contrast units (dark > 0).
+
+        Returns
+        -------
+        ndarray
+            Same shape, float32: ``fg`` itself (dark), or the filled contrast energy
+            (phase optics, :func:`filled_energy`).
+        """
+        if not self.phase:
+            return fg
+        return filled_energy(fg, self.energy_sigma_px)
+
+    def to_dict(self) -> dict:
+        """The summary's ``optics`` entry (NaN as None)."""
+        d = {**asdict(self), "inset_px": self.inset_px}
+        return {k: (None if isinstance(v, float) and not math.isfinite(v) else v)
+                for k, v in d.items()}
+
+
+def contrast_energy(fg: np.ndarray, sigma_px: float) -> np.ndarray:
+    """``G_sigma * |G_1 * fg|`` per frame, less its median (the background's level).
+
+    The inner Gaussian keeps single-pixel noise from adding up in ``|.|``; the outer
+    one joins a cell's dark and bright parts into one blob.
+
+    Parameters
+    ----------
+    fg : (n, H, W) or (H, W) float32
+        Foreground, contrast units.
+    sigma_px : float
+        Outer smoothing, px (> 0).
+
+    Returns
+    -------
+    ndarray
+        Same shape, float32.
+    """
+    import cv2
+
+    fg = np.asarray(fg, np.float32)
+    frames = fg[None] if fg.ndim == 2 else fg
+    out = np.empty(frames.shape, np.float32)
+    for i, f in enumerate(frames):
+        inner = np.abs(cv2.GaussianBlur(np.ascontiguousarray(f), (0, 0), 1.0,
+                                        borderType=cv2.BORDER_REPLICATE))
+        e = cv2.GaussianBlur(inner, (0, 0), sigma_px, borderType=cv2.BORDER_REPLICATE)
+        out[i] = e - np.median(e[::2, ::2]) if e.size else e
+    return out[0] if fg.ndim == 2 else out
+
+
+def filled_energy(fg: np.ndarray, sigma_px: float) -> np.ndarray:
+    """:func:`contrast_energy` with its enclosed basins filled, per frame.
+
+    Grey-level reconstruction by erosion from the image border: a basin enclosed by
+    higher values (the pale inside of a ring-shaped cell's energy) rises to the
+    lowest point of its rim; a valley open to the border (between two cells) keeps
+    its values, so touching cells still narrow where they meet.
+    """
+    import cv2
+
+    e = contrast_energy(fg, sigma_px)
+    frames = e[None] if e.ndim == 2 else e
+    kernel = cv2.getStructuringElement(cv2.MORPH_CROSS, (3, 3))
+    for i, f in enumerate(frames):
+        if f.size == 0:
+            continue
+        seed = np.full_like(f, f.max())
+        seed[0], seed[-1], seed[:, 0], seed[:, -1] = f[0], f[-1], f[:, 0], f[:, -1]
+        for _ in range(sum(f.shape)):
+            nxt = np.maximum(cv2.erode(seed, kernel, borderType=cv2.BORDER_REPLICATE), f)
+            if np.array_equal(nxt, seed):
+                break
+            seed = nxt
+        frames[i] = seed
+    return e
+
+
+def recognise_optics(fg: np.ndarray, *, energy_sigma_px: float = 2.5,
+                     min_area_px: float = 40.0) -> CellOptics:
+    """Recognise the optics from sample foreground frames.
+
+    Parameters
+    ----------
+    fg : (n, H, W) float32
+        Foreground of a few frames (contrast units, dark > 0); frames without cells
+        add nothing.
+    energy_sigma_px : float
+        Smoothing of the contrast energy that outlines the cells, px (> 0).
+    min_area_px : float
+        Smaller blobs are noise or debris, not cells (px^2).
+
+    Returns
+    -------
+    CellOptics
+        ``dark`` (nothing changes) when fewer than 3 blobs were measured.
+
+    Notes
+    -----
+    Per frame, the blobs of the energy ``E = G_s * |G_1 * fg|`` above 6 of its noise
+    sigmas (MAD), filled; of those at least a quarter of the 90th percentile of their
+    areas (cells, not debris), two numbers:
+
+    - ``dark_cover``: the area of the darkness ``D = G_s * G_1 * fg`` above half its
+      95th percentile in the blob, filled, over the same for ``E``. An absorbing cell's
+      ``|fg|`` is ``fg``: about 1 (0.8-1.05 on the dark presets and the sample); a
+      defocused cell's dark ring or disc covers 0.55-0.75 of it;
+    - ``dark_offset``: the offset of the darkness' centroid from the blob's, over the
+      blob's equivalent radius, and the agreement of its direction over the blobs:
+      0.02-0.03 on absorbing cells (any direction), 0.05-0.09 on relief cells and the
+      four-slits frames, all one way (agreement 0.7-0.85).
+
+    Median cover below 0.7: defocus; else a median offset of at least 0.04 that
+    agrees (>= 0.5): relief; else dark.
+    """
+    fg = np.asarray(fg, np.float32)
+    fg = fg[None] if fg.ndim == 2 else fg
+    rows = [r for f in fg for r in _blob_features(f, energy_sigma_px, min_area_px)]
+    if rows:
+        big = np.asarray(rows)
+        rows = big[big[:, 0] >= _CELL_AREA_FRACTION * np.percentile(big[:, 0], 90)]
+    if len(rows) < _MIN_CELLS:
+        return CellOptics(cells=len(rows), energy_sigma_px=energy_sigma_px)
+    cover = float(np.median(rows[:, 1]))
+    offsets = rows[:, 2:4]
+    norm = np.hypot(offsets[:, 0], offsets[:, 1])
+    unit = offsets[norm > 0] / norm[norm > 0, None]
+    mean = unit.mean(axis=0) if len(unit) else np.zeros(2)
+    agreement = float(np.hypot(*mean))
+    offset = float(np.median(norm))
+    if cover < _PHASE_COVER:
+        kind = "defocus"
+    elif offset >= _RELIEF_OFFSET and agreement >= _RELIEF_AGREEMENT:
+        kind = "relief"
+    else:
+        kind = "dark"
+    direction = (math.degrees(math.atan2(mean[1], mean[0])) if kind == "relief"
+                 else math.nan)
+    return CellOptics(kind, cover, offset, agreement, direction, len(rows), energy_sigma_px)
+
+
+def _blob_features(f: np.ndarray, sigma: float, min_area: float) -> list:
+    """Per blob of one frame's energy: area (px^2), dark cover, dark offset (x, y)
+    over the blob's equivalent radius (see :func:`recognise_optics`)."""
+    import cv2
+
+    inner = cv2.GaussianBlur(np.ascontiguousarray(f), (0, 0), 1.0,
+                             borderType=cv2.BORDER_REPLICATE)
+    dark = cv2.GaussianBlur(inner, (0, 0), sigma, borderType=cv2.BORDER_REPLICATE)
+    energy = cv2.GaussianBlur(np.abs(inner), (0, 0), sigma, borderType=cv2.BORDER_REPLICATE)
+    sub = energy[::2, ::2]
+    med = float(np.median(sub))
+    mad = 1.4826 * float(np.median(np.abs(sub - med)))
+    if not mad > 0:
+        return []
+    energy -= med
+    blobs, n = ndi.label(ndi.binary_fill_holes(energy > _BLOB_SIGMAS * mad))
+    out = []
+    for i, sl in enumerate(ndi.find_objects(blobs)):
+        m = blobs[sl] == i + 1
+        area = int(m.sum())
+        if area < min_area:
+            continue
+        e, d = energy[sl], dark[sl]
+        half_e = ndi.binary_fill_holes(m & (e > 0.5 * np.percentile(e[m], 95))).sum()
+        half_d = ndi.binary_fill_holes(m & (d > 0.5 * np.percentile(d[m], 95))).sum()
+        w = np.clip(inner[sl], 0, None) * m
+        if not (half_e > 0 and w.sum() > 0):
+            continue
+        yy, xx = np.nonzero(m)
+        wy, wx = np.nonzero(w)
+        ww = w[wy, wx]
+        r = math.sqrt(area / math.pi)
+        out.append((area, half_d / half_e, (np.dot(ww, wx) / ww.sum() - xx.mean()) / r,
+                    (np.dot(ww, wy) / ww.sum() - yy.mean()) / r))
+    return out
+
+
+def resolve_optics(setting: str, recognised: CellOptics) -> CellOptics:
+    """The optics the segmenter uses: ``recognised``, or the kind ``[segment] optics``
+    forces (``setting`` one of :data:`OPTICS`)."""
+    if setting == "auto":
+        return recognised
+    return replace(recognised, kind=setting, forced=True)
+
+
+def inset_candidate(cell, inset_px: float, channels, measure):
+    """``cell`` (a :class:`~rbcvision.segment.candidate.Candidate`) with its outline
+    moved ``inset_px`` inward along its normals, measured again."""
+    from ..measure import measure_cell
+
+    xy = inset_outline(cell.outline, inset_px)
+    ch = next((c for c in channels if c.id == cell.channel), None)
+    return cell.moved(xy, measure_cell(xy, ch, params=measure))
+
+
+def inset_outline(xy: np.ndarray, d: float) -> np.ndarray:
+    """A closed outline ``(K, 2)`` moved ``d`` px inward along its vertex normals
+    (orientation-independent); an outline too small for it keeps its centroid and
+    shrinks to a tenth of its size instead of turning inside out."""
+    xy = np.asarray(xy, np.float64)
+    if len(xy) < 3 or d == 0:
+        return xy
+    x, y = xy[:, 0], xy[:, 1]
+    signed = 0.5 * float(np.dot(x, np.roll(y, -1)) - np.dot(np.roll(x, -1), y))
+    tangent = np.roll(xy, -1, axis=0) - np.roll(xy, 1, axis=0)
+    norm = np.hypot(tangent[:, 0], tangent[:, 1])
+    norm[norm == 0] = 1.0
+    # left normal (-ty, tx) points inward for a counter-clockwise outline (area > 0)
+    inward = np.column_stack([-tangent[:, 1], tangent[:, 0]]) / norm[:, None]
+    if signed < 0:
+        inward = -inward
+    out = xy + d * inward
+    x2, y2 = out[:, 0], out[:, 1]
+    area2 = 0.5 * float(np.dot(x2, np.roll(y2, -1)) - np.dot(np.roll(x2, -1), y2))
+    if area2 * signed <= 0 or abs(area2) < 0.01 * abs(signed):
+        c = xy.mean(axis=0)
+        return c + 0.1 * (xy - c)
+    return out
+
+
+#: sample frames of the background the recognition reads again
+_SAMPLES = 8
+
+
+def optics_of_recording(recording, background, setting: str = "auto",
+                        mask: np.ndarray | None = None) -> CellOptics:
+    """The optics the segmenter uses for a recording (before its frames stream).
+
+    Parameters
+    ----------
+    recording : Recording
+        The recording (as cropped to the view).
+    background : Background
+        Its background; up to 8 of its sample frames are read again.
+    setting : str
+        ``[segment] optics``: ``"auto"`` recognises (:func:`recognise_optics`), any
+        other of :data:`OPTICS` forces that kind without reading a frame.
+    mask : (H, W) bool ndarray, optional
+        Pixels measured (``[view] mask``).
+
+    Returns
+    -------
+    CellOptics
+    """
+    if setting != "auto":
+        return CellOptics(kind=setting, forced=True)
+    idx = np.asarray(background.sample_indices, np.int64)
+    if idx.size == 0:
+        return CellOptics()
+    idx = idx[np.linspace(0, idx.size - 1, min(_SAMPLES, idx.size)).round().astype(int)]
+    idx = np.unique(idx)
+    fg = background.foreground(recording.read(idx), int(idx[0]), indices=idx)
+    if mask is not None:
+        fg *= mask
+    return recognise_optics(fg)
