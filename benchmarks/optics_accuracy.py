@@ -22,8 +22,13 @@ import numpy as np
 
 from rbcvision.config import PipelineConfig
 from rbcvision.pipeline import process_video
-from rbcvision.render import (ChannelSpec, SceneSpec, optics_preset, render_recording,
-                              write_recording)
+from rbcvision.render import (
+    ChannelSpec,
+    SceneSpec,
+    optics_preset,
+    render_recording,
+    write_recording,
+)
 from rbcvision.render.scene import random_train
 from rbcvision.validate import score_tables
 
@@ -51,7 +56,7 @@ def run_one(preset: str, um: float, n_frames: int, optics: str, folder: Path,
     spec = scene(preset, um, n_frames, seed)
     frames, truth, _ = render_recording(spec, seed=seed + 1)
     path = write_recording(frames, folder / f"{preset}_{um}.tif", um_per_px=um, fps=spec.fps)
-    config = PipelineConfig.from_dict(({"segment": {"optics": optics}} if optics != "auto" else {}))
+    config = PipelineConfig.from_dict({"segment": {"optics": optics}} if optics != "auto" else {})
     t0 = time.process_time()
     res = process_video(path, config=config)
     cpu = time.process_time() - t0
