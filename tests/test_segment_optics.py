@@ -1,0 +1,99 @@
+"""Optics recognition and the phase-optics segmentation path (rbcvision.segment.optics).
+
+Truth from the renderer's wave image model (rbcvision.render.optics_preset) at
+0.25 um/px: the recognised kind per preset, one detection per isolated cell under
+relief, and the dark path untouched by the new code.
+"""
+
+import math
+
+import numpy as np
+import pytest
+
+from rbcvision.background import background_from_samples
+from rbcvision.channel import find_channels
+from rbcvision.errors import RbcVisionError
+from rbcvision.render import ChannelSpec, SceneSpec, optics_preset, render_recording
+from rbcvision.render.scene import random_train
+from rbcvision.segment import SegmentParams, detect_cells
+from rbcvision.segment.optics import (CellOptics, inset_outline, recognise_optics,
+                                      resolve_optics)
+
+UM = 0.25
+
+
+def _scene(preset: str, *, mix=None, n_frames: int = 16, seed: int = 2):
+    rng = np.random.default_rng(seed)
+    w = 640
+    groups = random_train(rng, view_length_um=w * UM, duration_s=n_frames / 30.0,
+                          velocity_um_s=1390.0, mix=mix or {"single": 1.0},
+                          kinds=("parachute",))
+    spec = SceneSpec(width_px=w, height_px=int(round(22 / UM)), um_per_px=UM, fps=30.0,
+                     n_frames=n_frames, channels=(ChannelSpec(flow=1),), groups=groups,
+                     optics=optics_preset(preset, um_per_px=UM))
+    frames, truth, _ = render_recording(spec, seed=seed + 1)
+    bg = background_from_samples(frames, np.arange(n_frames))
+    return frames, truth, bg
+
+
+@pytest.fixture(scope="module", params=["dark", "relief", "defocus_above"])
+def rendered(request):
+    return request.param, *_scene(request.param)
+
+
+def test_optics_recognised_per_preset(rendered):
+    preset, frames, _, bg = rendered
+    fg = bg.foreground(frames[::2].astype(np.float32), 0, indices=np.arange(0, 16, 2))
+    found = recognise_optics(fg)
+    expected = {"dark": "dark", "relief": "relief", "defocus_above": "defocus"}[preset]
+    assert found.kind == expected, found
+    assert found.cells >= 3 and not found.forced
+    d = found.to_dict()
+    assert d["kind"] == expected and set(d) >= {"dark_cover", "dark_offset", "inset_px"}
+
+
+def test_relief_cells_one_detection_each(rendered):
+    # isolated cells (singles only): every true cell found once, no extra pieces
+    preset, frames, truth, bg = rendered
+    if preset != "relief":
+        pytest.skip("relief only")
+    fg = bg.foreground(frames.astype(np.float32), 0)
+    channels = find_channels(bg)
+    det = detect_cells(fg, 0, channels, optics=CellOptics(kind="relief"), um_per_px=UM)
+    cells = truth["cells"][~truth["cells"]["edge"]]
+    found = 0
+    for f, t in cells.groupby("frame"):
+        d = det[det["frame"] == f]
+        for _, row in t.iterrows():
+            dist = np.hypot(d["x"] - row["x_px"], d["y"] - row["y_px"])
+            found += int((dist < 0.25 * row["length_px"]).sum() == 1)
+    assert found >= 0.95 * len(cells), f"{found} of {len(cells)} cells found once"
+
+
+def test_dark_optics_leave_the_dark_path_unchanged():
+    rng = np.random.default_rng(3)
+    fg = rng.normal(0, 0.01, (2, 60, 120)).astype(np.float32)
+    yy, xx = np.mgrid[0:60, 0:120]
+    fg[:, (xx - 40) ** 2 + (yy - 30) ** 2 < 100] += 0.3
+    a = detect_cells(fg, 0, [], noise=0.01)
+    b = detect_cells(fg, 0, [], noise=0.01, optics=CellOptics(kind="dark"))
+    assert len(a) == len(b) == 2
+    assert np.array_equal(a[["x", "y", "area"]].to_numpy(), b[["x", "y", "area"]].to_numpy())
+
+
+@pytest.mark.parametrize("clockwise", [False, True])
+def test_inset_outline_moves_a_circle_inward(clockwise):
+    t = np.linspace(0, 2 * np.pi, 200, endpoint=False)
+    t = t[::-1] if clockwise else t
+    xy = np.column_stack([50 + 10 * np.cos(t), 40 + 10 * np.sin(t)])
+    r = np.hypot(*(inset_outline(xy, 2.0) - [50, 40]).T)
+    assert np.allclose(r, 8.0, atol=0.01)
+
+
+def test_forced_optics_and_bad_setting():
+    forced = resolve_optics("relief", CellOptics())
+    assert forced.kind == "relief" and forced.forced and forced.inset_px > 0
+    assert resolve_optics("auto", CellOptics()).kind == "dark"
+    assert math.isnan(CellOptics().dark_cover)
+    with pytest.raises(RbcVisionError, match="segment.optics"):
+        SegmentParams(optics="phase")
