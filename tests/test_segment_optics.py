@@ -16,8 +16,7 @@ from rbcvision.errors import RbcVisionError
 from rbcvision.render import ChannelSpec, SceneSpec, optics_preset, render_recording
 from rbcvision.render.scene import random_train
 from rbcvision.segment import SegmentParams, detect_cells
-from rbcvision.segment.optics import (CellOptics, inset_outline, recognise_optics,
-                                      resolve_optics)
+from rbcvision.segment.optics import CellOptics, inset_outline, recognise_optics, resolve_optics
 
 UM = 0.25
 
