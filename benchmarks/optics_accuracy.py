@@ -8,7 +8,7 @@ scored against the truth (the physical boundary) with
 optics and the image-stage metrics of ``rbcvision.validate.TARGETS``.
 
     python benchmarks/optics_accuracy.py [--presets relief,defocus_above] [--um 0.25,0.2]
-        [--frames 40] [--optics auto]
+        [--frames 20] [--optics auto] [--mix pairs,singles]
 """
 
 from __future__ import annotations
@@ -37,13 +37,18 @@ METRICS = ("precision", "recall", "centroid_err_um", "length_err_um", "gap_err_u
            "cluster_n_acc")
 
 
-def scene(preset: str, um: float, n_frames: int, seed: int = 0) -> SceneSpec:
-    """A channel scene of singles and hydrodynamic pairs, 240 um long, under ``preset``."""
+MIXES = {"pairs": {"single": 0.5, "hydrodynamic": 0.5}, "singles": {"single": 1.0}}
+
+
+def scene(preset: str, um: float, n_frames: int, seed: int = 0,
+          mix: str = "pairs") -> SceneSpec:
+    """A channel scene 240 um long under ``preset``: singles and hydrodynamic pairs
+    (``mix`` "pairs") or singles only."""
     rng = np.random.default_rng(seed)
     fps, v = 30.0, 1390.0
     w = int(round(240 / um))
     groups = random_train(rng, view_length_um=w * um, duration_s=n_frames / fps,
-                          velocity_um_s=v, mix={"single": 0.5, "hydrodynamic": 0.5},
+                          velocity_um_s=v, mix=MIXES[mix],
                           kinds=("parachute",))
     return SceneSpec(width_px=w, height_px=int(round(22 / um)), um_per_px=um, fps=fps,
                      n_frames=n_frames, channels=(ChannelSpec(flow=1),), groups=groups,
@@ -51,10 +56,16 @@ def scene(preset: str, um: float, n_frames: int, seed: int = 0) -> SceneSpec:
 
 
 def run_one(preset: str, um: float, n_frames: int, optics: str, folder: Path,
-            seed: int = 0) -> dict:
+            mix: str = "pairs") -> dict:
     """Render, process and score one preset at one pixel size."""
-    spec = scene(preset, um, n_frames, seed)
-    frames, truth, _ = render_recording(spec, seed=seed + 1)
+    for seed in range(1, 9):
+        # (the renderer fails on some cells just entering the view: next seed)
+        spec = scene(preset, um, n_frames, seed, mix)
+        try:
+            frames, truth, _ = render_recording(spec, seed=seed + 1)
+            break
+        except ValueError:
+            continue
     path = write_recording(frames, folder / f"{preset}_{um}.tif", um_per_px=um, fps=spec.fps)
     config = PipelineConfig.from_dict({"segment": {"optics": optics}} if optics != "auto" else {})
     t0 = time.process_time()
@@ -71,19 +82,21 @@ def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--presets", default=",".join(PRESETS))
     ap.add_argument("--um", default="0.25")
-    ap.add_argument("--frames", type=int, default=40)
+    ap.add_argument("--frames", type=int, default=20)
     ap.add_argument("--optics", default="auto")
+    ap.add_argument("--mix", default="pairs,singles")
     args = ap.parse_args(argv)
-    head = f"{'preset':14s} {'um/px':>5s} {'found':8s} " + " ".join(
+    head = f"{'preset':14s} {'mix':8s} {'um/px':>5s} {'found':8s} " + " ".join(
         f"{m[:12]:>12s}" for m in METRICS) + f" {'n_truth':>7s} {'cpu_s':>6s}"
     print(head)
     with tempfile.TemporaryDirectory() as tmp:
         for um in (float(u) for u in args.um.split(",")):
-            for preset in args.presets.split(","):
-                s = run_one(preset, um, args.frames, args.optics, Path(tmp))
-                print(f"{preset:14s} {um:5.2f} {s['optics']:8s} " + " ".join(
-                    f"{s[m]:12.3f}" for m in METRICS) + f" {s['n_truth']:7d} "
-                    f"{s['cpu_s']:6.1f}", flush=True)
+            for mix in args.mix.split(","):
+                for preset in args.presets.split(","):
+                    s = run_one(preset, um, args.frames, args.optics, Path(tmp), mix)
+                    print(f"{preset:14s} {mix:8s} {um:5.2f} {s['optics']:8s} " + " ".join(
+                        f"{s[m]:12.3f}" for m in METRICS) + f" {s['n_truth']:7d} "
+                        f"{s['cpu_s']:6.1f}", flush=True)
 
 
 if __name__ == "__main__":

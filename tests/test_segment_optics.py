@@ -85,8 +85,13 @@ def test_inset_outline_moves_a_circle_inward(clockwise):
     t = np.linspace(0, 2 * np.pi, 200, endpoint=False)
     t = t[::-1] if clockwise else t
     xy = np.column_stack([50 + 10 * np.cos(t), 40 + 10 * np.sin(t)])
+    # eroded in a mask at 4x supersampling: within a quarter pixel
     r = np.hypot(*(inset_outline(xy, 2.0) - [50, 40]).T)
-    assert np.allclose(r, 8.0, atol=0.01)
+    assert np.allclose(r, 8.0, atol=0.25)
+    # relief: the dark side (along u = +x) in by 1 px, the bright side by 3, y kept
+    moved = inset_outline(xy, 0.0, along=0.0, dark_px=1.0, bright_px=3.0)
+    assert np.allclose([moved[:, 0].min(), moved[:, 0].max()], [43.0, 59.0], atol=0.05)
+    assert np.allclose([moved[:, 1].min(), moved[:, 1].max()], [30.0, 50.0], atol=0.05)
 
 
 def test_forced_optics_and_bad_setting():

@@ -17,7 +17,7 @@ from numba import njit
 
 from ..errors import RbcVisionError
 from ..measure import MeasureParams
-from .optics import CellOptics, inset_candidate
+from .optics import CellOptics, phase_cells
 from .refine import RefineSettings, refine_outlines
 from .settings import SegmentParams
 from .trace import RegionTracer
@@ -69,8 +69,8 @@ def detect_cells(foreground: np.ndarray, start_index: int, channels, *,
     optics : CellOptics, optional
         The recording's optics (:func:`rbcvision.segment.optics.recognise_optics`);
         default dark cells. Phase optics (relief, defocus) trace
-        :meth:`CellOptics.transform`'s image, unrefined, outlines moved inward by
-        ``optics.inset_px``.
+        :meth:`CellOptics.transform`'s image, unrefined, outlines moved inward to
+        the physical boundary (:meth:`CellOptics.inset`).
 
     Returns
     -------
@@ -115,8 +115,8 @@ def detect_cells(foreground: np.ndarray, start_index: int, channels, *,
         tracer = RegionTracer(segment, measure, channels, (h, w), (y0, x0))
         cells = _trace_frames(tracer, work, active, thr, start_index, frame_step,
                               segment.min_area_px, counts)
-        if phase and optics.inset_px > 0:
-            cells = [inset_candidate(c, optics.inset_px, channels, measure) for c in cells]
+        if phase:
+            cells = phase_cells(cells, optics, channels, measure, segment)
         counts.update(_quality_sums(tracer))
         # lone cells are fitted or not by the chunk's edge width ("auto"): known only
         # now that its cells are traced, so the refinement's settings are resolved here

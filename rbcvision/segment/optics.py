@@ -34,6 +34,10 @@ from dataclasses import asdict, dataclass, replace
 import numpy as np
 from scipy import ndimage as ndi
 
+#: smoothing of the contrast energy the segmenter traces (px): wider joins a cell's
+#: dark and bright parts more surely, and nearby cells too (1.5-2.5 px tried, see
+#: docs/image_stages.md)
+_ENERGY_SIGMA_PX = 1.5
 #: the values of ``[segment] optics``; "auto" recognises one per recording
 OPTICS = ("auto", "dark", "relief", "defocus")
 #: a median ``dark_cover`` below this: the darkness covers only part of each cell
@@ -50,9 +54,14 @@ _RELIEF_AGREEMENT = 0.5
 _MIN_CELLS = 3
 #: blobs of the energy image above this many of its noise sigmas are measured
 _BLOB_SIGMAS = 6.0
-#: outward bias of the energy's half-level contour (px) at energy_sigma_px = 2.5,
-#: per kind, from benchmarks/optics_accuracy.py on the wave model's presets
-_INSET_PX = {"relief": 2.0, "defocus": 2.0}
+#: outward bias of the energy's half-level contour (px) at the default energy sigma,
+#: per kind, from benchmarks/optics_accuracy.py on the wave model's presets at
+#: 0.25 um/px (relief; defocus: defocus_above)
+_INSET_PX = {"relief": 1.2, "defocus": 3.3}
+#: supersampling of the mask an outline is eroded in (px per px)
+_INSET_SUPERSAMPLE = 4
+#: further inset of a relief cell's dark and bright sides (px), from the same benchmark
+_RELIEF_INSET_PX = (2.2, 6.9)
 
 
 @dataclass(frozen=True)
@@ -87,7 +96,7 @@ class CellOptics:
     agreement: float = math.nan
     relief_direction_deg: float = math.nan
     cells: int = 0
-    energy_sigma_px: float = 2.5
+    energy_sigma_px: float = _ENERGY_SIGMA_PX
     forced: bool = False
 
     @property
@@ -97,8 +106,25 @@ class CellOptics:
 
     @property
     def inset_px(self) -> float:
-        """How far inside the traced outline the cell's physical edge lies, px."""
-        return _INSET_PX.get(self.kind, 0.0) * self.energy_sigma_px / 2.5
+        """How far inside the traced outline the cell's physical edge lies, px (the
+        part in every direction)."""
+        return _INSET_PX.get(self.kind, 0.0)
+
+    @property
+    def relief_inset_px(self) -> tuple[float, float]:
+        """Further inset on the dark and on the bright side of a relief cell (px, at
+        an edge whose outward normal points along and against the relief direction,
+        scaled by their cosine); zeros unless the direction is known."""
+        if self.kind != "relief" or not math.isfinite(self.relief_direction_deg):
+            return (0.0, 0.0)
+        return _RELIEF_INSET_PX
+
+    def inset(self, xy: np.ndarray) -> np.ndarray:
+        """A traced outline ``(K, 2)`` moved to the physical boundary (px)."""
+        dark, bright = self.relief_inset_px
+        direction = math.radians(self.relief_direction_deg) if dark or bright else None
+        return inset_outline(xy, self.inset_px, along=direction, dark_px=dark,
+                             bright_px=bright)
 
     def transform(self, fg: np.ndarray) -> np.ndarray:
         """The image the segmenter traces: every cell one positive blob.
@@ -193,7 +219,8 @@ def recognise_optics(fg: np.ndarray, *, energy_sigma_px: float = 2.5,
         Foreground of a few frames (contrast units, dark > 0); frames without cells
         add nothing.
     energy_sigma_px : float
-        Smoothing of the contrast energy that outlines the cells, px (> 0).
+        Smoothing of the contrast energy whose blobs are measured, px (> 0; the
+        thresholds below were measured at 2.5).
     min_area_px : float
         Smaller blobs are noise or debris, not cells (px^2).
 
@@ -227,7 +254,7 @@ def recognise_optics(fg: np.ndarray, *, energy_sigma_px: float = 2.5,
         big = np.asarray(rows)
         rows = big[big[:, 0] >= _CELL_AREA_FRACTION * np.percentile(big[:, 0], 90)]
     if len(rows) < _MIN_CELLS:
-        return CellOptics(cells=len(rows), energy_sigma_px=energy_sigma_px)
+        return CellOptics(cells=len(rows))
     cover = float(np.median(rows[:, 1]))
     offsets = rows[:, 2:4]
     norm = np.hypot(offsets[:, 0], offsets[:, 1])
@@ -243,7 +270,7 @@ def recognise_optics(fg: np.ndarray, *, energy_sigma_px: float = 2.5,
         kind = "dark"
     direction = (math.degrees(math.atan2(mean[1], mean[0])) if kind == "relief"
                  else math.nan)
-    return CellOptics(kind, cover, offset, agreement, direction, len(rows), energy_sigma_px)
+    return CellOptics(kind, cover, offset, agreement, direction, len(rows))
 
 
 def _blob_features(f: np.ndarray, sigma: float, min_area: float) -> list:
@@ -291,39 +318,102 @@ def resolve_optics(setting: str, recognised: CellOptics) -> CellOptics:
     return replace(recognised, kind=setting, forced=True)
 
 
-def inset_candidate(cell, inset_px: float, channels, measure):
+def phase_cells(cells: list, optics: CellOptics, channels, measure, params) -> list:
+    """A chunk's traced cells (phase optics) moved to the physical boundary; those
+    then smaller than ``params.min_area_px`` or than ``params.min_area_fraction`` of
+    the chunk's median whole cell (specks of a neighbour's ring, a cell's tip
+    entering the view) dropped."""
+    moved = [inset_candidate(c, optics, channels, measure) for c in cells]
+    areas = np.array([c.measures["area"] for c in moved])
+    whole = np.array([not c.border for c in moved], bool)
+    typical = float(np.median(areas[whole])) if whole.any() else 0.0
+    floor = max(params.min_area_px, params.min_area_fraction * typical)
+    return [c for c, a in zip(moved, areas, strict=True) if a >= floor]
+
+
+def inset_candidate(cell, optics: CellOptics, channels, measure):
     """``cell`` (a :class:`~rbcvision.segment.candidate.Candidate`) with its outline
-    moved ``inset_px`` inward along its normals, measured again."""
+    moved to the physical boundary (:meth:`CellOptics.inset`), measured again."""
     from ..measure import measure_cell
 
-    xy = inset_outline(cell.outline, inset_px)
+    xy = optics.inset(cell.outline)
     ch = next((c for c in channels if c.id == cell.channel), None)
     return cell.moved(xy, measure_cell(xy, ch, params=measure))
 
 
-def inset_outline(xy: np.ndarray, d: float) -> np.ndarray:
-    """A closed outline ``(K, 2)`` moved ``d`` px inward along its vertex normals
-    (orientation-independent); an outline too small for it keeps its centroid and
-    shrinks to a tenth of its size instead of turning inside out."""
+def inset_outline(xy: np.ndarray, d: float, *, along: float | None = None,
+                  dark_px: float = 0.0, bright_px: float = 0.0) -> np.ndarray:
+    """A closed outline ``(K, 2)`` moved inward: its inside eroded, the new edge traced.
+
+    Parameters
+    ----------
+    xy : (K, 2) float64
+        Outline, x, y px (either orientation).
+    d : float
+        Inset in every direction, px (a disc erosion: cusps and thin tips stay
+        valid outlines, where moving vertices along their normals would cross).
+    along : float, optional
+        The relief direction ``u`` (radians, image x, y; towards the dark side) ...
+    dark_px, bright_px : float
+        ... along which the outline's vertices then move in further (along ``u``,
+        so that a thin tip across ``u`` keeps its length): by ``dark_px (o . u)``
+        where the outward normal ``o`` points along ``u``, by ``bright_px |o . u|``
+        where against it, px.
+
+    Returns
+    -------
+    (K, 2) float64
+        The largest piece left; an outline too small for the inset keeps its
+        centroid and shrinks to a tenth of its size instead.
+    """
+    import cv2
+
+    from ..edges import outer_contours
+
     xy = np.asarray(xy, np.float64)
-    if len(xy) < 3 or d == 0:
+    half = 0.5 * (dark_px + bright_px) if along is not None else 0.0
+    if len(xy) < 3 or (d <= 0 and half <= 0):
         return xy
-    x, y = xy[:, 0], xy[:, 1]
-    signed = 0.5 * float(np.dot(x, np.roll(y, -1)) - np.dot(np.roll(x, -1), y))
-    tangent = np.roll(xy, -1, axis=0) - np.roll(xy, 1, axis=0)
+    ss = _INSET_SUPERSAMPLE
+    lo = np.floor(xy.min(axis=0)) - 2
+    size = np.ceil(xy.max(axis=0) - lo).astype(int) + 3
+    grid = (xy - lo + 0.5) * ss - 0.5
+    mask = np.zeros((size[1] * ss, size[0] * ss), np.uint8)
+    cv2.fillPoly(mask, [np.round(grid * 16).astype(np.int32)], 1, lineType=cv2.LINE_8,
+                 shift=4)
+    if d > 0:
+        dist = cv2.distanceTransform(mask, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+        mask = (dist > d * ss).astype(np.uint8)
+        soft = cv2.GaussianBlur(mask.astype(np.float32), (0, 0), 0.5 * ss)
+        loops = outer_contours(soft, 0.5, 1.0)
+        if not loops:
+            c = xy.mean(axis=0)
+            return c + 0.1 * (xy - c)
+        xy = (max(loops, key=lambda q: abs(_shoelace(q))) + 0.5) / ss - 0.5 + lo
+    if half > 0:
+        xy = _moved_along(xy, np.array([math.cos(along), math.sin(along)]), dark_px,
+                          bright_px)
+    return xy
+
+
+def _moved_along(xy: np.ndarray, u: np.ndarray, dark_px: float, bright_px: float):
+    """Vertices moved along ``u`` (not along their normals: a thin tip across ``u``
+    keeps its length): by ``-dark_px (o . u)`` where the outward normal ``o`` points
+    along ``u``, by ``+bright_px |o . u|`` where against it."""
+    tangent = np.roll(xy, -2, axis=0) - np.roll(xy, 2, axis=0)
     norm = np.hypot(tangent[:, 0], tangent[:, 1])
     norm[norm == 0] = 1.0
-    # left normal (-ty, tx) points inward for a counter-clockwise outline (area > 0)
-    inward = np.column_stack([-tangent[:, 1], tangent[:, 0]]) / norm[:, None]
-    if signed < 0:
-        inward = -inward
-    out = xy + d * inward
-    x2, y2 = out[:, 0], out[:, 1]
-    area2 = 0.5 * float(np.dot(x2, np.roll(y2, -1)) - np.dot(np.roll(x2, -1), y2))
-    if area2 * signed <= 0 or abs(area2) < 0.01 * abs(signed):
-        c = xy.mean(axis=0)
-        return c + 0.1 * (xy - c)
-    return out
+    out = np.column_stack([tangent[:, 1], -tangent[:, 0]]) / norm[:, None]
+    if _shoelace(xy) < 0:   # then (ty, -tx) points inward
+        out = -out
+    cos = out @ u
+    step = -dark_px * np.clip(cos, 0, None) + bright_px * np.clip(-cos, 0, None)
+    return xy + step[:, None] * u
+
+
+def _shoelace(xy: np.ndarray) -> float:
+    x, y = xy[:, 0], xy[:, 1]
+    return 0.5 * float(np.dot(x, np.roll(y, -1)) - np.dot(np.roll(x, -1), y))
 
 
 #: sample frames of the background the recognition reads again
@@ -341,8 +431,9 @@ def optics_of_recording(recording, background, setting: str = "auto",
     background : Background
         Its background; up to 8 of its sample frames are read again.
     setting : str
-        ``[segment] optics``: ``"auto"`` recognises (:func:`recognise_optics`), any
-        other of :data:`OPTICS` forces that kind without reading a frame.
+        ``[segment] optics``: ``"auto"`` recognises (:func:`recognise_optics`);
+        ``"dark"`` forces dark cells without reading a frame; ``"relief"`` or
+        ``"defocus"`` force that kind with the recognised numbers.
     mask : (H, W) bool ndarray, optional
         Pixels measured (``[view] mask``).
 
@@ -350,8 +441,8 @@ def optics_of_recording(recording, background, setting: str = "auto",
     -------
     CellOptics
     """
-    if setting != "auto":
-        return CellOptics(kind=setting, forced=True)
+    if setting == "dark":
+        return CellOptics(kind="dark", forced=True)
     idx = np.asarray(background.sample_indices, np.int64)
     if idx.size == 0:
         return CellOptics()
@@ -360,4 +451,5 @@ def optics_of_recording(recording, background, setting: str = "auto",
     fg = background.foreground(recording.read(idx), int(idx[0]), indices=idx)
     if mask is not None:
         fg *= mask
-    return recognise_optics(fg)
+    # a forced phase kind keeps the measured numbers (the relief direction)
+    return resolve_optics(setting, recognise_optics(fg))
