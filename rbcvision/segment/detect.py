@@ -107,6 +107,11 @@ def detect_cells(foreground: np.ndarray, start_index: int, channels, *,
     if not work.flags.c_contiguous:
         work = np.ascontiguousarray(work)
     thr = max(segment.detect_sigma * sigma, segment.min_contrast)
+    if phase:
+        # closed, filled and saturated: the tracer's interior contrast is then the
+        # saturation and the outline lies at the threshold, around the whole cell,
+        # however strong its darkest part (a dark crescent beside a faint bright side)
+        optics.saturate(work, thr)
     peak = work.reshape(n, -1).max(axis=1) if work.size else np.zeros(n)
     active = np.flatnonzero(peak > thr)
     counts["empty_frames"] = int(n - active.size)

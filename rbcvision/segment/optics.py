@@ -61,7 +61,7 @@ _INSET_PX = {"relief": 1.2, "defocus": 3.3}
 #: supersampling of the mask an outline is eroded in (px per px)
 _INSET_SUPERSAMPLE = 4
 #: further inset of a relief cell's dark and bright sides (px), from the same benchmark
-_RELIEF_INSET_PX = (2.2, 6.9)
+_RELIEF_INSET_PX = (0.0, 0.0)
 
 
 @dataclass(frozen=True)
@@ -104,6 +104,12 @@ class CellOptics:
         """Cells seen by their contrast of either sign (relief, defocus)."""
         return self.kind in ("relief", "defocus")
 
+    #: the traced image saturates at this many detection thresholds (the outline at
+    #: ``edge_level`` of it: with 0.5, at 1 threshold)
+    level_sigmas: float = 2.0
+    #: radius of the closing that bridges a ring's faint side, px
+    close_px: float = 3.0
+
     @property
     def inset_px(self) -> float:
         """How far inside the traced outline the cell's physical edge lies, px (the
@@ -125,6 +131,25 @@ class CellOptics:
         direction = math.radians(self.relief_direction_deg) if dark or bright else None
         return inset_outline(xy, self.inset_px, along=direction, dark_px=dark,
                              bright_px=bright)
+
+    def saturate(self, work: np.ndarray, thr: float) -> None:
+        """Make each cell of the traced image ``work`` (n, H, W; in place) one solid
+        blob: its mask above ``thr`` closed (a disc of radius ``close_px``: the gaps
+        of a ring's faint side) and filled, set to at least, and everything capped
+        at, ``level_sigmas * thr`` (the outline then lies at ``thr`` with
+        ``edge_level`` 0.5)."""
+        import cv2
+
+        cap = np.float32(self.level_sigmas * thr)
+        r = int(round(self.close_px))
+        disc = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
+        for f in work:
+            mask = (f > thr).astype(np.uint8)
+            if r > 0:
+                mask = cv2.morphologyEx(mask, cv2.MORPH_CLOSE, disc)
+            solid = ndi.binary_fill_holes(mask)
+            np.minimum(f, cap, out=f)
+            f[solid] = cap
 
     def transform(self, fg: np.ndarray) -> np.ndarray:
         """The image the segmenter traces: every cell one positive blob.
