@@ -57,7 +57,7 @@ _BLOB_SIGMAS = 6.0
 #: outward bias of the energy's half-level contour (px) at the default energy sigma,
 #: per kind, from benchmarks/optics_accuracy.py on the wave model's presets at
 #: 0.25 um/px (relief; defocus: defocus_above)
-_INSET_PX = {"relief": 1.2, "defocus": 3.3}
+_INSET_PX = {"relief": 3.9, "defocus": 4.8}
 #: supersampling of the mask an outline is eroded in (px per px)
 _INSET_SUPERSAMPLE = 4
 #: further inset of a relief cell's dark and bright sides (px), from the same benchmark
@@ -130,7 +130,7 @@ class CellOptics:
         dark, bright = self.relief_inset_px
         direction = math.radians(self.relief_direction_deg) if dark or bright else None
         return inset_outline(xy, self.inset_px, along=direction, dark_px=dark,
-                             bright_px=bright)
+                             bright_px=bright, close_px=self.close_px)
 
     def saturate(self, work: np.ndarray, thr: float) -> None:
         """Make each cell of the traced image ``work`` (n, H, W; in place) one solid
@@ -367,7 +367,8 @@ def inset_candidate(cell, optics: CellOptics, channels, measure):
 
 
 def inset_outline(xy: np.ndarray, d: float, *, along: float | None = None,
-                  dark_px: float = 0.0, bright_px: float = 0.0) -> np.ndarray:
+                  dark_px: float = 0.0, bright_px: float = 0.0,
+                  close_px: float = 0.0) -> np.ndarray:
     """A closed outline ``(K, 2)`` moved inward: its inside eroded, the new edge traced.
 
     Parameters
@@ -384,6 +385,10 @@ def inset_outline(xy: np.ndarray, d: float, *, along: float | None = None,
         so that a thin tip across ``u`` keeps its length): by ``dark_px (o . u)``
         where the outward normal ``o`` points along ``u``, by ``bright_px |o . u|``
         where against it, px.
+    close_px : float
+        The eroded inside is closed by a disc of this radius (px): a dent the
+        erosion cut where the outline was a thin bridge (a ring's faint side) is
+        filled again.
 
     Returns
     -------
@@ -409,6 +414,10 @@ def inset_outline(xy: np.ndarray, d: float, *, along: float | None = None,
     if d > 0:
         dist = cv2.distanceTransform(mask, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
         mask = (dist > d * ss).astype(np.uint8)
+        if close_px > 0:
+            r = int(round(close_px * ss))
+            disc = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
+            mask = cv2.morphologyEx(mask, cv2.MORPH_CLOSE, disc)
         soft = cv2.GaussianBlur(mask.astype(np.float32), (0, 0), 0.5 * ss)
         loops = outer_contours(soft, 0.5, 1.0)
         if not loops:
