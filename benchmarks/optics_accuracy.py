@@ -5,7 +5,11 @@ For each preset (``rbcvision.render.optics_preset``) and pixel size, a channel s
 rendered with the wave image model, processed with ``[segment] optics = "auto"`` and
 scored against the truth (the physical boundary) with
 :func:`rbcvision.validate.score_tables`. Prints one row per preset: the recognised
-optics and the image-stage metrics of ``rbcvision.validate.TARGETS``.
+optics and the image-stage metrics of ``rbcvision.validate.TARGETS``. A second table
+runs the segmentation alone with the true channel (under relief and defocus the
+channel finder does not find the channel yet, and without it touching cells are not
+split): the share of true cells found by exactly one detection, the detections left
+over, and the median centroid and length errors of those.
 
     python benchmarks/optics_accuracy.py [--presets relief,defocus_above] [--um 0.25,0.2]
         [--frames 20] [--optics auto] [--mix pairs,singles]
@@ -78,6 +82,40 @@ def run_one(preset: str, um: float, n_frames: int, optics: str, folder: Path,
     return s
 
 
+def segment_only(preset: str, um: float, n_frames: int, mix: str = "pairs") -> dict:
+    """The segmentation alone (``detect_cells``) given the true channel and the
+    recognised optics: found-once share, median centroid and length errors (um)."""
+    from rbcvision.background import background_from_samples
+    from rbcvision.segment import detect_cells
+    from rbcvision.segment.optics import recognise_optics
+
+    for seed in range(1, 9):
+        spec = scene(preset, um, n_frames, seed, mix)
+        try:
+            frames, truth, channels = render_recording(spec, seed=seed + 1)
+            break
+        except ValueError:
+            continue
+    bg = background_from_samples(frames, np.arange(len(frames)))
+    fg = bg.foreground(frames.astype(np.float32), 0)
+    optics = recognise_optics(fg[::2])
+    det = detect_cells(fg, 0, channels, optics=optics, noise=bg.noise, um_per_px=um)
+    cells = truth["cells"][~truth["cells"]["edge"]]
+    once, dc, dl = 0, [], []
+    for f, t in cells.groupby("frame"):
+        d = det[det["frame"] == f]
+        for _, row in t.iterrows():
+            dist = np.hypot(d["x"] - row["x_px"], d["y"] - row["y_px"]).to_numpy()
+            near = dist < 0.25 * row["length_px"]
+            if near.sum() == 1:
+                once += 1
+                dc.append(dist[near][0] * um)
+                dl.append(abs(d["length"].to_numpy()[near][0] * um - row["length_um"]))
+    return {"optics": optics.kind, "found_once": once / max(len(cells), 1),
+            "extra": len(det) - once, "centroid_err_um": float(np.median(dc)) if dc else np.nan,
+            "length_err_um": float(np.median(dl)) if dl else np.nan, "n_truth": len(cells)}
+
+
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--presets", default=",".join(PRESETS))
@@ -97,6 +135,16 @@ def main(argv=None) -> None:
                     print(f"{preset:14s} {mix:8s} {um:5.2f} {s['optics']:8s} " + " ".join(
                         f"{s[m]:12.3f}" for m in METRICS) + f" {s['n_truth']:7d} "
                         f"{s['cpu_s']:6.1f}", flush=True)
+    print("\nsegmentation alone, true channel (the channel finder may miss it):")
+    print(f"{'preset':14s} {'mix':8s} {'um/px':>5s} {'found':8s} {'found_once':>10s} "
+          f"{'extra':>5s} {'centroid_um':>11s} {'length_um':>9s} {'n_truth':>7s}")
+    for um in (float(u) for u in args.um.split(",")):
+        for mix in args.mix.split(","):
+            for preset in args.presets.split(","):
+                s = segment_only(preset, um, args.frames, mix)
+                print(f"{preset:14s} {mix:8s} {um:5.2f} {s['optics']:8s} "
+                      f"{s['found_once']:10.3f} {s['extra']:5d} {s['centroid_err_um']:11.3f} "
+                      f"{s['length_err_um']:9.3f} {s['n_truth']:7d}", flush=True)
 
 
 if __name__ == "__main__":

@@ -30,9 +30,9 @@ def _scene(preset: str, *, mix=None, n_frames: int = 16, seed: int = 2):
     spec = SceneSpec(width_px=w, height_px=int(round(22 / UM)), um_per_px=UM, fps=30.0,
                      n_frames=n_frames, channels=(ChannelSpec(flow=1),), groups=groups,
                      optics=optics_preset(preset, um_per_px=UM))
-    frames, truth, _ = render_recording(spec, seed=seed + 1)
+    frames, truth, channels = render_recording(spec, seed=seed + 1)
     bg = background_from_samples(frames, np.arange(n_frames))
-    return frames, truth, bg
+    return frames, truth, bg, channels
 
 
 @pytest.fixture(scope="module", params=["dark", "relief", "defocus_above"])
@@ -41,7 +41,7 @@ def rendered(request):
 
 
 def test_optics_recognised_per_preset(rendered):
-    preset, frames, _, bg = rendered
+    preset, frames, _, bg, _ = rendered
     fg = bg.foreground(frames[::2].astype(np.float32), 0, indices=np.arange(0, 16, 2))
     found = recognise_optics(fg)
     expected = {"dark": "dark", "relief": "relief", "defocus_above": "defocus"}[preset]
@@ -51,14 +51,9 @@ def test_optics_recognised_per_preset(rendered):
     assert d["kind"] == expected and set(d) >= {"dark_cover", "dark_offset", "inset_px"}
 
 
-def test_relief_cells_one_detection_each(rendered):
-    # isolated cells (singles only): every true cell found once, no extra pieces
-    preset, frames, truth, bg = rendered
-    if preset != "relief":
-        pytest.skip("relief only")
-    fg = bg.foreground(frames.astype(np.float32), 0)
-    channels = find_channels(bg)
-    det = detect_cells(fg, 0, channels, optics=CellOptics(kind="relief"), um_per_px=UM)
+def _found_once(det, truth) -> tuple[int, int]:
+    """True cells (not on the border) with exactly one detection within a quarter of
+    their length, and how many true cells."""
     cells = truth["cells"][~truth["cells"]["edge"]]
     found = 0
     for f, t in cells.groupby("frame"):
@@ -66,7 +61,31 @@ def test_relief_cells_one_detection_each(rendered):
         for _, row in t.iterrows():
             dist = np.hypot(d["x"] - row["x_px"], d["y"] - row["y_px"])
             found += int((dist < 0.25 * row["length_px"]).sum() == 1)
-    assert found >= 0.95 * len(cells), f"{found} of {len(cells)} cells found once"
+    return found, len(cells)
+
+
+def test_relief_cells_one_detection_each(rendered):
+    # isolated cells (singles only): every true cell found once, no extra pieces
+    preset, frames, truth, bg, _ = rendered
+    if preset != "relief":
+        pytest.skip("relief only")
+    fg = bg.foreground(frames.astype(np.float32), 0)
+    det = detect_cells(fg, 0, find_channels(bg), optics=CellOptics(kind="relief"),
+                       um_per_px=UM)
+    found, n = _found_once(det, truth)
+    assert found >= 0.95 * n, f"{found} of {n} cells found once"
+    assert len(det) <= 1.1 * n
+
+
+@pytest.mark.parametrize("preset,kind", [("relief", "relief"), ("defocus_above", "defocus")])
+def test_pairs_in_a_channel_split(preset, kind):
+    # hydrodynamic pairs (nose in the cup ahead, ~1.7 um apart): split along the
+    # channel's axis; the true channel is given (the channel finder is not under test)
+    frames, truth, bg, channels = _scene(preset, mix={"single": 0.5, "hydrodynamic": 0.5})
+    fg = bg.foreground(frames.astype(np.float32), 0)
+    det = detect_cells(fg, 0, channels, optics=CellOptics(kind=kind), um_per_px=UM)
+    found, n = _found_once(det, truth)
+    assert found >= 0.95 * n, f"{found} of {n} cells found once"
 
 
 def test_dark_optics_leave_the_dark_path_unchanged():
