@@ -35,9 +35,10 @@ transforms are OpenCV.
 Modules: :mod:`~.settings` (:class:`SegmentParams`), :mod:`~.detect` (the entry point,
 steps 1-2), :mod:`~.trace` (step 3, ring cells), :mod:`~.split` and :mod:`~.junction`
 (step 4), :mod:`~.refine` (step 6; the optics' model and the fit step are in
-:mod:`rbcvision.edges`), :mod:`~.candidate` (a traced cell between the steps) and
+:mod:`rbcvision.edges`), :mod:`~.candidate` (a traced cell between the steps),
 :mod:`~.empty` (the cheap test that skips empty frames before the foreground is
-segmented).
+segmented) and :mod:`~.optics` (the recording's optics recognised; under relief and
+defocus the image traced instead of the foreground and the outline's inset).
 """
 
 from .candidate import Candidate

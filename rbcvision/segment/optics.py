@@ -9,21 +9,19 @@ other side of focus). Thresholding the darkness then outlines the dark crescent 
 ring only: half cells.
 
 What every such image has is contrast of *either* sign over the whole cell and none
-outside it. :func:`recognise_optics` compares, per blob of that contrast energy on a
-few sample frames, the area the darkness alone covers (thresholded and filled, as
-the dark-cell segmenter sees it) with the blob's area: about 1 for absorbing cells,
-about half or less for a crescent or a ring (``dark_cover``). For phase optics it
-then tells relief (the dark part's centroid lies to one side of the bright part's,
-the same side in every cell: ``agreement`` near 1) from defocus (around it: near 0).
-
-:class:`CellOptics` gives the segmenter an image in which every cell is one positive
-blob: the foreground itself (dark cells), or for phase optics the contrast energy
-``G_s * |G_1 * fg|`` less its background level with its enclosed basins filled
-(grey-level reconstruction: the pale inside of a ring rises to the ring's lowest
-point, a gap open to the outside, between two cells, stays). Its half-level contour
-lies outside the physical boundary by the blur ``G_s`` and the optics' own ring; the
-segmenter moves the outline inward by :attr:`CellOptics.inset_px`, calibrated on the
-renderer's wave-model truth (docs/image_stages.md, "Cells under other optics").
+outside it. :func:`recognise_optics` measures, per blob of that contrast energy on a
+few sample frames, how much of it the darkness alone covers (``dark_cover``: about 1
+for absorbing cells, less for a defocused cell's dark ring) and how far the
+darkness' centroid lies from the blob's, the same way in every cell (``dark_offset``
+and ``agreement``: relief). :class:`CellOptics` then gives the segmenter an image in
+which every cell is one positive blob (:meth:`CellOptics.transform`, then
+:meth:`CellOptics.saturate` once the detection threshold is known): the contrast
+energy ``G_s * |G_1 * fg|`` less its background level, its enclosed basins filled,
+its mask closed and filled, saturated at twice the threshold, so that the traced
+outline lies at the threshold around the whole cell. That outline lies outside the
+physical boundary; :meth:`CellOptics.inset` moves it inward by an inset calibrated on
+the renderer's wave-model truth. The measurements behind the thresholds and insets
+are in docs/image_stages.md, "Cells under other optics".
 """
 
 from __future__ import annotations
@@ -262,15 +260,14 @@ def recognise_optics(fg: np.ndarray, *, energy_sigma_px: float = 2.5,
 
     - ``dark_cover``: the area of the darkness ``D = G_s * G_1 * fg`` above half its
       95th percentile in the blob, filled, over the same for ``E``. An absorbing cell's
-      ``|fg|`` is ``fg``: about 1 (0.8-1.05 on the dark presets and the sample); a
-      defocused cell's dark ring or disc covers 0.55-0.75 of it;
+      ``|fg|`` is ``fg``: about 1; a defocused cell's dark ring or disc covers less;
     - ``dark_offset``: the offset of the darkness' centroid from the blob's, over the
       blob's equivalent radius, and the agreement of its direction over the blobs:
-      0.02-0.03 on absorbing cells (any direction), 0.05-0.09 on relief cells and the
-      four-slits frames, all one way (agreement 0.7-0.85).
+      small on absorbing cells, larger and one way under relief.
 
     Median cover below 0.7: defocus; else a median offset of at least 0.04 that
-    agrees (>= 0.5): relief; else dark.
+    agrees (>= 0.5): relief; else dark (the values measured on the render presets
+    and real frames: docs/image_stages.md).
     """
     fg = np.asarray(fg, np.float32)
     fg = fg[None] if fg.ndim == 2 else fg
