@@ -1,0 +1,151 @@
+"""Accuracy of the pipeline under each bright-field optics preset of the renderer.
+
+For each preset (``rbcvision.render.optics_preset``) and pixel size, a channel scene
+(single cells and hydrodynamic pairs, as scene A of tests/test_pipeline_scenes.py) is
+rendered with the wave image model, processed with ``[segment] optics = "auto"`` and
+scored against the truth (the physical boundary) with
+:func:`rbcvision.validate.score_tables`. Prints one row per preset: the recognised
+optics and the image-stage metrics of ``rbcvision.validate.TARGETS``. A second table
+runs the segmentation alone with the true channel (under relief and defocus the
+channel finder does not find the channel yet, and without it touching cells are not
+split): the share of true cells found by exactly one detection, the detections left
+over, and the median centroid and length errors of those.
+
+    python benchmarks/optics_accuracy.py [--presets relief,defocus_above] [--um 0.25,0.2]
+        [--frames 20] [--optics auto] [--mix pairs,singles]
+"""
+
+from __future__ import annotations
+
+import argparse
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from rbcvision.config import PipelineConfig
+from rbcvision.pipeline import process_video
+from rbcvision.render import (
+    ChannelSpec,
+    SceneSpec,
+    optics_preset,
+    render_recording,
+    write_recording,
+)
+from rbcvision.render.scene import random_train
+from rbcvision.validate import score_tables
+
+PRESETS = ("dark", "in_focus", "relief", "defocus_above", "defocus_below")
+METRICS = ("precision", "recall", "centroid_err_um", "length_err_um", "gap_err_um",
+           "cluster_n_acc")
+
+
+MIXES = {"pairs": {"single": 0.5, "hydrodynamic": 0.5}, "singles": {"single": 1.0}}
+
+
+def scene(preset: str, um: float, n_frames: int, seed: int = 0,
+          mix: str = "pairs") -> SceneSpec:
+    """A channel scene 240 um long under ``preset``: singles and hydrodynamic pairs
+    (``mix`` "pairs") or singles only."""
+    rng = np.random.default_rng(seed)
+    fps, v = 30.0, 1390.0
+    w = int(round(240 / um))
+    groups = random_train(rng, view_length_um=w * um, duration_s=n_frames / fps,
+                          velocity_um_s=v, mix=MIXES[mix],
+                          kinds=("parachute",))
+    return SceneSpec(width_px=w, height_px=int(round(22 / um)), um_per_px=um, fps=fps,
+                     n_frames=n_frames, channels=(ChannelSpec(flow=1),), groups=groups,
+                     optics=optics_preset(preset, um_per_px=um))
+
+
+def run_one(preset: str, um: float, n_frames: int, optics: str, folder: Path,
+            mix: str = "pairs") -> dict:
+    """Render, process and score one preset at one pixel size."""
+    for seed in range(1, 9):
+        # (the renderer fails on some cells just entering the view: next seed)
+        spec = scene(preset, um, n_frames, seed, mix)
+        try:
+            frames, truth, _ = render_recording(spec, seed=seed + 1)
+            break
+        except ValueError:
+            continue
+    path = write_recording(frames, folder / f"{preset}_{um}.tif", um_per_px=um, fps=spec.fps)
+    config = PipelineConfig.from_dict({"segment": {"optics": optics}} if optics != "auto" else {})
+    t0 = time.process_time()
+    res = process_video(path, config=config)
+    cpu = time.process_time() - t0
+    s = score_tables(truth["cells"], res.cells, truth_pairs=truth.get("pairs"),
+                     result_pairs=res.pairs, um_per_px=um)
+    s["optics"] = res.summary.get("optics", {}).get("kind", "?")
+    s["cpu_s"] = cpu
+    return s
+
+
+def segment_only(preset: str, um: float, n_frames: int, mix: str = "pairs") -> dict:
+    """The segmentation alone (``detect_cells``) given the true channel and the
+    recognised optics: found-once share, median centroid and length errors (um)."""
+    from rbcvision.background import background_from_samples
+    from rbcvision.segment import detect_cells
+    from rbcvision.segment.optics import recognise_optics
+
+    for seed in range(1, 9):
+        spec = scene(preset, um, n_frames, seed, mix)
+        try:
+            frames, truth, channels = render_recording(spec, seed=seed + 1)
+            break
+        except ValueError:
+            continue
+    bg = background_from_samples(frames, np.arange(len(frames)))
+    fg = bg.foreground(frames.astype(np.float32), 0)
+    optics = recognise_optics(fg[::2])
+    det = detect_cells(fg, 0, channels, optics=optics, noise=bg.noise, um_per_px=um)
+    cells = truth["cells"][~truth["cells"]["edge"]]
+    once, dc, dl = 0, [], []
+    for f, t in cells.groupby("frame"):
+        d = det[det["frame"] == f]
+        for _, row in t.iterrows():
+            dist = np.hypot(d["x"] - row["x_px"], d["y"] - row["y_px"]).to_numpy()
+            near = dist < 0.25 * row["length_px"]
+            if near.sum() == 1:
+                once += 1
+                dc.append(dist[near][0] * um)
+                dl.append(abs(d["length"].to_numpy()[near][0] * um - row["length_um"]))
+    return {"optics": optics.kind, "found_once": once / max(len(cells), 1),
+            "extra": len(det) - once, "centroid_err_um": float(np.median(dc)) if dc else np.nan,
+            "length_err_um": float(np.median(dl)) if dl else np.nan, "n_truth": len(cells)}
+
+
+def main(argv=None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--presets", default=",".join(PRESETS))
+    ap.add_argument("--um", default="0.25")
+    ap.add_argument("--frames", type=int, default=20)
+    ap.add_argument("--optics", default="auto")
+    ap.add_argument("--mix", default="pairs,singles")
+    args = ap.parse_args(argv)
+    head = f"{'preset':14s} {'mix':8s} {'um/px':>5s} {'found':8s} " + " ".join(
+        f"{m[:12]:>12s}" for m in METRICS) + f" {'n_truth':>7s} {'cpu_s':>6s}"
+    print(head)
+    with tempfile.TemporaryDirectory() as tmp:
+        for um in (float(u) for u in args.um.split(",")):
+            for mix in args.mix.split(","):
+                for preset in args.presets.split(","):
+                    s = run_one(preset, um, args.frames, args.optics, Path(tmp), mix)
+                    print(f"{preset:14s} {mix:8s} {um:5.2f} {s['optics']:8s} " + " ".join(
+                        f"{s[m]:12.3f}" for m in METRICS) + f" {s['n_truth']:7d} "
+                        f"{s['cpu_s']:6.1f}", flush=True)
+    print("\nsegmentation alone, true channel (the channel finder may miss it):")
+    print(f"{'preset':14s} {'mix':8s} {'um/px':>5s} {'found':8s} {'found_once':>10s} "
+          f"{'extra':>5s} {'centroid_um':>11s} {'length_um':>9s} {'n_truth':>7s}")
+    for um in (float(u) for u in args.um.split(",")):
+        for mix in args.mix.split(","):
+            for preset in args.presets.split(","):
+                s = segment_only(preset, um, args.frames, mix)
+                print(f"{preset:14s} {mix:8s} {um:5.2f} {s['optics']:8s} "
+                      f"{s['found_once']:10.3f} {s['extra']:5d} {s['centroid_err_um']:11.3f} "
+                      f"{s['length_err_um']:9.3f} {s['n_truth']:7d}", flush=True)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,486 @@
+"""How cells look under the recording's optics, and the image the segmenter traces.
+
+The segmenter outlines cells as regions darker than the background: the image of an
+absorbing cell in focus. Under other bright-field optics a cell is mostly a phase
+object and its contrast changes sign across it: with oblique light (relief) one side
+is dark and the other bright and the inside is near the background; out of focus a
+bright ring lies just inside the edge and a dark one outside (or the reverse on the
+other side of focus). Thresholding the darkness then outlines the dark crescent or
+ring only: half cells.
+
+What every such image has is contrast of *either* sign over the whole cell and none
+outside it. :func:`recognise_optics` measures, per blob of that contrast energy on a
+few sample frames, how much of it the darkness alone covers (``dark_cover``: about 1
+for absorbing cells, less for a defocused cell's dark ring) and how far the
+darkness' centroid lies from the blob's, the same way in every cell (``dark_offset``
+and ``agreement``: relief). :class:`CellOptics` then gives the segmenter an image in
+which every cell is one positive blob (:meth:`CellOptics.transform`, then
+:meth:`CellOptics.saturate` once the detection threshold is known): the contrast
+energy ``G_s * |G_1 * fg|`` less its background level, its enclosed basins filled,
+its mask closed and filled, saturated at twice the threshold, so that the traced
+outline lies at the threshold around the whole cell. That outline lies outside the
+physical boundary; :meth:`CellOptics.inset` moves it inward by an inset calibrated on
+the renderer's wave-model truth. The measurements behind the thresholds and insets
+are in docs/image_stages.md, "Cells under other optics".
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, replace
+
+import numpy as np
+from scipy import ndimage as ndi
+
+#: smoothing of the contrast energy the segmenter traces (px): wider joins a cell's
+#: dark and bright parts more surely, and nearby cells too (1.5-2.5 px tried, see
+#: docs/image_stages.md)
+_ENERGY_SIGMA_PX = 1.5
+#: the values of ``[segment] optics``; "auto" recognises one per recording
+OPTICS = ("auto", "dark", "relief", "defocus")
+#: a median ``dark_cover`` below this: the darkness covers only part of each cell
+_PHASE_COVER = 0.7
+#: a median ``dark_offset`` at least this (and agreeing): the darkness lies to one side
+_RELIEF_OFFSET = 0.04
+#: blobs smaller than this fraction of the 90th percentile of the blobs' areas are
+#: debris, not cells
+_CELL_AREA_FRACTION = 0.25
+#: the dark-to-bright offsets of the cells agree in direction at least this much
+#: (length of the mean unit vector): relief
+_RELIEF_AGREEMENT = 0.5
+#: fewer measured blobs than this: too few to say, the cells are taken as dark
+_MIN_CELLS = 3
+#: blobs of the energy image above this many of its noise sigmas are measured
+_BLOB_SIGMAS = 6.0
+#: outward bias of the energy's half-level contour (px) at the default energy sigma,
+#: per kind, from benchmarks/optics_accuracy.py on the wave model's presets at
+#: 0.25 um/px (relief; defocus: defocus_above)
+_INSET_PX = {"relief": 3.9, "defocus": 4.8}
+#: supersampling of the mask an outline is eroded in (px per px)
+_INSET_SUPERSAMPLE = 4
+#: further inset of a relief cell's dark and bright sides (px), from the same benchmark
+_RELIEF_INSET_PX = (0.0, 0.0)
+
+
+@dataclass(frozen=True)
+class CellOptics:
+    """The optics of a recording as far as segmentation needs them.
+
+    Attributes
+    ----------
+    kind : str
+        One of ``dark``, ``relief``, ``defocus``.
+    dark_cover : float
+        Median over the blobs of the area the darkness covers over the blob's area
+        (about 1 for absorbing cells; NaN if none was measured).
+    dark_offset : float
+        Median offset of the darkness' centroid from the blob's, over the blob's
+        equivalent radius (NaN if none was measured).
+    agreement : float
+        Length of the mean unit vector of the cells' bright-to-dark directions, [0, 1].
+    relief_direction_deg : float
+        Direction of that mean (image x, y; degrees), NaN unless ``kind`` is ``relief``.
+    cells : int
+        Blobs the recognition measured.
+    energy_sigma_px : float
+        Smoothing of the contrast energy (phase optics), px.
+    forced : bool
+        Set by ``[segment] optics`` rather than recognised.
+    """
+
+    kind: str = "dark"
+    dark_cover: float = math.nan
+    dark_offset: float = math.nan
+    agreement: float = math.nan
+    relief_direction_deg: float = math.nan
+    cells: int = 0
+    energy_sigma_px: float = _ENERGY_SIGMA_PX
+    forced: bool = False
+
+    @property
+    def phase(self) -> bool:
+        """Cells seen by their contrast of either sign (relief, defocus)."""
+        return self.kind in ("relief", "defocus")
+
+    #: the traced image saturates at this many detection thresholds (the outline at
+    #: ``edge_level`` of it: with 0.5, at 1 threshold)
+    level_sigmas: float = 2.0
+    #: radius of the closing that bridges a ring's faint side, px
+    close_px: float = 3.0
+
+    @property
+    def inset_px(self) -> float:
+        """How far inside the traced outline the cell's physical edge lies, px (the
+        part in every direction)."""
+        return _INSET_PX.get(self.kind, 0.0)
+
+    @property
+    def relief_inset_px(self) -> tuple[float, float]:
+        """Further inset on the dark and on the bright side of a relief cell (px, at
+        an edge whose outward normal points along and against the relief direction,
+        scaled by their cosine); zeros unless the direction is known."""
+        if self.kind != "relief" or not math.isfinite(self.relief_direction_deg):
+            return (0.0, 0.0)
+        return _RELIEF_INSET_PX
+
+    def inset(self, xy: np.ndarray) -> np.ndarray:
+        """A traced outline ``(K, 2)`` moved to the physical boundary (px)."""
+        dark, bright = self.relief_inset_px
+        direction = math.radians(self.relief_direction_deg) if dark or bright else None
+        return inset_outline(xy, self.inset_px, along=direction, dark_px=dark,
+                             bright_px=bright, close_px=self.close_px)
+
+    def saturate(self, work: np.ndarray, thr: float) -> None:
+        """Make each cell of the traced image ``work`` (n, H, W; in place) one solid
+        blob: its mask above ``thr`` closed (a disc of radius ``close_px``: the gaps
+        of a ring's faint side) and filled, set to at least, and everything capped
+        at, ``level_sigmas * thr`` (the outline then lies at ``thr`` with
+        ``edge_level`` 0.5)."""
+        import cv2
+
+        cap = np.float32(self.level_sigmas * thr)
+        r = int(round(self.close_px))
+        disc = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
+        for f in work:
+            mask = (f > thr).astype(np.uint8)
+            if r > 0:
+                mask = cv2.morphologyEx(mask, cv2.MORPH_CLOSE, disc)
+            solid = ndi.binary_fill_holes(mask)
+            np.minimum(f, cap, out=f)
+            f[solid] = cap
+
+    def transform(self, fg: np.ndarray) -> np.ndarray:
+        """The image the segmenter traces: every cell one positive blob.
+
+        Parameters
+        ----------
+        fg : (n, H, W) or (H, W) float32
+            Foreground, contrast units (dark > 0).
+
+        Returns
+        -------
+        ndarray
+            Same shape, float32: ``fg`` itself (dark), or the filled contrast energy
+            (phase optics, :func:`filled_energy`).
+        """
+        if not self.phase:
+            return fg
+        return filled_energy(fg, self.energy_sigma_px)
+
+    def to_dict(self) -> dict:
+        """The summary's ``optics`` entry (NaN as None)."""
+        d = {**asdict(self), "inset_px": self.inset_px}
+        return {k: (None if isinstance(v, float) and not math.isfinite(v) else v)
+                for k, v in d.items()}
+
+
+def contrast_energy(fg: np.ndarray, sigma_px: float) -> np.ndarray:
+    """``G_sigma * |G_1 * fg|`` per frame, less its median (the background's level).
+
+    The inner Gaussian keeps single-pixel noise from adding up in ``|.|``; the outer
+    one joins a cell's dark and bright parts into one blob.
+
+    Parameters
+    ----------
+    fg : (n, H, W) or (H, W) float32
+        Foreground, contrast units.
+    sigma_px : float
+        Outer smoothing, px (> 0).
+
+    Returns
+    -------
+    ndarray
+        Same shape, float32.
+    """
+    import cv2
+
+    fg = np.asarray(fg, np.float32)
+    frames = fg[None] if fg.ndim == 2 else fg
+    out = np.empty(frames.shape, np.float32)
+    for i, f in enumerate(frames):
+        inner = np.abs(cv2.GaussianBlur(np.ascontiguousarray(f), (0, 0), 1.0,
+                                        borderType=cv2.BORDER_REPLICATE))
+        e = cv2.GaussianBlur(inner, (0, 0), sigma_px, borderType=cv2.BORDER_REPLICATE)
+        out[i] = e - np.median(e[::2, ::2]) if e.size else e
+    return out[0] if fg.ndim == 2 else out
+
+
+def filled_energy(fg: np.ndarray, sigma_px: float) -> np.ndarray:
+    """:func:`contrast_energy` with its enclosed basins filled, per frame.
+
+    Grey-level reconstruction by erosion from the image border: a basin enclosed by
+    higher values (the pale inside of a ring-shaped cell's energy) rises to the
+    lowest point of its rim; a valley open to the border (between two cells) keeps
+    its values, so touching cells still narrow where they meet.
+    """
+    import cv2
+
+    e = contrast_energy(fg, sigma_px)
+    frames = e[None] if e.ndim == 2 else e
+    kernel = cv2.getStructuringElement(cv2.MORPH_CROSS, (3, 3))
+    for i, f in enumerate(frames):
+        if f.size == 0:
+            continue
+        seed = np.full_like(f, f.max())
+        seed[0], seed[-1], seed[:, 0], seed[:, -1] = f[0], f[-1], f[:, 0], f[:, -1]
+        for _ in range(sum(f.shape)):
+            nxt = np.maximum(cv2.erode(seed, kernel, borderType=cv2.BORDER_REPLICATE), f)
+            if np.array_equal(nxt, seed):
+                break
+            seed = nxt
+        frames[i] = seed
+    return e
+
+
+def recognise_optics(fg: np.ndarray, *, energy_sigma_px: float = 2.5,
+                     min_area_px: float = 40.0) -> CellOptics:
+    """Recognise the optics from sample foreground frames.
+
+    Parameters
+    ----------
+    fg : (n, H, W) float32
+        Foreground of a few frames (contrast units, dark > 0); frames without cells
+        add nothing.
+    energy_sigma_px : float
+        Smoothing of the contrast energy whose blobs are measured, px (> 0; the
+        thresholds below were measured at 2.5).
+    min_area_px : float
+        Smaller blobs are noise or debris, not cells (px^2).
+
+    Returns
+    -------
+    CellOptics
+        ``dark`` (nothing changes) when fewer than 3 blobs were measured.
+
+    Notes
+    -----
+    Per frame, the blobs of the energy ``E = G_s * |G_1 * fg|`` above 6 of its noise
+    sigmas (MAD), filled; of those at least a quarter of the 90th percentile of their
+    areas (cells, not debris), two numbers:
+
+    - ``dark_cover``: the area of the darkness ``D = G_s * G_1 * fg`` above half its
+      95th percentile in the blob, filled, over the same for ``E``. An absorbing cell's
+      ``|fg|`` is ``fg``: about 1; a defocused cell's dark ring or disc covers less;
+    - ``dark_offset``: the offset of the darkness' centroid from the blob's, over the
+      blob's equivalent radius, and the agreement of its direction over the blobs:
+      small on absorbing cells, larger and one way under relief.
+
+    Median cover below 0.7: defocus; else a median offset of at least 0.04 that
+    agrees (>= 0.5): relief; else dark (the values measured on the render presets
+    and real frames: docs/image_stages.md).
+    """
+    fg = np.asarray(fg, np.float32)
+    fg = fg[None] if fg.ndim == 2 else fg
+    rows = [r for f in fg for r in _blob_features(f, energy_sigma_px, min_area_px)]
+    if rows:
+        big = np.asarray(rows)
+        rows = big[big[:, 0] >= _CELL_AREA_FRACTION * np.percentile(big[:, 0], 90)]
+    if len(rows) < _MIN_CELLS:
+        return CellOptics(cells=len(rows))
+    cover = float(np.median(rows[:, 1]))
+    offsets = rows[:, 2:4]
+    norm = np.hypot(offsets[:, 0], offsets[:, 1])
+    unit = offsets[norm > 0] / norm[norm > 0, None]
+    mean = unit.mean(axis=0) if len(unit) else np.zeros(2)
+    agreement = float(np.hypot(*mean))
+    offset = float(np.median(norm))
+    if cover < _PHASE_COVER:
+        kind = "defocus"
+    elif offset >= _RELIEF_OFFSET and agreement >= _RELIEF_AGREEMENT:
+        kind = "relief"
+    else:
+        kind = "dark"
+    direction = (math.degrees(math.atan2(mean[1], mean[0])) if kind == "relief"
+                 else math.nan)
+    return CellOptics(kind, cover, offset, agreement, direction, len(rows))
+
+
+def _blob_features(f: np.ndarray, sigma: float, min_area: float) -> list:
+    """Per blob of one frame's energy: area (px^2), dark cover, dark offset (x, y)
+    over the blob's equivalent radius (see :func:`recognise_optics`)."""
+    import cv2
+
+    inner = cv2.GaussianBlur(np.ascontiguousarray(f), (0, 0), 1.0,
+                             borderType=cv2.BORDER_REPLICATE)
+    dark = cv2.GaussianBlur(inner, (0, 0), sigma, borderType=cv2.BORDER_REPLICATE)
+    energy = cv2.GaussianBlur(np.abs(inner), (0, 0), sigma, borderType=cv2.BORDER_REPLICATE)
+    sub = energy[::2, ::2]
+    med = float(np.median(sub))
+    mad = 1.4826 * float(np.median(np.abs(sub - med)))
+    if not mad > 0:
+        return []
+    energy -= med
+    blobs, n = ndi.label(ndi.binary_fill_holes(energy > _BLOB_SIGMAS * mad))
+    out = []
+    for i, sl in enumerate(ndi.find_objects(blobs)):
+        m = blobs[sl] == i + 1
+        area = int(m.sum())
+        if area < min_area:
+            continue
+        e, d = energy[sl], dark[sl]
+        half_e = ndi.binary_fill_holes(m & (e > 0.5 * np.percentile(e[m], 95))).sum()
+        half_d = ndi.binary_fill_holes(m & (d > 0.5 * np.percentile(d[m], 95))).sum()
+        w = np.clip(inner[sl], 0, None) * m
+        if not (half_e > 0 and w.sum() > 0):
+            continue
+        yy, xx = np.nonzero(m)
+        wy, wx = np.nonzero(w)
+        ww = w[wy, wx]
+        r = math.sqrt(area / math.pi)
+        out.append((area, half_d / half_e, (np.dot(ww, wx) / ww.sum() - xx.mean()) / r,
+                    (np.dot(ww, wy) / ww.sum() - yy.mean()) / r))
+    return out
+
+
+def resolve_optics(setting: str, recognised: CellOptics) -> CellOptics:
+    """The optics the segmenter uses: ``recognised``, or the kind ``[segment] optics``
+    forces (``setting`` one of :data:`OPTICS`)."""
+    if setting == "auto":
+        return recognised
+    return replace(recognised, kind=setting, forced=True)
+
+
+def phase_cells(cells: list, optics: CellOptics, channels, measure, params) -> list:
+    """A chunk's traced cells (phase optics) moved to the physical boundary; those
+    then smaller than ``params.min_area_px`` or than ``params.min_area_fraction`` of
+    the chunk's median whole cell (specks of a neighbour's ring, a cell's tip
+    entering the view) dropped."""
+    moved = [inset_candidate(c, optics, channels, measure) for c in cells]
+    areas = np.array([c.measures["area"] for c in moved])
+    whole = np.array([not c.border for c in moved], bool)
+    typical = float(np.median(areas[whole])) if whole.any() else 0.0
+    floor = max(params.min_area_px, params.min_area_fraction * typical)
+    return [c for c, a in zip(moved, areas, strict=True) if a >= floor]
+
+
+def inset_candidate(cell, optics: CellOptics, channels, measure):
+    """``cell`` (a :class:`~rbcvision.segment.candidate.Candidate`) with its outline
+    moved to the physical boundary (:meth:`CellOptics.inset`), measured again."""
+    from ..measure import measure_cell
+
+    xy = optics.inset(cell.outline)
+    ch = next((c for c in channels if c.id == cell.channel), None)
+    return cell.moved(xy, measure_cell(xy, ch, params=measure))
+
+
+def inset_outline(xy: np.ndarray, d: float, *, along: float | None = None,
+                  dark_px: float = 0.0, bright_px: float = 0.0,
+                  close_px: float = 0.0) -> np.ndarray:
+    """A closed outline ``(K, 2)`` moved inward: its inside eroded, the new edge traced.
+
+    Parameters
+    ----------
+    xy : (K, 2) float64
+        Outline, x, y px (either orientation).
+    d : float
+        Inset in every direction, px (a disc erosion: cusps and thin tips stay
+        valid outlines, where moving vertices along their normals would cross).
+    along : float, optional
+        The relief direction ``u`` (radians, image x, y; towards the dark side) ...
+    dark_px, bright_px : float
+        ... along which the outline's vertices then move in further (along ``u``,
+        so that a thin tip across ``u`` keeps its length): by ``dark_px (o . u)``
+        where the outward normal ``o`` points along ``u``, by ``bright_px |o . u|``
+        where against it, px.
+    close_px : float
+        The eroded inside is closed by a disc of this radius (px): a dent the
+        erosion cut where the outline was a thin bridge (a ring's faint side) is
+        filled again.
+
+    Returns
+    -------
+    (K, 2) float64
+        The largest piece left; an outline too small for the inset keeps its
+        centroid and shrinks to a tenth of its size instead.
+    """
+    import cv2
+
+    from ..edges import outer_contours
+
+    xy = np.asarray(xy, np.float64)
+    half = 0.5 * (dark_px + bright_px) if along is not None else 0.0
+    if len(xy) < 3 or (d <= 0 and half <= 0):
+        return xy
+    ss = _INSET_SUPERSAMPLE
+    lo = np.floor(xy.min(axis=0)) - 2
+    size = np.ceil(xy.max(axis=0) - lo).astype(int) + 3
+    grid = (xy - lo + 0.5) * ss - 0.5
+    mask = np.zeros((size[1] * ss, size[0] * ss), np.uint8)
+    cv2.fillPoly(mask, [np.round(grid * 16).astype(np.int32)], 1, lineType=cv2.LINE_8,
+                 shift=4)
+    if d > 0:
+        dist = cv2.distanceTransform(mask, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+        mask = (dist > d * ss).astype(np.uint8)
+        if close_px > 0:
+            r = int(round(close_px * ss))
+            disc = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
+            mask = cv2.morphologyEx(mask, cv2.MORPH_CLOSE, disc)
+        soft = cv2.GaussianBlur(mask.astype(np.float32), (0, 0), 0.5 * ss)
+        loops = outer_contours(soft, 0.5, 1.0)
+        if not loops:
+            c = xy.mean(axis=0)
+            return c + 0.1 * (xy - c)
+        xy = (max(loops, key=lambda q: abs(_shoelace(q))) + 0.5) / ss - 0.5 + lo
+    if half > 0:
+        xy = _moved_along(xy, np.array([math.cos(along), math.sin(along)]), dark_px,
+                          bright_px)
+    return xy
+
+
+def _moved_along(xy: np.ndarray, u: np.ndarray, dark_px: float, bright_px: float):
+    """Vertices moved along ``u`` (not along their normals: a thin tip across ``u``
+    keeps its length): by ``-dark_px (o . u)`` where the outward normal ``o`` points
+    along ``u``, by ``+bright_px |o . u|`` where against it."""
+    tangent = np.roll(xy, -2, axis=0) - np.roll(xy, 2, axis=0)
+    norm = np.hypot(tangent[:, 0], tangent[:, 1])
+    norm[norm == 0] = 1.0
+    out = np.column_stack([tangent[:, 1], -tangent[:, 0]]) / norm[:, None]
+    if _shoelace(xy) < 0:   # then (ty, -tx) points inward
+        out = -out
+    cos = out @ u
+    step = -dark_px * np.clip(cos, 0, None) + bright_px * np.clip(-cos, 0, None)
+    return xy + step[:, None] * u
+
+
+def _shoelace(xy: np.ndarray) -> float:
+    x, y = xy[:, 0], xy[:, 1]
+    return 0.5 * float(np.dot(x, np.roll(y, -1)) - np.dot(np.roll(x, -1), y))
+
+
+#: sample frames of the background the recognition reads again
+_SAMPLES = 8
+
+
+def optics_of_recording(recording, background, setting: str = "auto",
+                        mask: np.ndarray | None = None) -> CellOptics:
+    """The optics the segmenter uses for a recording (before its frames stream).
+
+    Parameters
+    ----------
+    recording : Recording
+        The recording (as cropped to the view).
+    background : Background
+        Its background; up to 8 of its sample frames are read again.
+    setting : str
+        ``[segment] optics``: ``"auto"`` recognises (:func:`recognise_optics`);
+        ``"dark"`` forces dark cells without reading a frame; ``"relief"`` or
+        ``"defocus"`` force that kind with the recognised numbers.
+    mask : (H, W) bool ndarray, optional
+        Pixels measured (``[view] mask``).
+
+    Returns
+    -------
+    CellOptics
+    """
+    if setting == "dark":
+        return CellOptics(kind="dark", forced=True)
+    idx = np.asarray(background.sample_indices, np.int64)
+    if idx.size == 0:
+        return CellOptics()
+    idx = idx[np.linspace(0, idx.size - 1, min(_SAMPLES, idx.size)).round().astype(int)]
+    idx = np.unique(idx)
+    fg = background.foreground(recording.read(idx), int(idx[0]), indices=idx)
+    if mask is not None:
+        fg *= mask
+    # a forced phase kind keeps the measured numbers (the relief direction)
+    return resolve_optics(setting, recognise_optics(fg))
