@@ -99,18 +99,33 @@ def test_chunked_recording_matches_whole_recording(tmp_path, client):
     # x and length unchanged. 0.0015 is 0.025 % of the 6 px/frame, 1/40 of the target.)
     cells_a, cells_b = a["cells"], b["cells"]
     assert (cells_a["frame"].to_numpy() == cells_b["frame"].to_numpy()).all()
-    for col, tol in (("x_px", 0.05), ("s_px", 0.05), ("length_px", 0.2),
-                     ("velocity_px_frame", 0.0015)):
+    for col, tol in (("x_px", 0.05), ("s_px", 0.05), ("length_px", 0.2)):
         assert np.nanpercentile(np.abs(cells_a[col] - cells_b[col]), 99) < tol, col
-    # a short track's slope moves most (7 frames: 0.0062 px/frame, 0.1 % of its speed)
-    for col, tol in (("x_px", 0.05), ("s_px", 0.05), ("length_px", 0.2),
-                     ("velocity_px_frame", 0.01)):
         assert np.nanmax(np.abs(cells_a[col] - cells_b[col])) < tol, col
+    # A track's velocity is its slope over the whole track, as each cell's was before
+    # cells had their own (99th percentile 0.00100 px/frame; 0.0015 is 0.025 % of the
+    # 6 px/frame, 1/40 of the target; a short track's slope moves most).
+    tracks_a, tracks_b = a["tracks"], b["tracks"]
+    dv = np.abs(tracks_a["velocity_px_frame"].to_numpy() - tracks_b["velocity_px_frame"].to_numpy())
+    assert np.nanpercentile(dv, 99) < 0.0015 and np.nanmax(dv) < 0.01
+    # Each cell's own velocity is a fit over 5 of its detections (one-sided at a track's
+    # ends, a parabola where the window curves): the chunks' slightly different
+    # positions (above) move it by about its stated uncertainty (measured: median
+    # 0.0023, 99th percentile 0.038 px/frame; 98 % within 3 stated errors, as a
+    # t-distribution of 2-3 degrees of freedom has it). Chunking keeps every cell
+    # well inside the velocity target (1 % = 0.06 px/frame here).
+    dv = np.abs(cells_a["velocity_px_frame"] - cells_b["velocity_px_frame"]).to_numpy()
+    err = np.hypot(cells_a["velocity_err_px_frame"], cells_b["velocity_err_px_frame"]).to_numpy()
+    ok = np.isfinite(dv) & np.isfinite(err)
+    assert ok.mean() > 0.9
+    assert np.median(dv[ok]) < 0.004 and np.percentile(dv[ok], 99) < 0.05
+    assert np.mean(dv[ok] <= 3 * err[ok] + 1e-6) >= 0.95
     # Threshold decisions (1.5 lengths, shape labels) may flip for a borderline cell.
     per_frame = [c.groupby("frame")["n"].apply(tuple) for c in (a["clusters"], b["clusters"])]
     assert (per_frame[0] == per_frame[1]).mean() >= 0.98
-    tracks_a, tracks_b = (c["cluster_track"].nunique() for c in (a["clusters"], b["clusters"]))
-    assert abs(tracks_a - tracks_b) <= max(2, 0.02 * tracks_a)
+    followed_a, followed_b = (c["cluster_track"].nunique() for c in (a["clusters"],
+                                                                     b["clusters"]))
+    assert abs(followed_a - followed_b) <= max(2, 0.02 * followed_a)
     assert (cells_a["shape"] == cells_b["shape"]).mean() >= 0.98
     s = json.loads((tmp_path / "chunked" / "long" / "summary.json").read_text())
     assert s["frames_read"] == 210 and s["n_tracks"] == len(b["tracks"])
