@@ -111,8 +111,8 @@ def test_chunked_recording_matches_whole_recording(tmp_path, client):
     # Each cell's own velocity is a fit over 5 of its detections (one-sided at a track's
     # ends, a parabola where the window curves): the chunks' slightly different
     # positions (above) move it by about its stated uncertainty (measured: median
-    # 0.0023, 99th percentile 0.038 px/frame; 98 % within 3 stated errors, as a
-    # t-distribution of 2-3 degrees of freedom has it). Chunking keeps every cell
+    # 0.0023, 99th percentile 0.038 px/frame; 98 % within 3 stated errors, which rest
+    # on 2-3 degrees of freedom). Chunking keeps every cell
     # well inside the velocity target (1 % = 0.06 px/frame here).
     dv = np.abs(cells_a["velocity_px_frame"] - cells_b["velocity_px_frame"]).to_numpy()
     err = np.hypot(cells_a["velocity_err_px_frame"], cells_b["velocity_err_px_frame"]).to_numpy()
