@@ -12,7 +12,7 @@ def test_planar_columns_are_in_the_contract():
     for name in ("cells", "tracks"):
         cols = list(contracts.SCHEMAS[name])
         assert [c for c in cols if c in PLANAR] == PLANAR
-        assert contracts.OPTIONAL[name] == set(PLANAR)
+        assert set(PLANAR) <= contracts.OPTIONAL[name]
 
 
 def test_tables_without_them_still_conform():

@@ -21,17 +21,21 @@ from rbcvision.config import PipelineConfig
 from rbcvision.link import link_tracks
 from rbcvision.pipeline.tables import internal_cells
 from rbcvision.reading import ReadParams
+from rbcvision.segment import SegmentParams
 
 pytestmark = pytest.mark.real
 
 
 @pytest.fixture(scope="module")
 def result(fourslits):
+    # The dark path's detections (cells in pieces, the harder case for linking: what the
+    # field's linker was measured on); on the relief path's whole-cell blobs both
+    # linkers give tracks 13 frames long on median over these frames.
+    config = PipelineConfig(read=ReadParams(last_frame=48), segment=SegmentParams(optics="dark"))
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")   # no calibration: the usual notes
         return process_video(fourslits, calibration=Calibration(um_per_px=None, fps=None),
-                             config=PipelineConfig(read=ReadParams(last_frame=48)),
-                             threads=False)
+                             config=config, threads=False)
 
 
 def test_velocity_field_is_the_known_flow(result):
