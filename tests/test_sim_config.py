@@ -33,7 +33,9 @@ def test_solutions_set_viscosity_and_adhesion(solution, eta, eps, eps_bar):
     cfg = SimConfig.from_dict({"solution": solution, "vesicle": [{}]})
     assert cfg.fluid.eta_out_mPas == eta and cfg.adhesion.epsilon_uJ_m2 == eps
     case = build_case(cfg)
-    assert case.model.eps == pytest.approx(eps_bar, rel=1e-12)
+    # eps_bar = eps R0^2 / kappa is the contact's work; the point-pair depth is 1 / (1.8014
+    # sigma / R0) = 3.8945 times it (tests/test_sim_adhesion.py)
+    assert case.model.eps == pytest.approx(3.8945 * eps_bar, rel=1e-4)
     # sigma = 480 nm / 2^(1/6) = 428 nm in units of R0 = 3 um
     assert case.model.sig * 3.0 == pytest.approx(0.4276, abs=1e-4)
     # Ca = eta v R0^2 / kappa; tau = 67.5 ms at eta = 1 mPa s

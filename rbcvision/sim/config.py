@@ -44,12 +44,22 @@ class MembraneParams:
     """Bending rigidity."""
 
 
+#: How ``adhesion.epsilon_uJ_m2`` sets the Lennard-Jones depth (docs/simulator.md,
+#: "Adhesion calibration").
+ADHESION_CALIBRATIONS = ("surface-energy", "pair-well-depth")
+
+
 @dataclass(frozen=True)
 class AdhesionParams:
     epsilon_uJ_m2: float = 0.0
-    """Lennard-Jones well depth (surface energy); 0 switches adhesion off."""
+    """Surface (adhesion) energy of the contact; 0 switches adhesion off."""
     zero_force_nm: float = 480.0
-    """Distance of zero force, ``2^(1/6) sigma``."""
+    """Distance of zero force of the point-pair potential, ``2^(1/6) sigma``."""
+    calibration: typing.Literal["surface-energy", "pair-well-depth"] = "surface-energy"
+    """'surface-energy' (default): the work to separate a flat contact per unit contact
+    length equals epsilon; 'pair-well-depth': epsilon R0^2 / kappa is the well depth of
+    the point-pair potential in solver units (the earlier scaling: the contact's work is
+    then 0.257 epsilon at R0 = 3 um, 480 nm)."""
 
 
 @dataclass(frozen=True)
@@ -196,6 +206,10 @@ class SimConfig:
             raise RbcVisionError(f"adhesion.epsilon_uJ_m2 must be >= 0, got "
                                  f"{self.adhesion.epsilon_uJ_m2}")
         _positive("adhesion.zero_force_nm", self.adhesion.zero_force_nm)
+        if self.adhesion.calibration not in ADHESION_CALIBRATIONS:
+            raise RbcVisionError(f"adhesion.calibration must be one of "
+                                 f"{list(ADHESION_CALIBRATIONS)}, got "
+                                 f"{self.adhesion.calibration!r}")
         r = self.run
         _positive("run.t_end_s", r.t_end_s)
         _positive("run.save_every_s", r.save_every_s)

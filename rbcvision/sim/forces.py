@@ -9,7 +9,9 @@ semi-implicit scheme (Veerapaneni et al. 2009) treats implicitly.
 
 Adhesion: the Lennard-Jones force density of the issue's dimensionless form,
 ``f(X) = -int phi'(|X - Y|) (X - Y)/|X - Y| ds(Y)`` over the other membranes,
-``phi = 4 eps [(sig/r)^12 - (sig/r)^6]``.
+``phi = 4 eps [(sig/r)^12 - (sig/r)^6]``, cut at ``rcut``. :func:`lj_line_work` is the
+work to separate two flat membranes per unit length of contact, which calibrates
+``eps`` to a surface energy (docs/simulator.md, "Adhesion calibration").
 """
 
 from __future__ import annotations
@@ -201,3 +203,76 @@ def lj_line_equilibrium(sig: float) -> float:
     g6 = math.gamma(5.5) / math.gamma(6.0)
     g3 = math.gamma(2.5) / math.gamma(3.0)
     return sig * (11 * g6 / (5 * g3)) ** (1 / 6)
+
+
+#: Work to separate two flat membranes per unit length of contact, in units of
+#: ``eps sig``, for the uncut potential: ``(9 pi / 11) (160 / 231)^(5/6)`` = 1.8927
+#: (docs/simulator.md, "Adhesion calibration").
+LJ_LINE_WORK_UNCUT = 9 * math.pi / 11 * (160 / 231) ** (5 / 6)
+
+
+def _cos_power_integral(m: int, T: float) -> float:
+    """``int_0^T cos^m t dt`` for even ``m`` (power reduction)."""
+    c, s = math.cos(T), math.sin(T)
+    out = T
+    for k in range(2, m + 1, 2):
+        out = c ** (k - 1) * s / k + (k - 1) / k * out
+    return out
+
+
+def _line_moment(p: int, h: float, rcut: float) -> float:
+    """``int r^-2p dx`` along a straight line at distance ``h``, over ``r < rcut``."""
+    T = math.pi / 2 if not math.isfinite(rcut) else math.acos(min(h / rcut, 1.0))
+    return 2 * h ** (1 - 2 * p) * _cos_power_integral(2 * p - 2, T)
+
+
+def _phi(r: float, sig: float) -> float:
+    return 4 * ((sig / r) ** 12 - (sig / r) ** 6)
+
+
+def lj_line_energy_cut(h: float, sig: float, rcut: float = math.inf) -> float:
+    """Energy per length of contact of two flat membranes ``h`` apart, per unit ``eps``.
+
+    The potential consistent with the force cut at ``rcut``: ``phi(r) - phi(rcut)`` for
+    ``r < rcut``, 0 beyond (``rcut = inf``: :func:`lj_energy_line`).
+    """
+    if h >= rcut:
+        return 0.0
+    shift = 0.0 if not math.isfinite(rcut) else _phi(rcut, sig)
+    a = math.sqrt(rcut * rcut - h * h) if math.isfinite(rcut) else 0.0
+    return (4 * (sig**12 * _line_moment(6, h, rcut) - sig**6 * _line_moment(3, h, rcut))
+            - 2 * a * shift)
+
+
+def lj_line_pressure(h: float, sig: float, rcut: float = math.inf) -> float:
+    """Force per length between two flat membranes ``h`` apart, per unit ``eps`` (> 0: repel)."""
+    if h >= rcut:
+        return 0.0
+    # -dE/dh; the cut's boundary terms cancel because the shifted potential is 0 there
+    return 4 * h * (12 * sig**12 * _line_moment(7, h, rcut) - 6 * sig**6 * _line_moment(4, h, rcut))
+
+
+def lj_line_work(sig: float, rcut: float = math.inf) -> tuple[float, float]:
+    """Work to separate two flat membranes per unit contact length, per unit ``eps``.
+
+    Parameters
+    ----------
+    sig : float
+        Lennard-Jones sigma (any length unit; the work is in eps times that unit).
+    rcut : float
+        Cut-off distance of the force (same unit); ``inf`` for the whole potential.
+
+    Returns
+    -------
+    work : float
+        ``-E(h_eq)``: the energy that brings the contact from its equilibrium distance to
+        infinite separation, counted once per pair of membranes; ``LJ_LINE_WORK_UNCUT *
+        sig`` without a cut, ``1.8014 sig`` at ``rcut = 2.5 sig``.
+    h_eq : float
+        The equilibrium distance (no force), ``(231 / 160)^(1/6) sig`` = 1.0633 sig uncut.
+    """
+    from scipy.optimize import brentq
+
+    h_eq = brentq(lj_line_pressure, 0.95 * sig, min(1.5 * sig, 0.999 * rcut), args=(sig, rcut),
+                  xtol=1e-14 * sig)
+    return -lj_line_energy_cut(h_eq, sig, rcut), h_eq

@@ -24,7 +24,7 @@ import pandas as pd
 
 from ..errors import RbcVisionError
 from ..geometry import line_crossings, min_distance
-from . import outline
+from . import forces, outline
 from .config import DEFAULT_TOLERANCE, SimConfig
 from .solver import Model, Simulation, SimulationError, StepParams
 
@@ -61,6 +61,24 @@ class SimResult:
     """Per saved time: t_s, vesicle, x_um, y_um, velocity_mm_s, length_um, width_um."""
 
 
+def lj_depth(config: SimConfig) -> float:
+    """Well depth of the point-pair Lennard-Jones potential in solver units (``kappa / R0^2``).
+
+    ``adhesion.calibration = 'surface-energy'``: the depth for which the work to separate
+    two flat membranes per unit contact length (:func:`rbcvision.sim.forces.lj_line_work`
+    of the force as cut in the solver) equals ``epsilon``; ``'pair-well-depth'``:
+    ``epsilon R0^2 / kappa`` itself.
+    """
+    ad = config.adhesion
+    r0 = config.scales().r0_um
+    eps_bar = ad.epsilon_uJ_m2 * 1e-6 * (r0 * 1e-6) ** 2 / config.membrane.kappa_J
+    if ad.calibration == "pair-well-depth" or eps_bar == 0:
+        return eps_bar
+    sig = ad.zero_force_nm * 1e-3 / 2 ** (1 / 6) / r0
+    work, _ = forces.lj_line_work(sig, Model.lj_cutoff * sig)
+    return eps_bar / work
+
+
 def build_case(config: SimConfig) -> Case:
     """Dimensionless model and initial outlines; checks the geometry of the case.
 
@@ -78,8 +96,7 @@ def build_case(config: SimConfig) -> Case:
         viscosity_ratio=config.fluid.eta_in_mPas / config.fluid.eta_out_mPas,
         flow="poiseuille", vmax=ch.vmax_mm_s / sc.velocity_mm_s,
         half_width=H, period=ch.period_um / r0,
-        eps=ad.epsilon_uJ_m2 * 1e-6 * (r0 * 1e-6) ** 2 / config.membrane.kappa_J,
-        sig=ad.zero_force_nm * 1e-3 / 2 ** (1 / 6) / r0)
+        eps=lj_depth(config), sig=ad.zero_force_nm * 1e-3 / 2 ** (1 / 6) / r0)
     outlines = []
     for i, v in enumerate(config.vesicle):
         if v.outline_x_um is not None:
@@ -332,6 +349,7 @@ def run_case(config: SimConfig | Case, *, progress=None) -> SimResult:
         "gap_rate_um_s": gap_rates(gaps),
         "scheme": cfg.run.scheme, "tau_s": tau, "capillary_number": case.model.vmax,
         "viscosity_ratio": case.model.viscosity_ratio, "epsilon_bar": case.model.eps,
+        "adhesion_calibration": cfg.adhesion.calibration,
     }
     return SimResult(cfg, outlines_df, summary, ser)
 
