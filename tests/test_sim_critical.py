@@ -1,0 +1,77 @@
+"""The break-up scan: bisection logic on a fake trial, and one real trial's configuration."""
+
+import math
+
+import numpy as np
+import pytest
+
+from rbcvision.errors import RbcVisionError
+from rbcvision.geometry import min_distance
+from rbcvision.sim import outline
+from rbcvision.sim.critical import (
+    ScanSetting,
+    bisect_break_up,
+    run_scan,
+    separated_start,
+    trial_config,
+)
+
+
+def _fake(critical):
+    def trial(setting, v, start_um, **kw):
+        return {"solution": setting.solution, "points": setting.points,
+                "eps_scale": setting.eps_scale, "sig_scale": setting.sig_scale,
+                "start": setting.start, "vmax_mm_s": v,
+                "gap_um": 0.45 if v < critical else 11.0, "adhering": v < critical,
+                "state": "steady", "gap_rate_um_s": 0.0, "t_end_s": 0.3, "steps": 10,
+                "cpu_s": 1.0, "stopped": ""}, start_um
+    return trial
+
+
+def _pair():
+    a = outline.ellipse(32, reduced=0.65, angle_deg=90, center=(5.0, 0.0)) * 3.0
+    return [a, a + np.array([2.6, 0.0])]
+
+
+@pytest.mark.parametrize("critical, lo, hi", [(3.0, 2.5, 3.5), (7.3, 2.5, 3.5), (0.9, 2.5, 3.5),
+                                              (14.0, 10.0, 20.0)])
+def test_bisection_brackets_the_break_up_to_ten_percent(critical, lo, hi):
+    scan, trials = bisect_break_up(ScanSetting(), _pair(), lo, hi, trial=_fake(critical))
+    a, b = scan["adhered_mm_s"], scan["separated_mm_s"]
+    assert a < critical <= b
+    assert b / a <= 1.1**2 + 1e-12
+    assert abs(scan["critical_mm_s"] / critical - 1) <= 0.1
+    assert scan["trials"] == len(trials) <= 6
+    assert scan["note"] == ""
+
+
+def test_bisection_reports_the_limits_when_nothing_brackets():
+    scan, _ = bisect_break_up(ScanSetting(), _pair(), 2.5, 3.5, trial=_fake(1e3), v_max=20.0)
+    assert math.isnan(scan["separated_mm_s"]) and "adheres at every velocity" in scan["note"]
+    scan, _ = bisect_break_up(ScanSetting(), _pair(), 2.5, 3.5, trial=_fake(0.0), v_min=0.5)
+    assert math.isnan(scan["adhered_mm_s"]) and "separates at every velocity" in scan["note"]
+
+
+def test_separated_start_moves_the_front_vesicle_to_the_gap():
+    back, front = separated_start(_pair(), 1.008)
+    assert min_distance(back, front) == pytest.approx(1.008, abs=1e-6)
+    assert np.allclose(back, _pair()[0])
+
+
+def test_trial_config_scales_the_adhesion_and_rejects_bs():
+    cfg = trial_config(ScanSetting("BS+Dex150", points=32, eps_scale=2.0, sig_scale=0.8), 5.0,
+                       _pair())
+    assert cfg.adhesion.epsilon_uJ_m2 == pytest.approx(24.0)
+    assert cfg.adhesion.zero_force_nm == pytest.approx(384.0)
+    assert cfg.run.points_per_vesicle == 32 and cfg.channel.vmax_mm_s == 5.0
+    with pytest.raises(RbcVisionError, match="adhering solution"):
+        trial_config(ScanSetting("BS"), 1.0, _pair())
+
+
+def test_scan_writes_its_tables_and_figure(tmp_path):
+    settings = [ScanSetting(), ScanSetting(start="separated"), ScanSetting("BS+Dex150")]
+    starts = {"BS+Dex70": _pair(), "BS+Dex150": _pair()}
+    table = run_scan(tmp_path, settings, starts, trial=_fake(4.0))
+    assert len(table) == 3 and table["critical_mm_s"].between(3.6, 4.4).all()
+    for name in ("critical_scan.csv", "critical_trials.csv", "critical_scan.png"):
+        assert (tmp_path / name).stat().st_size > 100
