@@ -1,7 +1,9 @@
 """The simulator against published 2D vesicle results (cheap versions).
 
 Longer runs, the published numbers and their sources: benchmarks/sim_literature.py
-and docs/simulator_benchmarks.md.
+and docs/simulator_benchmarks.md. The paper's "a BS pair settles at one gap whatever its
+start" is tested at its fixed point in tests/test_sim_pairs.py (the approach from a close
+or a far start takes 1,500-16,000 tau, far beyond a test).
 """
 
 from __future__ import annotations
@@ -75,15 +77,3 @@ def test_channel_vesicle_stays_off_the_axis_at_low_flow():
     assert r["y_change"] > 0.05
     centred = lit.channel_run(ca=20.0, lam=1.0, n=48, t_end=10.0)
     assert abs(centred["yc"]) < 0.01 and centred["y_change"] < 0.01
-
-
-def test_two_bs_vesicles_approach_the_same_gap_from_two_starts():
-    # the paper's finding without adhesion: a pair settles at a finite gap that does not
-    # depend on where it started. 1 mm/s, lambda = 5, 60 um box, starts 0.9 and 12 um.
-    # Measured at 20 tau: 9.88 and 10.99 um; at 40 tau 10.7 and 11.4 um, the same in a
-    # 120 um box (benchmarks/sim_literature.py --part pair)
-    near = lit.pair_run(gap=0.3, t_end=20.0)["gaps"] * 3.0
-    far = lit.pair_run(gap=4.0, t_end=20.0)["gaps"] * 3.0
-    assert abs(near[-1] - far[-1]) < 0.15 * 0.5 * (near[-1] + far[-1])  # was 11.1 um apart
-    assert 7.0 < near[-1] < 14.0 and 7.0 < far[-1] < 14.0
-    assert near[-1] > 5 * 0.9 and far[-1] < 12.0  # one gap opened, the other closed

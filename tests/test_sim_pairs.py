@@ -47,10 +47,34 @@ def test_free_pairs_either_side_of_the_stable_gap_converge_towards_each_other(ch
     assert shrank < -0.015
 
 
-def test_stable_gap_brackets_the_zero_of_the_pair_law(channel):
+@pytest.fixture(scope="module")
+def zero(channel):
     m, shape = channel
-    gap, slope = stable_gap(m, shape, 12.0 / R0_UM, 15.0 / R0_UM, tol=0.01 / R0_UM, **HOLD)
+    return stable_gap(m, shape, 12.0 / R0_UM, 15.0 / R0_UM, tol=0.01 / R0_UM, **HOLD)
+
+
+def test_stable_gap_brackets_the_zero_of_the_pair_law(channel, zero):
+    m, shape = channel
+    gap, slope = zero
     assert 13.2 < gap * R0_UM < 14.1  # 13.81 at N = 32; N = 64: 13.45
     assert slope < 0
     with pytest.raises(RbcVisionError, match="no stable pair gap"):
         stable_gap(m, shape, 8.0 / R0_UM, 11.0 / R0_UM, **HOLD)  # both repel
+
+
+def test_free_pair_started_at_the_stable_gap_is_steady_there(channel, zero):
+    # the steady state itself, not the approach to it (which takes 1,500-16,000 tau): a free
+    # pair of relaxed copies at the zero of the held law neither opens nor closes
+    m, shape = channel
+    gap, slope = zero
+    sim = Simulation(m, pair_outlines(shape, gap), StepParams(dt=1e-3, tol=2e-4,
+                                                               correct_area=True, dt_max=0.25))
+    gaps = []
+    for t in (16.0, 20.0):
+        sim.advance(t)
+        gaps.append(pair_gaps(sim.state.X, m.period)[0])
+    rate = (gaps[1] - gaps[0]) / 4.0
+    # measured at N = 32: 13.8071 um at the start, 13.8063 / 13.8063 at 16 / 20 tau, rate
+    # -1.4e-5 um/tau (2e-4 um/s): what a pair 0.01 um (stable_gap's tol) off the zero does
+    assert abs(gaps[1] - gap) * R0_UM < 0.01
+    assert abs(rate) < abs(slope) * 0.02 / R0_UM

@@ -1,0 +1,92 @@
+"""Break-up velocity of the adhering pairs: bisection scan, resolution, epsilon and sigma.
+
+Every trial is the paper sweep's pair (:func:`rbcvision.sim.paper.paper_case`, tol 2e-3,
+steady or separating from 2 tau on, cap ``--cap`` tau) at one centreline velocity,
+started from the adhered pair of an earlier sweep (``--from DIR``, the ``--out`` of
+``rbcvision simulate --paper``: its 1 mm/s pair, resampled to N) or, with ``start =
+separated``, from the same shapes moved just beyond the adhering distance. The scan
+(:mod:`rbcvision.sim.critical`) brackets the break-up to +-10 %.
+
+Parts (each appends to ``--out``/PART/, runs one trial at a time):
+
+- ``base``: N = 64, both solutions, adhered and separated starts;
+- ``sens``: N = 64, adhered start, epsilon x 0.5, 2 and sigma x 0.8, 1.25;
+- ``conv``: adhered start, N = 96, 128, 160 (``--points`` to choose);
+- ``plot``: the figure of every part's trials (``critical_scan.png``) and one table.
+
+    nice -n 10 python benchmarks/sim_critical.py --part base --from SWEEP --out DIR
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import time
+from pathlib import Path
+
+import pandas as pd
+
+from rbcvision.sim.critical import (
+    SCAN_COLUMNS,
+    TRIAL_COLUMNS,
+    ScanSetting,
+    plot_scan,
+    run_scan,
+)
+
+SOLS = ("BS+Dex70", "BS+Dex150")
+
+
+def sweep_pair(sweep: Path, solution: str, v: float = 1.0):
+    """Final outlines (um) of one case of a sweep folder."""
+    df = pd.read_parquet(sweep / f"{solution.replace('+', '_')}_{v:g}mm_s" / "outlines.parquet")
+    last = df[df["t_s"] == df["t_s"].max()].sort_values(["vesicle", "node"])
+    return [g[["x_um", "y_um"]].to_numpy() for _, g in last.groupby("vesicle")]
+
+
+def settings_for(part: str, points) -> list[ScanSetting]:
+    if part == "base":
+        return [ScanSetting(s, 64, start=st) for s in SOLS for st in ("adhered", "separated")]
+    if part == "sens":
+        return ([ScanSetting(s, 64, eps_scale=e) for s in SOLS for e in (0.5, 2.0)]
+                + [ScanSetting(s, 64, sig_scale=g) for s in SOLS for g in (0.8, 1.25)])
+    if part == "conv":
+        return [ScanSetting(s, n) for n in points for s in SOLS]
+    raise SystemExit(f"unknown part {part!r}")
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--part", default="base", choices=("base", "sens", "conv", "plot"))
+    ap.add_argument("--from", dest="sweep", type=Path, help="a --paper output folder")
+    ap.add_argument("--out", type=Path, required=True)
+    ap.add_argument("--points", type=int, nargs="*", default=[96, 128, 160])
+    ap.add_argument("--solutions", nargs="*", default=list(SOLS))
+    ap.add_argument("--cap", type=float, default=20.0, help="trial cap in tau")
+    ap.add_argument("--lo", type=float, nargs=2, metavar=("DEX70", "DEX150"),
+                    help="first adhering guesses (mm/s), default the paper's")
+    ap.add_argument("--hi", type=float, nargs=2, metavar=("DEX70", "DEX150"))
+    args = ap.parse_args()
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s")
+    if args.part == "plot":
+        trials = pd.concat([pd.read_csv(p) for p in sorted(args.out.glob("*/critical_trials.csv"))])
+        scans = pd.concat([pd.read_csv(p) for p in sorted(args.out.glob("*/critical_scan.csv"))])
+        plot_scan(trials, scans, args.out / "critical_scan.png")
+        scans[list(SCAN_COLUMNS)].to_csv(args.out / "critical_scan.csv", index=False)
+        trials[list(TRIAL_COLUMNS)].to_csv(args.out / "critical_trials.csv", index=False)
+        print(scans[list(SCAN_COLUMNS)].to_string(index=False))
+        return
+    guesses = {}
+    if args.lo and args.hi:
+        guesses = {s: (lo, hi) for s, lo, hi in zip(SOLS, args.lo, args.hi, strict=True)}
+    settings = [s for s in settings_for(args.part, args.points) if s.solution in args.solutions]
+    starts = {s: sweep_pair(args.sweep, s) for s in args.solutions}
+    c0 = time.process_time()
+    table = run_scan(args.out / args.part, settings, starts, guesses=guesses,
+                     t_end_tau=args.cap)
+    print(table.to_string(index=False))
+    print(f"CPU {time.process_time() - c0:.0f} s")
+
+
+if __name__ == "__main__":
+    main()
