@@ -71,7 +71,9 @@ def test_trial_config_scales_the_adhesion_and_rejects_bs():
 def test_scan_writes_its_tables_and_figure(tmp_path):
     settings = [ScanSetting(), ScanSetting(start="separated"), ScanSetting("BS+Dex150")]
     starts = {"BS+Dex70": _pair(), "BS+Dex150": _pair()}
-    table = run_scan(tmp_path, settings, starts, trial=_fake(4.0))
+    own = {settings[2]: (3.9, 4.1)}  # a setting's own first bracket
+    table = run_scan(tmp_path, settings, starts, trial=_fake(4.0), guesses=own)
     assert len(table) == 3 and table["critical_mm_s"].between(3.6, 4.4).all()
+    assert table["trials"].iloc[2] == 2
     for name in ("critical_scan.csv", "critical_trials.csv", "critical_scan.png"):
         assert (tmp_path / name).stat().st_size > 100

@@ -218,7 +218,8 @@ def run_scan(out, settings, starts, *, guesses=None, rel: float = 0.1, trial=run
     starts : mapping
         ``solution -> outlines (um)`` of an adhered pair (:func:`adhered_start`).
     guesses : mapping, optional
-        ``solution -> (lo, hi)`` first bracket in mm/s; default the paper's thresholds.
+        ``ScanSetting or solution -> (lo, hi)``, the first bracket in mm/s (a setting's
+        own entry first); default the paper's thresholds.
     **kw
         Passed to every trial (:func:`trial_config`).
 
@@ -231,10 +232,10 @@ def run_scan(out, settings, starts, *, guesses=None, rel: float = 0.1, trial=run
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    guesses = dict(PAPER_THRESHOLDS, **(guesses or {}))
+    guesses = {**PAPER_THRESHOLDS, **(guesses or {})}
     scans, trials = [], []
     for setting in settings:
-        lo, hi = guesses[setting.solution]
+        lo, hi = guesses.get(setting, guesses[setting.solution])
         scan, rows = bisect_break_up(setting, starts[setting.solution], lo, hi, rel=rel,
                                      trial=trial, **kw)
         scans.append(scan)
