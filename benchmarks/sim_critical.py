@@ -12,6 +12,8 @@ Parts (each appends to ``--out``/PART/, runs one trial at a time):
 - ``base``: N = 64, both solutions, adhered and separated starts;
 - ``sens``: N = 64, adhered start, epsilon x 0.5, 2 and sigma x 0.8, 1.25;
 - ``conv``: adhered start, N = 96, 128, 160 (``--points`` to choose);
+  with ``--guess-from DIR/base/critical_scan.csv`` the first brackets come from the
+  N = 64 result (two trials per setting when it holds);
 - ``plot``: the figure of every part's trials (``critical_scan.png``) and one table.
 
     nice -n 10 python benchmarks/sim_critical.py --part base --from SWEEP --out DIR
@@ -55,6 +57,26 @@ def settings_for(part: str, points) -> list[ScanSetting]:
     raise SystemExit(f"unknown part {part!r}")
 
 
+def guesses_from(base: pd.DataFrame, settings) -> dict:
+    """First brackets from the N = 64 adhered-start results: the same bracket at other N;
+    for a scaled epsilon the critical velocity times the scale +-10 % (v_c ~ epsilon if
+    the break-up is a balance of adhesion and viscous stress), unchanged for sigma."""
+    out = {}
+    base = base[(base["start"] == "adhered") & (base["eps_scale"] == 1)
+                & (base["sig_scale"] == 1)]
+    for st in settings:
+        row = base[base["solution"] == st.solution]
+        if row.empty or not row["critical_mm_s"].notna().iloc[0]:
+            continue
+        a, b = float(row["adhered_mm_s"].iloc[0]), float(row["separated_mm_s"].iloc[0])
+        if st.eps_scale == 1 and st.sig_scale == 1:
+            out[st] = (a, b)
+        else:
+            g = float(row["critical_mm_s"].iloc[0]) * st.eps_scale
+            out[st] = (g / 1.099, g * 1.099)
+    return out
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--part", default="base", choices=("base", "sens", "conv", "plot"))
@@ -66,6 +88,9 @@ def main():
     ap.add_argument("--lo", type=float, nargs=2, metavar=("DEX70", "DEX150"),
                     help="first adhering guesses (mm/s), default the paper's")
     ap.add_argument("--hi", type=float, nargs=2, metavar=("DEX70", "DEX150"))
+    ap.add_argument("--guess-from", type=Path,
+                    help="a base critical_scan.csv: first brackets from its adhered-start "
+                         "results (sens: scaled by eps_scale; conv: the same bracket)")
     args = ap.parse_args()
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s")
     if args.part == "plot":
@@ -80,6 +105,8 @@ def main():
     if args.lo and args.hi:
         guesses = {s: (lo, hi) for s, lo, hi in zip(SOLS, args.lo, args.hi, strict=True)}
     settings = [s for s in settings_for(args.part, args.points) if s.solution in args.solutions]
+    if args.guess_from:
+        guesses.update(guesses_from(pd.read_csv(args.guess_from), settings))
     starts = {s: sweep_pair(args.sweep, s) for s in args.solutions}
     c0 = time.process_time()
     table = run_scan(args.out / args.part, settings, starts, guesses=guesses,
