@@ -34,16 +34,10 @@ from rbcvision.sim.critical import (
     ScanSetting,
     plot_scan,
     run_scan,
+    sweep_pair,
 )
 
 SOLS = ("BS+Dex70", "BS+Dex150")
-
-
-def sweep_pair(sweep: Path, solution: str, v: float = 1.0):
-    """Final outlines (um) of one case of a sweep folder."""
-    df = pd.read_parquet(sweep / f"{solution.replace('+', '_')}_{v:g}mm_s" / "outlines.parquet")
-    last = df[df["t_s"] == df["t_s"].max()].sort_values(["vesicle", "node"])
-    return [g[["x_um", "y_um"]].to_numpy() for _, g in last.groupby("vesicle")]
 
 
 def settings_for(part: str, points) -> list[ScanSetting]:

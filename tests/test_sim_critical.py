@@ -77,3 +77,12 @@ def test_scan_writes_its_tables_and_figure(tmp_path):
     assert table["trials"].iloc[2] == 2
     for name in ("critical_scan.csv", "critical_trials.csv", "critical_scan.png"):
         assert (tmp_path / name).stat().st_size > 100
+
+
+def test_cli_critical_takes_one_mode_and_an_existing_sweep(tmp_path, capsys):
+    from rbcvision.cli import main
+
+    assert main(["simulate", "--critical", "--paper", "--out", str(tmp_path / "o")]) == 2
+    assert main(["simulate", "--critical", "--from", str(tmp_path / "none"),
+                 "--out", str(tmp_path / "o")]) == 2
+    assert "rbcvision simulate --paper" in capsys.readouterr().err

@@ -207,6 +207,17 @@ def adhered_start(solution: str, *, points: int = 64, vmax_mm_s: float = 1.0,
     return final_outlines(res)
 
 
+def sweep_pair(sweep, solution: str, vmax_mm_s: float = 1.0) -> list[np.ndarray]:
+    """Final outlines (um) of one case of a ``--paper`` output folder."""
+    path = Path(sweep) / f"{solution.replace('+', '_')}_{vmax_mm_s:g}mm_s" / "outlines.parquet"
+    if not path.is_file():
+        raise RbcVisionError(f"no {path}; give the --out folder of 'rbcvision simulate "
+                             "--paper'")
+    df = pd.read_parquet(path)
+    last = df[df["t_s"] == df["t_s"].max()].sort_values(["vesicle", "node"])
+    return [g[["x_um", "y_um"]].to_numpy() for _, g in last.groupby("vesicle")]
+
+
 def run_scan(out, settings, starts, *, guesses=None, rel: float = 0.1, trial=run_trial,
              **kw) -> pd.DataFrame:
     """Bisect every setting, writing the two tables and the figure into ``out``.
