@@ -93,9 +93,16 @@ def test_shipped_sweep_covers_the_paper_cases_with_the_sweep_columns():
     assert table["stopped"].isna().all()  # every case ran to its end
     # no adhesion, no adhering pair; stronger adhesion holds to higher velocity
     assert not table.loc[table["solution"] == "BS", "adhering"].any()
-    # BS pairs start and stay at their stable gap where the pair law was measured (13.40-
-    # 13.46 um at 0.5-3.5 mm/s, benchmarks/sim_pair_potential.py)
+    # BS pairs start at the zero of the held pair law; that it is a steady state of the free
+    # pair is what the run shows: the gap's rate over the last fifth is what 0.05 um off the
+    # zero would give (|slope| 1.2e-3-5.8e-3 / tau at 0.5-3.5 mm/s; measured |rate| <=
+    # 8e-4 um/s), not the 0.4-2 um/s of a pair still separating
     bs = table[(table["solution"] == "BS") & (table["vmax_mm_s"] <= 3.5)]
     assert (bs["state"] == "steady").all()
-    assert bs["gap_um"].between(13.3, 13.6).all()
+    assert (bs["gap_rate_um_s"].abs() <= 1e-3).all()
+    # adhered pairs sit at the contact's line equilibrium (1.063 sigma = 0.455 um) and stay
+    adhered = table[table["adhering"]]
+    assert (adhered["state"] == "steady").all()
+    assert adhered["gap_um"].between(0.40, 0.50).all()
+    assert (adhered["gap_rate_um_s"].abs() <= 0.1).all()
     assert break_velocity(table, "BS+Dex70") < break_velocity(table, "BS+Dex150")
