@@ -14,7 +14,8 @@ Parts (each appends to ``--out``/PART/, runs one trial at a time):
 - ``conv``: adhered start, N = 96, 128, 160 (``--points`` to choose);
   with ``--guess-from DIR/base/critical_scan.csv`` the first brackets come from the
   N = 64 result (two trials per setting when it holds);
-- ``plot``: the figure of every part's trials (``critical_scan.png``) and one table.
+- ``plot``: the figure of every trial found under ``--out`` (``critical_scan.png``) and
+  one table of them.
 
     nice -n 10 python benchmarks/sim_critical.py --part base --from SWEEP --out DIR
 """
@@ -82,14 +83,15 @@ def main():
     ap.add_argument("--lo", type=float, nargs=2, metavar=("DEX70", "DEX150"),
                     help="first adhering guesses (mm/s), default the paper's")
     ap.add_argument("--hi", type=float, nargs=2, metavar=("DEX70", "DEX150"))
-    ap.add_argument("--guess-from", type=Path,
+    ap.add_argument("--guess-from", type=Path, nargs="*",
                     help="a base critical_scan.csv: first brackets from its adhered-start "
                          "results (sens: scaled by eps_scale; conv: the same bracket)")
     args = ap.parse_args()
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s")
     if args.part == "plot":
-        trials = pd.concat([pd.read_csv(p) for p in sorted(args.out.glob("*/critical_trials.csv"))])
-        scans = pd.concat([pd.read_csv(p) for p in sorted(args.out.glob("*/critical_scan.csv"))])
+        found = {name: pd.concat([pd.read_csv(p) for p in sorted(args.out.rglob(f"*/{name}"))])
+                 for name in ("critical_trials.csv", "critical_scan.csv")}
+        trials, scans = found["critical_trials.csv"], found["critical_scan.csv"]
         plot_scan(trials, scans, args.out / "critical_scan.png")
         scans[list(SCAN_COLUMNS)].to_csv(args.out / "critical_scan.csv", index=False)
         trials[list(TRIAL_COLUMNS)].to_csv(args.out / "critical_trials.csv", index=False)
@@ -100,7 +102,8 @@ def main():
         guesses = {s: (lo, hi) for s, lo, hi in zip(SOLS, args.lo, args.hi, strict=True)}
     settings = [s for s in settings_for(args.part, args.points) if s.solution in args.solutions]
     if args.guess_from:
-        guesses.update(guesses_from(pd.read_csv(args.guess_from), settings))
+        base = pd.concat([pd.read_csv(p) for p in args.guess_from])
+        guesses.update(guesses_from(base, settings))
     starts = {s: sweep_pair(args.sweep, s) for s in args.solutions}
     c0 = time.process_time()
     table = run_scan(args.out / args.part, settings, starts, guesses=guesses,
