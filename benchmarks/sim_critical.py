@@ -79,6 +79,8 @@ def main():
     ap.add_argument("--out", type=Path, required=True)
     ap.add_argument("--points", type=int, nargs="*", default=[96, 128, 160])
     ap.add_argument("--solutions", nargs="*", default=list(SOLS))
+    ap.add_argument("--start", choices=("adhered", "separated"), help="only this start")
+    ap.add_argument("--eps-only", action="store_true", help="sens: epsilon only")
     ap.add_argument("--cap", type=float, default=20.0, help="trial cap in tau")
     ap.add_argument("--lo", type=float, nargs=2, metavar=("DEX70", "DEX150"),
                     help="first adhering guesses (mm/s), default the paper's")
@@ -101,13 +103,22 @@ def main():
     if args.lo and args.hi:
         guesses = {s: (lo, hi) for s, lo, hi in zip(SOLS, args.lo, args.hi, strict=True)}
     settings = [s for s in settings_for(args.part, args.points) if s.solution in args.solutions]
+    if args.start:
+        settings = [s for s in settings if s.start == args.start]
+    if args.eps_only:
+        settings = [s for s in settings if s.sig_scale == 1]
     if args.guess_from:
         base = pd.concat([pd.read_csv(p) for p in args.guess_from])
         guesses.update(guesses_from(base, settings))
+    for st in settings:
+        if st.start == "separated":
+            # does a pair just beyond the adhering distance come into contact? from the
+            # paper's lowest velocity down, to 0.5 x it
+            guesses[st] = (0.5, guesses.get(st.solution, (0, 20.0))[1])
     starts = {s: sweep_pair(args.sweep, s) for s in args.solutions}
     c0 = time.process_time()
     table = run_scan(args.out / args.part, settings, starts, guesses=guesses,
-                     t_end_tau=args.cap)
+                     t_end_tau=args.cap, v_min=0.25)
     print(table.to_string(index=False))
     print(f"CPU {time.process_time() - c0:.0f} s")
 
