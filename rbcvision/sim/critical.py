@@ -245,15 +245,20 @@ def run_scan(out, settings, starts, *, guesses=None, rel: float = 0.1, trial=run
     out.mkdir(parents=True, exist_ok=True)
     guesses = {**PAPER_THRESHOLDS, **(guesses or {})}
     scans, trials = [], []
-    for setting in settings:
-        lo, hi = guesses.get(setting, guesses[setting.solution])
-        scan, rows = bisect_break_up(setting, starts[setting.solution], lo, hi, rel=rel,
-                                     trial=trial, **kw)
-        scans.append(scan)
-        trials.extend(rows)
-        # written after every setting: a long scan can be read while it runs
+
+    def logged(*args, **trial_kw):
+        # every trial written as it ends: a long scan can be read while it runs
+        row, outlines = trial(*args, **trial_kw)
+        trials.append(row)
         write_table(pd.DataFrame(trials, columns=list(TRIAL_COLUMNS)),
                     out / "critical_trials.csv")
+        return row, outlines
+
+    for setting in settings:
+        lo, hi = guesses.get(setting, guesses[setting.solution])
+        scan, _ = bisect_break_up(setting, starts[setting.solution], lo, hi, rel=rel,
+                                  trial=logged, **kw)
+        scans.append(scan)
         write_table(pd.DataFrame(scans, columns=list(SCAN_COLUMNS)), out / "critical_scan.csv")
     table = pd.DataFrame(scans, columns=list(SCAN_COLUMNS))
     plot_scan(pd.DataFrame(trials, columns=list(TRIAL_COLUMNS)), table,
