@@ -9,8 +9,8 @@ separated``, from the same shapes moved just beyond the adhering distance. The s
 
 Parts (each appends to ``--out``/PART/, runs one trial at a time):
 
-- ``base``: N = 64, both solutions, adhered and separated starts;
-- ``sens``: N = 64, adhered start, epsilon x 0.5, 2 and sigma x 0.8, 1.25;
+- ``base``: N = 64 (``--n``), both solutions, adhered and separated starts;
+- ``sens``: N = 64 (``--n``), adhered start, epsilon x 0.5, 2 and sigma x 0.8, 1.25;
 - ``conv``: adhered start, N = 96, 128, 160 (``--points`` to choose);
   with ``--guess-from DIR/base/critical_scan.csv`` the first brackets come from the
   N = 64 result (two trials per setting when it holds);
@@ -41,12 +41,12 @@ from rbcvision.sim.critical import (
 SOLS = ("BS+Dex70", "BS+Dex150")
 
 
-def settings_for(part: str, points) -> list[ScanSetting]:
+def settings_for(part: str, points, n: int = 64) -> list[ScanSetting]:
     if part == "base":
-        return [ScanSetting(s, 64, start=st) for s in SOLS for st in ("adhered", "separated")]
+        return [ScanSetting(s, n, start=st) for s in SOLS for st in ("adhered", "separated")]
     if part == "sens":
-        return ([ScanSetting(s, 64, eps_scale=e) for s in SOLS for e in (0.5, 2.0)]
-                + [ScanSetting(s, 64, sig_scale=g) for s in SOLS for g in (0.8, 1.25)])
+        return ([ScanSetting(s, n, eps_scale=e) for s in SOLS for e in (0.5, 2.0)]
+                + [ScanSetting(s, n, sig_scale=g) for s in SOLS for g in (0.8, 1.25)])
     if part == "conv":
         return [ScanSetting(s, n) for n in points for s in SOLS]
     raise SystemExit(f"unknown part {part!r}")
@@ -78,6 +78,7 @@ def main():
     ap.add_argument("--from", dest="sweep", type=Path, help="a --paper output folder")
     ap.add_argument("--out", type=Path, required=True)
     ap.add_argument("--points", type=int, nargs="*", default=[96, 128, 160])
+    ap.add_argument("--n", type=int, default=64, help="base, sens: nodes per vesicle")
     ap.add_argument("--solutions", nargs="*", default=list(SOLS))
     ap.add_argument("--start", choices=("adhered", "separated"), help="only this start")
     ap.add_argument("--eps-only", action="store_true", help="sens: epsilon only")
@@ -102,7 +103,8 @@ def main():
     guesses = {}
     if args.lo and args.hi:
         guesses = {s: (lo, hi) for s, lo, hi in zip(SOLS, args.lo, args.hi, strict=True)}
-    settings = [s for s in settings_for(args.part, args.points) if s.solution in args.solutions]
+    settings = [s for s in settings_for(args.part, args.points, args.n)
+                if s.solution in args.solutions]
     if args.start:
         settings = [s for s in settings if s.start == args.start]
     if args.eps_only:
