@@ -86,3 +86,14 @@ def test_cli_critical_takes_one_mode_and_an_existing_sweep(tmp_path, capsys):
     assert main(["simulate", "--critical", "--from", str(tmp_path / "none"),
                  "--out", str(tmp_path / "o")]) == 2
     assert "rbcvision simulate --paper" in capsys.readouterr().err
+
+
+def test_scan_figure_marks_stopped_trials(tmp_path):
+    import pandas as pd
+
+    from rbcvision.sim.critical import plot_scan
+
+    rows = [_fake(4.0)(ScanSetting(), v, None)[0] for v in (3.0, 5.0)]
+    rows[1]["stopped"] = "time step fell below 1e-09"
+    plot_scan(pd.DataFrame(rows), pd.DataFrame(), tmp_path / "f.png")
+    assert (tmp_path / "f.png").stat().st_size > 1000

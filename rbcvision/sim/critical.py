@@ -280,8 +280,13 @@ def plot_scan(trials: pd.DataFrame, scans: pd.DataFrame, path) -> None:
             label = f"N={n}" + (f" eps x{es:g}" if es != 1 else "") + (
                 f" sig x{ss:g}" if ss != 1 else "") + f", {start}"
             g = g.sort_values("vmax_mm_s")
-            ax.plot(g["vmax_mm_s"], g["gap_um"], "o" if start == "adhered" else "s",
-                    ms=4, mfc="none" if start == "separated" else None, label=label)
+            done = g["stopped"].fillna("").astype(str) == ""
+            line = ax.plot(g.loc[done, "vmax_mm_s"], g.loc[done, "gap_um"],
+                           "o" if start == "adhered" else "s", ms=4,
+                           mfc="none" if start == "separated" else None, label=label)
+            if (~done).any():  # a run that stopped: its gap at the stop, crossed
+                ax.plot(g.loc[~done, "vmax_mm_s"], g.loc[~done, "gap_um"], "x", ms=7,
+                        color=line[0].get_color(), label=label + ", stopped")
         lo, hi = PAPER_THRESHOLDS[sol]
         ax.axvspan(lo, hi, color="0.85", zorder=0, label="paper: adhered <-> separated")
         ax.axvline(lo, color="tab:green", lw=1)
