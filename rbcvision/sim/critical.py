@@ -239,7 +239,7 @@ def run_scan(out, settings, starts, *, guesses=None, rel: float = 0.1, trial=run
     DataFrame
         The rows of ``critical_scan.csv`` (columns ``SCAN_COLUMNS``).
     """
-    from ..outputs import write_table
+    from ..files import write_table
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
