@@ -2,8 +2,9 @@
 
 One room per job:
 
-- :mod:`~rbcvision.pipeline.run`: the stage order (:func:`process_video`,
-  :class:`ProcessResult`);
+- :mod:`~rbcvision.pipeline.run`: the stage order (:func:`process_video`);
+- :mod:`~rbcvision.pipeline.result`: what a run gives and how it is written
+  (:class:`ProcessResult`);
 - :mod:`~rbcvision.pipeline.work`: the work on one chunk of frames (foreground,
   the segmentation's cheap empty-frame test, detections);
 - :mod:`~rbcvision.pipeline.executor`: where the chunks are computed (threads, a

@@ -23,6 +23,11 @@ near-singular quadrature of Quaife & Biros (2014). The step adapts to the area
 error per unit time (first-order schemes) or to a Milne error estimate (adaptive
 variable-step SBDF2, ``scheme = 'sbdf2'``), and to the smallest gap, so the
 Lennard-Jones stiffness cannot blow a step up: a step that fails is retried smaller.
+
+Kept as one module of ~970 lines: its schemes (explicit, semi-implicit, adaptive
+SBDF2) share one frozen-geometry step, its operator cache and its stability
+checks; the physics it assembles (forces, walls, kernels, adhesion) is in modules
+of its own.
 """
 
 from __future__ import annotations
