@@ -24,7 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import ndimage as ndi
 
-from .errors import RbcVisionError
+from .errors import RbcVisionError, RecordingNote
 from .geometry import Channel
 
 log = logging.getLogger(__name__)
@@ -248,7 +248,7 @@ def _report_limit(tilt: float, proposal, max_tilt: float) -> None:
         warnings.warn(f"the channel's walls run at {angle:.1f} deg, {wanted:.1f} deg from "
                       f"the {axis} axis, beyond channel.max_tilt_deg = {max_tilt:g}: the "
                       f"search stopped at {tilt:.1f} deg (raise max_tilt_deg, up to 45)",
-                      stacklevel=3)
+                      RecordingNote, stacklevel=3)
 
 
 def _coarse_angle(img, angles):

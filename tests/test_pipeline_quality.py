@@ -11,7 +11,7 @@ import pytest
 
 from rbcvision.config import PipelineConfig
 from rbcvision.edges import coverage
-from rbcvision.errors import RbcVisionError
+from rbcvision.errors import RbcVisionError, RecordingNote
 from rbcvision.pipeline import process_video
 from rbcvision.quality import QualityParams
 from rbcvision.render import ChannelSpec, Optics, SceneSpec, render_recording, write_recording
@@ -112,6 +112,22 @@ def test_an_empty_view_says_no_cell_was_measured(tmp_path):
     summary = process_video(path).summary
     assert math.isnan(summary["image_quality"]["contrast_to_noise"])
     assert any("no cell with a measurable interior contrast" in n for n in summary["notes"])
+
+
+def test_every_recording_note_is_warned_and_recorded_on_each_run(tmp_path):
+    # warnings raised by the stages (here the calibration's, from the run itself) reach
+    # the summary through one mechanism, in the order warned, on every run of this
+    # process (the warnings registry would show a line only once)
+    spec = SceneSpec(width_px=200, height_px=88, n_frames=12, channels=(ChannelSpec(),))
+    frames, _, _ = render_recording(spec, seed=2)
+    path = write_recording(frames, tmp_path / "uncalibrated.tif")
+    for _ in range(2):
+        with pytest.warns(RecordingNote) as rec:
+            summary = process_video(path).summary
+        warned = [str(w.message) for w in rec if w.category is RecordingNote]
+        assert [w.split()[:3] for w in warned] == [["no", "pixel", "size"],
+                                                   ["no", "frame", "rate"]]
+        assert [n for n in summary["notes"] if n in warned] == warned
 
 
 def _blurred_frame(blur_px, seed=5):

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from ..calibration import Calibration
+from ..errors import RecordingNote
 from ..outputs import versions
 
 
@@ -42,37 +43,30 @@ class RecordingInfo:
     truncated_at: int | None
 
 
-def truncation_notes(info: RecordingInfo, frames_read: int) -> list[str]:
-    """A warning (issued, and returned as a note) when the file is damaged."""
-    if info.truncated_at is None:
-        return []
-    msg = (f"{info.path}: the video is damaged from frame {info.truncated_at}; "
-           f"processed the {frames_read} readable frames before it")
-    warnings.warn(msg, stacklevel=3)
-    return [msg]
+def warn_truncation(info: RecordingInfo, frames_read: int) -> None:
+    """Warn (a :class:`~rbcvision.errors.RecordingNote`) when the file is damaged."""
+    if info.truncated_at is not None:
+        warnings.warn(f"{info.path}: the video is damaged from frame {info.truncated_at}; "
+                      f"processed the {frames_read} readable frames before it",
+                      RecordingNote, stacklevel=3)
 
 
-def calibration_notes(cal: Calibration) -> list[str]:
-    """Warnings (issued, and returned as notes) for a missing pixel size or frame rate."""
-    notes = []
+def warn_calibration(cal: Calibration) -> None:
+    """Warn (:class:`~rbcvision.errors.RecordingNote`) of a missing pixel size or frame
+    rate, and of a frame rate taken from the file's metadata."""
     if not cal.spatial:
-        msg = ("no pixel size (give --um-per-px or a sidecar <stem>.json): _um columns "
-               "are NaN; use the _px columns")
-        warnings.warn(msg, stacklevel=3)
-        notes.append(msg)
+        warnings.warn("no pixel size (give --um-per-px or a sidecar <stem>.json): _um "
+                      "columns are NaN; use the _px columns", RecordingNote, stacklevel=3)
     if not cal.temporal:
-        msg = "no frame rate (give --fps or a sidecar): velocities in um/s are NaN"
-        warnings.warn(msg, stacklevel=3)
-        notes.append(msg)
+        warnings.warn("no frame rate (give --fps or a sidecar): velocities in um/s are NaN",
+                      RecordingNote, stacklevel=3)
     elif cal.source.split("+")[-1] == "metadata":
         # the last source named is the frame rate's (resolve_calibration names the
         # pixel size's first)
-        msg = (f"frame rate {cal.fps:g} fps taken from the file's metadata: for a "
-               "high-speed camera this is often the playback rate, not the acquisition "
-               "rate; give --fps (or a sidecar) if it differs")
-        warnings.warn(msg, stacklevel=3)
-        notes.append(msg)
-    return notes
+        warnings.warn(f"frame rate {cal.fps:g} fps taken from the file's metadata: for a "
+                      "high-speed camera this is often the playback rate, not the "
+                      "acquisition rate; give --fps (or a sidecar) if it differs",
+                      RecordingNote, stacklevel=3)
 
 
 def no_channel_note() -> str:

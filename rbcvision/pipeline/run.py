@@ -20,6 +20,7 @@ converts to physical units with the one :class:`~rbcvision.calibration.Calibrati
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import math
 import time
@@ -32,7 +33,7 @@ import numpy as np
 import pandas as pd
 
 from ..calibration import Calibration
-from ..errors import RbcVisionError
+from ..errors import RbcVisionError, RecordingNote
 from ..segment.empty import EmptyFrameTest
 from . import diagnostics, executor
 from .calibration import resolve_calibration
@@ -104,6 +105,20 @@ def process_video(path, *, calibration: Calibration | None = None, config=None,
     -------
     ProcessResult
     """
+    config, jobs = _validate(config, viscosity_mPas, processes, jobs)
+    if calibration is not None and calibration.source == "none" and (
+            calibration.spatial or calibration.temporal):
+        calibration = dataclasses.replace(calibration, source="api")   # given by the caller
+    with _notes_of_warnings() as notes:
+        return _process(Path(path), calibration, config, viscosity_mPas, notes,
+                        threads=threads, processes=processes, progress=progress,
+                        outline_frames=outline_frames, jobs=jobs)
+
+
+def _process(path: Path, calibration, config, viscosity_mPas, notes: list, *, threads,
+             processes, progress, outline_frames, jobs) -> ProcessResult:
+    """The body of :func:`process_video` on validated arguments; ``notes`` collects
+    the summary's notes."""
     from ..background import estimate_background
     from ..channel import find_channels
     from ..quality import image_notes, image_quality, track_notes
@@ -111,12 +126,7 @@ def process_video(path, *, calibration: Calibration | None = None, config=None,
     from ..segment.optics import optics_of_recording
     from ..view import CroppedRecording, make_view, neutralise_outside
 
-    config, jobs = _validate(config, viscosity_mPas, processes, jobs)
-    if calibration is not None and calibration.source == "none" and (
-            calibration.spatial or calibration.temporal):
-        calibration = dataclasses.replace(calibration, source="api")   # given by the caller
-    path = Path(path)
-    timer, notes = _Timer(), []
+    timer = _Timer()
     t = time.perf_counter()
     with open_recording(path, params=config.read) as whole:
         view = make_view(config.view, whole.shape)
@@ -130,7 +140,7 @@ def process_video(path, *, calibration: Calibration | None = None, config=None,
         if view is not None and view.mask is not None:
             neutralise_outside(background, view.mask)
         t = timer.lap("background", t)
-        found = _noting(notes, find_channels, background, params=config.channel)
+        found = find_channels(background, params=config.channel)
         t = timer.lap("channels", t)
         optics = optics_of_recording(rec, background, config.segment.optics,
                                      None if view is None else view.mask)
@@ -140,7 +150,7 @@ def process_video(path, *, calibration: Calibration | None = None, config=None,
                       progress=progress, outline_frames=outline_frames,
                       mask=None if view is None else view.mask, jobs=jobs, optics=optics)
         info = diagnostics.RecordingInfo(path, n_input, shape, bit_depth, rec.truncated_at)
-    notes += diagnostics.truncation_notes(info, col.frames_read)
+    diagnostics.warn_truncation(info, col.frames_read)
     linked, pairs_px, clusters_px, tracks_px, t = _link_and_cluster(col, config, notes, timer)
     channels = list(col.channels)
     if view is not None:   # positions back in the whole frame's coordinates
@@ -148,8 +158,7 @@ def process_video(path, *, calibration: Calibration | None = None, config=None,
     notes += track_notes(tracks_px, params=config.quality)
     fragments = _fragments(linked)
     if fragments.warning:
-        warnings.warn(fragments.warning, stacklevel=2)
-        notes.append(fragments.warning)
+        warnings.warn(fragments.warning, RecordingNote, stacklevel=2)
     quality = image_quality(col.detect_stats, background.noise, calibration.um_per_px)
     notes += image_notes(quality, contrast_cells=col.detect_stats.get("contrast_cells", 0),
                          frames_read=col.frames_read, params=config.quality)
@@ -159,7 +168,7 @@ def process_video(path, *, calibration: Calibration | None = None, config=None,
         from ..motion import motion_notes
 
         notes += motion_notes(col.field)
-    notes += diagnostics.calibration_notes(calibration)
+    diagnostics.warn_calibration(calibration)
     cells = public_cells(linked, calibration)
     pairs = public_pairs(pairs_px, calibration)
     clusters = public_clusters(clusters_px, calibration)
@@ -187,15 +196,24 @@ def process_video(path, *, calibration: Calibration | None = None, config=None,
                          config.read)
 
 
-def _noting(notes: list, func, *args, **kwargs):
-    """``func(*args, **kwargs)``; a warning it raises is also one of the summary's notes."""
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        out = func(*args, **kwargs)
-    for w in caught:
-        notes.append(str(w.message))
-        warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
-    return out
+@contextlib.contextmanager
+def _notes_of_warnings():
+    """Collect, in order, every :class:`~rbcvision.errors.RecordingNote` warned inside
+    (by any stage, or re-raised from a worker process) as a note of the summary; each
+    is still shown as a warning. Always shown: every recording's notes matter, also
+    when the same line warned for an earlier recording of this process."""
+    notes: list[str] = []
+    with warnings.catch_warnings():
+        warnings.simplefilter("always", RecordingNote)
+        shown = warnings.showwarning
+
+        def show(message, category, filename, lineno, file=None, line=None):
+            if issubclass(category, RecordingNote):
+                notes.append(str(message))
+            shown(message, category, filename, lineno, file, line)
+
+        warnings.showwarning = show
+        yield notes
 
 
 def _fragments(linked: pd.DataFrame):
