@@ -54,25 +54,6 @@ class _Style:
         return int(round(26 * self.font_scale)) + 2 * self.thickness
 
 
-def frame_range(text: str, n_frames: int) -> np.ndarray:
-    """Frame indices of a ``START:STOP:STEP`` range (Python slice rules; parts optional).
-
-    >>> frame_range("10:20:5", 100), frame_range("::40", 100), frame_range("-2:", 100)
-    (array([10, 15]), array([ 0, 40, 80]), array([98, 99]))
-    """
-    parts = str(text).split(":")
-    if len(parts) > 3 or len(parts) < 2:
-        raise RbcVisionError(f"frame range {text!r}: expected START:STOP[:STEP], e.g. 0:300:50")
-    try:
-        values = [int(p) if p.strip() else None for p in parts]
-    except ValueError:
-        raise RbcVisionError(f"frame range {text!r}: START, STOP and STEP must be "
-                             "whole numbers") from None
-    if len(values) == 3 and values[2] is not None and values[2] <= 0:
-        raise RbcVisionError(f"frame range {text!r}: STEP must be positive")
-    return np.arange(n_frames)[slice(*values)]
-
-
 def pick_frames(detections: pd.DataFrame, n: int = 6) -> np.ndarray:
     """Up to ``n`` frames to show: those with the largest clusters first, then most cells."""
     if len(detections) == 0:

@@ -8,7 +8,6 @@ from rbcvision.overlay import (
     KIND_COLOURS,
     _Style,
     annotate,
-    frame_range,
     legend,
     write_overlay,
     write_overlay_video,
@@ -28,20 +27,6 @@ def result(tmp_path_factory):
     path = write_recording(frames, tmp_path_factory.mktemp("ov") / "clip.tif",
                            um_per_px=0.25, fps=30.0)
     return process_video(path)
-
-
-@pytest.mark.parametrize("text, n, expected", [
-    ("0:10:3", 100, [0, 3, 6, 9]), (":3", 100, [0, 1, 2]), ("95:", 100, [95, 96, 97, 98, 99]),
-    ("::50", 120, [0, 50, 100]), ("200:300", 100, []),
-])
-def test_frame_range(text, n, expected):
-    assert frame_range(text, n).tolist() == expected
-
-
-@pytest.mark.parametrize("text", ["5", "a:b", "0:10:0", "1:2:3:4"])
-def test_bad_frame_range_is_one_clear_error(text):
-    with pytest.raises(RbcVisionError, match="frame range"):
-        frame_range(text, 100)
 
 
 def test_lines_and_text_grow_with_the_frame():

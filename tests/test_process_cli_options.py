@@ -10,6 +10,8 @@ import pytest
 
 from rbcvision.calibration import Calibration
 from rbcvision.cli import main
+from rbcvision.commands.process import frame_slice
+from rbcvision.errors import RbcVisionError
 from rbcvision.overlay import _Style, legend
 from rbcvision.pipeline import process_video
 from rbcvision.render import SceneSpec, render_recording, write_recording
@@ -140,3 +142,17 @@ def test_bad_jobs_is_one_line(clip, tmp_path, capsys):
     code = main(["process", str(path), "--out", str(tmp_path / "r"), "-q", "--jobs", "-1"])
     err = capsys.readouterr().err
     assert code == 2 and err.count("\n") == 1 and "jobs must be a whole number" in err
+
+
+@pytest.mark.parametrize("text, n, expected", [
+    ("0:10:3", 100, [0, 3, 6, 9]), (":3", 100, [0, 1, 2]), ("95:", 100, [95, 96, 97, 98, 99]),
+    ("::50", 120, [0, 50, 100]), ("200:300", 100, []),
+])
+def test_frame_slice(text, n, expected):
+    assert frame_slice(text, n).tolist() == expected
+
+
+@pytest.mark.parametrize("text", ["5", "a:b", "0:10:0", "1:2:3:4"])
+def test_bad_frame_range_is_one_clear_error(text):
+    with pytest.raises(RbcVisionError, match="frame range"):
+        frame_slice(text, 100)

@@ -101,19 +101,42 @@ def _frame_range(config, args):
     return config.replace(read=dataclasses.replace(config.read, **given)) if given else config
 
 
+def frame_slice(text: str, n_frames: int):
+    """Frame indices (an int array) of a ``START:STOP:STEP`` range of ``n_frames``
+    frames (Python slice rules; parts optional), as ``--overlay-frames`` takes it.
+
+    >>> frame_slice("10:20:5", 100), frame_slice("::40", 100), frame_slice("-2:", 100)
+    (array([10, 15]), array([ 0, 40, 80]), array([98, 99]))
+    """
+    import numpy as np
+
+    from ..errors import RbcVisionError
+
+    parts = str(text).split(":")
+    if len(parts) > 3 or len(parts) < 2:
+        raise RbcVisionError(f"frame range {text!r}: expected START:STOP[:STEP], e.g. 0:300:50")
+    try:
+        values = [int(p) if p.strip() else None for p in parts]
+    except ValueError:
+        raise RbcVisionError(f"frame range {text!r}: START, STOP and STEP must be "
+                             "whole numbers") from None
+    if len(values) == 3 and values[2] is not None and values[2] <= 0:
+        raise RbcVisionError(f"frame range {text!r}: STEP must be positive")
+    return np.arange(n_frames)[slice(*values)]
+
+
 def _overlay_frames(video, config, text):
     """Input indices of ``--overlay-frames`` among the frames processed, or None."""
     import numpy as np
 
     from ..errors import RbcVisionError
-    from ..overlay import frame_range
     from ..reading import open_recording
 
     if text is None:
         return None
     with open_recording(video, params=config.read) as rec:
         processed = rec.frame_indices
-        wanted = frame_range(text, rec.n_frames)
+        wanted = frame_slice(text, rec.n_frames)
     frames = np.intersect1d(wanted, processed)
     if not len(frames):
         raise RbcVisionError(f"--overlay-frames {text}: none of these frames is processed "
