@@ -27,9 +27,9 @@ from rbcvision.validate import score_tables
 
 #: what the linker did before these fixes: last-step velocity, visible centroids (and
 #: neither the search widened by the spread of velocities, pooling limited to
-#: touching cells nor a dearer unlinked track, which came later)
+#: touching cells, a dearer unlinked track nor links kept in order, which came later)
 BEFORE = LinkParams(velocity_window=2, pool_velocities=False, uncut_ends=False,
-                    spread_search=False, pool_reach=2.0, unlinked_cost=1.0)
+                    spread_search=False, pool_reach=2.0, unlinked_cost=1.0, keep_order=False)
 LENGTH, VIEW, V = 28.0, 1000.0, 101.3
 
 
@@ -136,7 +136,8 @@ def test_cells_cut_by_the_view_ends_keep_their_ids():
     after = link_tracks(det, channels, flow)
     assert kept(after) >= 0.995 and pure(after) >= 0.995, (kept(after), pure(after))
     cut_cells = det["true_id"].isin(det.loc[det["edge"], "true_id"])
-    earlier = {"spread_search": False, "pool_reach": 2.0, "unlinked_cost": 1.0}
+    earlier = {"spread_search": False, "pool_reach": 2.0, "unlinked_cost": 1.0,
+               "keep_order": False}
     for params in (BEFORE, LinkParams(uncut_ends=False, **earlier)):
         got = kept(link_tracks(det, channels, flow, params=params), cut_cells)
         assert got < 0.99, f"not reproduced: {got:.4f}"

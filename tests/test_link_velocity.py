@@ -116,10 +116,6 @@ def test_links_and_own_velocities_with_spread_paces(spread, fps, n_frames):
     assert med <= 0.01 and p90 <= 0.03, (med, p90)
 
 
-@pytest.mark.xfail(strict=True, reason="issue 24, open: at 30 fps with 12 % spread 0.992 of "
-                   "the steps keep their id (target 0.995): some trains of touching cells "
-                   "that enter together are still linked one spacing off (3-4 cell "
-                   "spacings per frame)")
 def test_links_hold_with_12_percent_spread_at_30_fps():
     det, channels = spread_detections(0.12, 30.0, 90)
     kept, med, p90 = link_scores(det, channels, 30.0)

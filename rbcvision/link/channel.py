@@ -11,6 +11,7 @@ import pandas as pd
 from ..errors import RbcVisionError
 from .params import LinkParams
 from .predict import _TrackVelocityPredictor
+from .single_file import single_file_linker
 from .velocity import track_velocity
 
 #: largest group of cells within reach of each other that trackpy solves at once (its
@@ -49,7 +50,7 @@ class _ChannelLinker:
 
     def __init__(self, trackpy, search_range, params: LinkParams, neighbour_px: float, *,
                  v: float | None = None, stitch=None, cut: _CutEnds | None = None,
-                 length_px: float = math.inf):
+                 length_px: float = math.inf, width_px: float = 0.0):
         ndim = 2
         self.oversize = trackpy.linking.utils.SubnetOversizeException
         self.dense_frames = 0
@@ -67,7 +68,10 @@ class _ChannelLinker:
         self.max_axial = params.max_search_fraction * length_px
         scale = self.scale
         extra = {}
-        if params.unlinked_cost != 1.0 and v is not None:    # trains: channels only
+        if params.keep_order and v is not None:               # single file: channels only
+            extra["link_strategy"] = single_file_linker(trackpy, params.unlinked_cost,
+                                                         width_px, length_px)
+        elif params.unlinked_cost != 1.0 and v is not None:  # trains: channels only
             extra["link_strategy"] = _costlier_unlinked(trackpy, params.unlinked_cost)
         self.linker = _bounded_linker(trackpy)(
             1.0, memory=params.memory, predictor=self.predictor,

@@ -196,9 +196,10 @@ class TrackLinker:
             v = f.displacement_px if (f is not None and f.measured) else 0.0
             sigma = f.uncertainty_px if (f is not None and f.measured) else math.nan
             r_s, r_o = search_ranges(sub, sigma, p)
-            length = _median_size(sub)[0]
+            length, width = _median_size(sub)
             return _ChannelLinker(self.trackpy, (r_s, r_o), p, p.pool_reach * length, v=v,
                                   stitch=(p.stitch_fraction * length, r_o), length_px=length,
+                                  width_px=width,
                                   cut=(_CutEnds(self.view_px[ch_id], length)
                                        if p.uncut_ends else None))
         size = _free_size(sub)

@@ -52,6 +52,12 @@ class LinkParams:
     that enters at a pace of its own is not linked one cell spacing off (one track
     dropped, the others on their neighbours' detections) rather than each cell
     on its own detection, a fraction of a search range away. Channels only."""
+    keep_order: bool = True
+    """Link the cells of a channel in their order along the axis where the cells
+    within reach of each other are not side by side (their offsets span less than
+    the median cell width): no cell overtakes another between two frames, and a
+    track born downstream of a continuing one costs ``unlinked_cost`` as a lost
+    track does (:mod:`rbcvision.link.single_file`). Channels only."""
     uncut_ends: bool = True
     """Link a cell cut by an end of the view (leaving or entering) at its uncut end
     plus the whole cells' median end-to-centroid distance, not at its visible
