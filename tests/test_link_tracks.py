@@ -139,6 +139,10 @@ def test_params_refuse_nonsense():
         LinkParams(memory=-1)
     with pytest.raises(RbcVisionError):
         LinkParams(search_fraction=0)
+    for frames in (1, -1, 2.5, True):
+        with pytest.raises(RbcVisionError, match="or 0"):
+            LinkParams(cell_velocity_frames=frames)
+    assert LinkParams(cell_velocity_frames=0).cell_velocity_frames == 0   # per track
 
 
 def test_linking_chunk_by_chunk_gives_the_whole_tables_tracks():

@@ -6,6 +6,7 @@ import pytest
 
 from rbcvision.flow import ChannelFlow
 from rbcvision.link import cell_velocities, link_tracks, summarize_tracks
+from rbcvision.link.velocity import adaptive_windows
 from rbcvision.pipeline.tables import gap_rates
 from rbcvision.render.motion import MotionSpec
 from rbcvision.render.scene import ChannelSpec, SceneSpec, random_train, render_recording
@@ -120,3 +121,32 @@ def test_links_hold_with_12_percent_spread_at_30_fps():
     det, channels = spread_detections(0.12, 30.0, 90)
     kept, med, p90 = link_scores(det, channels, 30.0)
     assert kept >= 0.995 and med <= 0.01 and p90 <= 0.03, (kept, med, p90)
+
+
+def test_adaptive_window_follows_the_displacement_per_frame():
+    # ~100 px per frame: 5 detections; ~10 px per frame: the ~150 px of travel of 15
+    t = np.tile(np.arange(40.0), 3)
+    p = np.repeat([0, 1, 2], 40)
+    step = np.repeat([100.0, 10.0, 0.5], 40)
+    win = adaptive_windows(p, t, step * t)
+    assert (win[p == 0] == 5).all() and (win[p == 1] == 15).all() and (win[p == 2] == 21).all()
+
+
+@pytest.mark.parametrize("noise", [0.1, 0.3])
+def test_adaptive_window_is_as_good_as_the_best_fixed_one_at_30_and_300_fps(noise):
+    # truth: each cell's instantaneous velocity (12 % spread between groups, +-3 %
+    # along a track, followers held behind their leaders); detections scattered by
+    # ``noise`` px along the axis, linked by their true ids
+    for fps, n_frames in ((30.0, 90), (300.0, 150)):
+        det, _ = spread_detections(0.12, fps, n_frames)
+        det["s"] += np.random.default_rng(1).normal(0, noise, len(det))
+        err = {}
+        for window in (0, 5, 9, 15):
+            v, _ = cell_velocities(det, window)
+            rel = np.abs(v / det["velocity"] - 1)
+            err[window] = (np.nanmedian(rel), np.nanpercentile(rel, 90))
+        best = min(err[w][1] for w in (5, 9, 15))
+        assert err[0][1] <= 1.1 * best, (fps, err)
+        assert err[0][0] <= 0.01 and err[0][1] <= 0.03, (fps, err)
+    # at 300 fps five detections are noise-limited: the adaptive window is far better
+    assert err[0][1] < 0.5 * err[5][1], err

@@ -28,9 +28,12 @@ class LinkParams:
     ``pool_reach`` median cell lengths (its rouleau, itself included) rather than
     its own: a cluster's cells move together, and a young track's own velocity carries a
     misplaced detection's full error. Channels only (not cells outside them)."""
-    cell_velocity_frames: int = 5
-    """Detections of a track in the line fit that gives each cell its own velocity
-    (centred on the cell's frame, shifted inside the track at its ends); >= 2."""
+    cell_velocity_frames: int = 0
+    """Detections of a track in the local fit that gives each cell its own velocity
+    (centred on the cell's frame, shifted inside the track at its ends); >= 2, or
+    0: chosen per track from its displacement per frame, about 150 px of travel
+    within 5-21 detections (:func:`rbcvision.link.velocity.adaptive_windows`: 5 at
+    ~100 px per frame, 15 at ~10)."""
     pool_reach: float = 1.25
     """Tracks pooled by ``pool_velocities``: those within this many median cell
     lengths (touching cells: one rouleau, one pace), > 0."""
@@ -82,9 +85,10 @@ class LinkParams:
         if not isinstance(self.velocity_window, int) or self.velocity_window < 2:
             raise RbcVisionError(f"link.velocity_window must be an integer >= 2 (frames), "
                                  f"got {self.velocity_window!r}")
-        if not isinstance(self.cell_velocity_frames, int) or self.cell_velocity_frames < 2:
+        frames = self.cell_velocity_frames
+        if not isinstance(frames, int) or isinstance(frames, bool) or frames == 1 or frames < 0:
             raise RbcVisionError(f"link.cell_velocity_frames must be an integer >= 2 "
-                                 f"(detections), got {self.cell_velocity_frames!r}")
+                                 f"(detections), or 0 (chosen per track), got {frames!r}")
         if not (math.isfinite(self.velocity_spread) and self.velocity_spread >= 0):
             raise RbcVisionError(f"link.velocity_spread must be a number >= 0, got "
                                  f"{self.velocity_spread!r}")

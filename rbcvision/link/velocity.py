@@ -46,6 +46,12 @@ def _slopes(p, t, s) -> pd.Series:
     return pd.Series(slope, index=uniq)
 
 
+#: ``window=0`` (adaptive): each track's window spans about this many px of its travel
+AUTO_SPAN_PX = 150.0
+#: ... within these many detections (odd: centred on the row)
+AUTO_FRAMES = (5, 21)
+
+
 def cell_velocities(linked: pd.DataFrame, window: int = 5) -> tuple[np.ndarray, np.ndarray]:
     """Each row's own velocity (px/frame) and its standard error, from its own track.
 
@@ -55,9 +61,10 @@ def cell_velocities(linked: pd.DataFrame, window: int = 5) -> tuple[np.ndarray, 
         ``particle`` (-1: unlinked), ``frame``, ``s`` (px, sub-pixel), optional
         ``edge`` (outline cut by the image border).
     window : int
-        Detections of the track in each line fit (>= 2): centred on the row, shifted
+        Detections of the track in each fit (>= 2): centred on the row, shifted
         to lie inside the track at its ends (one-sided there); the whole track if
-        it is shorter.
+        it is shorter. 0: chosen per track by :func:`adaptive_windows` from its
+        displacement per frame.
 
     Returns
     -------
@@ -93,7 +100,11 @@ def cell_velocities(linked: pd.DataFrame, window: int = 5) -> tuple[np.ndarray, 
         fit = inner | (ok & (n_inner[np.maximum(p, 0)] < 2))
     rows = np.flatnonzero(fit)
     rows = rows[np.lexsort((t[rows], p[rows]))]
-    fv, fe = _window_fits(p[rows], t[rows], s[rows], int(window))
+    if int(window) == 0:
+        win = adaptive_windows(p[rows], t[rows], s[rows])
+    else:
+        win = np.full(len(rows), int(window))
+    fv, fe = _window_fits(p[rows], t[rows], s[rows], win)
     vel[rows], err[rows] = fv, fe
     rest = np.flatnonzero(ok & ~fit)
     if len(rest):
@@ -110,7 +121,42 @@ def cell_velocities(linked: pd.DataFrame, window: int = 5) -> tuple[np.ndarray, 
     return vel, err
 
 
-def _window_fits(p, t, s, window: int):
+def adaptive_windows(p, t, s) -> np.ndarray:
+    """Each row's window (detections) from its track's displacement per frame.
+
+    Rows sorted by track ``p``, then frame ``t``; ``s`` in px. The window is the
+    odd number of detections over which the track travels ``AUTO_SPAN_PX``, within
+    ``AUTO_FRAMES``.
+
+    Notes
+    -----
+    Two errors pull the window apart. The detections' scatter (a fraction of a
+    pixel, whatever the flow) gives the fitted slope a relative error that falls
+    as the distance travelled over the window grows; changes of the velocity the
+    fit's parabola does not follow (a follower held at its leader's gap) are
+    averaged in over a longer time. At ~100 px per frame (30 fps) five detections
+    already span 500 px and more only average changes in; at ~10 px per frame
+    (300 fps) the scatter dominates up to ~20 detections. A span in pixels sets
+    the first without knowing the frame rate; the upper bound limits the second.
+    """
+    n = len(p)
+    if not n:
+        return np.zeros(0, np.int64)
+    start = np.flatnonzero(np.r_[True, p[1:] != p[:-1]])
+    track = np.repeat(np.arange(len(start)), np.diff(np.r_[start, n]))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        step = np.abs(np.diff(s) / np.diff(t))
+    step = np.where(np.diff(track) == 0, step, np.nan)
+    per_track = pd.Series(step).groupby(track[:-1]).median().reindex(range(len(start)))
+    lo, hi = AUTO_FRAMES
+    with np.errstate(invalid="ignore", divide="ignore"):
+        k = np.ceil(AUTO_SPAN_PX / per_track.to_numpy(float))
+    k = np.clip(np.nan_to_num(k, nan=lo, posinf=hi), lo, hi).astype(np.int64)
+    k += 1 - k % 2                                       # odd: centred on the row
+    return np.minimum(k, hi)[track]
+
+
+def _window_fits(p, t, s, window: np.ndarray):
     """Local fits over each row's window of its track (rows sorted by track, frame).
 
     The model is ``s = b0 + b1 dt + b2 dt^2`` with ``dt`` from the row's own frame,
@@ -131,7 +177,7 @@ def _window_fits(p, t, s, window: int):
     sums = np.zeros((n, 5))                               # sum of dt^k, k = 0..4
     mom = np.zeros((n, 3))                                # sum of dt^k ds, k = 0..2
     sss = np.zeros(n)
-    for j in range(min(window, int(size.max()))):
+    for j in range(min(int(window.max()), int(size.max()))):
         use = j < m
         k = np.where(use, a + j, 0)
         dt = np.where(use, t[k] - t, 0.0)
