@@ -12,18 +12,22 @@ from pathlib import Path
 
 def make_scene(folder: Path, condition: dict, *, frames: int, seed: int,
                solution: str = "BS+Dex70") -> Path:
-    """Render a virtual experiment (parametric cells) with truth into ``folder``."""
+    """Render a virtual experiment (parametric cells) with truth into ``folder``.
+
+    ``condition``: keys of the synth config's ``[recording]``, and optionally an
+    ``optics`` and a ``train`` table (e.g. ``{"train": {"v_spread_rel": 0.12}}``).
+    """
     from rbcvision.synth.config import SynthConfig
     from rbcvision.synth.experiment import run_experiment, write_experiment
 
     cond = dict(condition)
     optics = cond.pop("optics", {})
+    train = {"shapes": "parametric", **cond.pop("train", {})}
     rec = {"solution": solution, "dp_mbar": 100, "position_mm": 2.0, "frames": frames,
            "hematocrit_pct": 0.8, "seed": seed, **cond}
     if rec["dp_mbar"] == 1000 and "solution" not in cond:
         rec["solution"] = "BS"  # the issue's 300 fps scene: slippers in buffer
-    cfg = SynthConfig.from_dict({"recording": rec, "optics": optics,
-                                 "train": {"shapes": "parametric"}})
+    cfg = SynthConfig.from_dict({"recording": rec, "optics": optics, "train": train})
     write_experiment(run_experiment(cfg), folder)
     return folder
 

@@ -7,7 +7,8 @@ Conditions run one after another, or as dask tasks with ``--scheduler`` for the
 errors only: timings of two workers at once are useless (the default against its
 second timing 27 % apart), so the fronts take their speeds from serial runs of
 some of the same scenes (``--from-scenes A.csv --speeds-from B.csv C.csv``). For each
-recording condition (pixel size 0.15-0.5 um, noise, 30 vs 300 fps, crowding, the view's height) a
+recording condition (pixel size 0.15-0.5 um, noise, 30 vs 300 fps, crowding, the view's
+height, cells' velocities spread by 12 % at 30 and 300 fps, the renderer's optics presets) a
 virtual experiment with known truth is rendered (``rbcvision.synth``,
 parametric cells so that the benchmark does not wait for the simulator); each
 pipeline setting that trades speed for accuracy (background frames sampled,
@@ -51,6 +52,8 @@ import numpy as np
 import pandas as pd
 from scenes import make_scene, measure
 
+from rbcvision.render.presets import OPTICS_PRESETS
+
 #: the default timed a second time in every round: the timing's own resolution
 CONTROL = "default, timed again"
 #: settings that find exactly the default's cells with other work (the whole frame
@@ -93,10 +96,21 @@ CONDITIONS = {
     "slipper rouleaux: Dex150, 1000 mbar, 0.3 um/px": {
         "solution": "BS+Dex150", "dp_mbar": 1000, "fps": 300.0, "um_per_px": 0.3,
         "width_px": 800, "height_px": 73},
+    # cells at their own paces (issue 24): free velocities spread between cells by 12 %
+    # (the paper's Table 1 spreads), followers held up behind slower leaders; at 30 fps
+    # 3-4 cell spacings per frame, at 300 fps a fraction of one
+    "velocity spread 12 %, 30 fps": {"train": {"v_spread_rel": 0.12}},
+    "velocity spread 12 %, 300 fps": {"dp_mbar": 1000, "fps": 300.0,
+                                      "train": {"v_spread_rel": 0.12}},
+    # the renderer's named optics (rbcvision.render.presets): bright relief, cells
+    # defocused above and below the focal plane, and in focus (the others: the
+    # empirical dark kernel)
+    **{f"optics: {name}": {"optics": dict(OPTICS_PRESETS[name])}
+       for name in ("relief", "defocus_above", "defocus_below", "in_focus")},
 }
 
 ERRORS = ("centroid_err_um", "length_err_um", "gap_err_um", "offset_err_um",
-          "velocity_rel_err")
+          "velocity_rel_err", "velocity_rel_err_p90")
 
 
 #: errors (um) that two settings must differ by to count as different: the spread of the
