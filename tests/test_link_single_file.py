@@ -60,3 +60,26 @@ def test_cells_side_by_side_are_not_forced_into_one_file():
     for keep_order in (True, False):
         linked = link_tracks(det, [ch], flow, params=LinkParams(keep_order=keep_order))
         assert kept(linked) == 1.0, keep_order
+
+
+@pytest.mark.parametrize(("lead0", "follow0", "v_follow"), [(250.0, 30.0, 123.0),
+                                                         (200.0, 30.0, 120.0)])
+def test_followers_that_catch_up_and_are_held_keep_their_ids(lead0, follow0, v_follow):
+    # a pair at ~120 px/frame catches up with a pair at 88 (flow 102) and is held one
+    # length behind it from then on: the followers' line fits still carry the fast
+    # steps (without holding them behind their leaders: 0.85-0.88 of the links kept)
+    rng = np.random.default_rng(6)
+    rows = []
+    for f in range(14):
+        lead = lead0 + 88.0 * f
+        follow = min(follow0 + v_follow * f, lead - 2 * LENGTH - 1.0)
+        for cell, s in enumerate((lead, lead - LENGTH, follow + LENGTH, follow)):
+            if 0 <= s <= VIEW:
+                rows.append((f, s + rng.normal(0, 0.1), rng.normal(0, 0.5), cell))
+    det = pd.DataFrame(rows, columns=["frame", "s", "offset", "true_id"])
+    det["channel"], det["length"], det["width"] = 0, LENGTH, 0.9 * LENGTH
+    det["area"] = 0.6 * LENGTH**2
+    det["x"], det["y"] = det["s"], 44.0 - det["offset"]
+    ch = horizontal_channel(0, 44.0, 20.0, int(VIEW))
+    flow = {0: ChannelFlow(0, 102.0, 2.0, 100, 0.9)}
+    assert kept(link_tracks(det, [ch], flow)) == 1.0

@@ -27,7 +27,10 @@ class _TrackVelocityPredictor:
     coordinates (the established tracks' median would follow whichever group of
     cells fills the view, not the channel's mean). Only the tracks trackpy passes
     in (alive, or within memory) are kept, so the state does not grow with the
-    recording.
+    recording. With ``pool`` (channels: single file) a follower touching its
+    leader is also predicted no nearer to it than it is now
+    (:func:`_hold_behind_leaders`): once caught up it moves at the leader's pace,
+    which its own fit, still carrying the faster steps, does not know yet.
 
     After each call :attr:`spread` holds the robust spread (px per frame: 1.4826
     times the median absolute deviation) of the established tracks' axial slopes,
@@ -164,4 +167,34 @@ def _line_predict(old_t, old_p, row, pos, t, t1, near2, pool):
                 else:
                     v = vbest if m else prior[c]
             out[i, c] = base[i, c] + v * (t1 - tm[i])
+    if pool:
+        _hold_behind_leaders(out, pos, t, near2)
     return hist_t, hist_p, out, vel, count
+
+
+@njit(cache=True)
+def _hold_behind_leaders(out, pos, t, near2):
+    """A follower touching its leader is predicted no nearer to it than it is now.
+
+    In single file a cell cannot pass through the one ahead: a follower that
+    caught up is held at its leader's pace, and its own line fit, still carrying
+    the faster steps before the contact, would throw its prediction a spacing
+    or more ahead. ``out`` (n, d) predictions are capped in place, downstream
+    first (a held cell holds the one behind it), for pairs seen in the same
+    frame less than ``sqrt(near2)`` apart along the axis and less than 0.4 of
+    it across.
+    """
+    n = out.shape[0]
+    near = np.sqrt(near2)
+    order = np.argsort(-pos[:, 0])
+    for a in range(n):
+        i = order[a]
+        best, lead = np.inf, -1
+        for b in range(a):
+            j = order[b]
+            gap = pos[j, 0] - pos[i, 0]
+            if (t[j] == t[i] and 0 < gap < near and gap < best
+                    and abs(pos[j, 1] - pos[i, 1]) < 0.4 * near):
+                best, lead = gap, j
+        if lead >= 0:
+            out[i, 0] = min(out[i, 0], out[lead, 0] - best)
