@@ -161,3 +161,16 @@ def test_linking_chunk_by_chunk_gives_the_whole_tables_tracks():
     np.testing.assert_array_equal(linker.particles(), whole["particle"].to_numpy())
     with pytest.raises(RbcVisionError, match="whole frames"):
         linker.add(det.iloc[cuts[-2]:])     # frames already linked
+
+
+def test_new_tracks_follow_the_tracks_pace_when_the_flow_estimate_is_off():
+    # a flow estimate 25 % low (a train's spacing can alias the cross-correlation by
+    # one spacing): new tracks are predicted at the established tracks' running median
+    # velocity instead (with the flow as prior alone: 0.947 of the links kept)
+    rng = np.random.default_rng(11)
+    det = passing_groups(rng, n_frames=300, v=100.0, spread=0.06, length=26.7, view=800.0,
+                         drop=0.003)
+    ch = horizontal_channel(0, 44.0, 20.0, 800)
+    linked = link_tracks(det, [ch], {0: ChannelFlow(0, 75.0, 2.0, 100, 0.9)})
+    kept, pure = id_scores(linked)
+    assert kept >= 0.995 and pure >= 0.995, (kept, pure)

@@ -118,19 +118,11 @@ def test_links_and_own_velocities_with_spread_paces(spread, fps, n_frames):
 
 
 @pytest.mark.parametrize(("spread", "seed"), [(0.12, 3), (0.12, 4), (0.12, 5), (0.2, 3),
-                                              (0.2, 5)])
+                                              (0.2, 4), (0.2, 5)])
 def test_links_hold_with_12_to_20_percent_spread_at_30_fps(spread, seed):
     # trains of touching cells 3-4 spacings per frame, about one spacing off the flow,
     # and followers held behind slower leaders
     det, channels = spread_detections(spread, 30.0, 90, seed=seed)
-    kept, med, p90 = link_scores(det, channels, 30.0)
-    assert kept >= 0.995 and med <= 0.01 and p90 <= 0.03, (kept, med, p90)
-
-
-@pytest.mark.xfail(strict=True, reason="issue 24, open: one scene of 20 % spread at 30 fps "
-                   "(seed 4) keeps 0.956 of its links")
-def test_links_hold_with_20_percent_spread_at_30_fps_seed_4():
-    det, channels = spread_detections(0.2, 30.0, 90, seed=4)
     kept, med, p90 = link_scores(det, channels, 30.0)
     assert kept >= 0.995 and med <= 0.01 and p90 <= 0.03, (kept, med, p90)
 

@@ -23,11 +23,14 @@ class _TrackVelocityPredictor:
     full. ``neighbour_px`` is about one cell length: only touching cells (one
     rouleau, one pace) are pooled, never a follower that closes in on its leader
     at its own pace. A track seen once takes that median (without ``pool``: the
-    nearest fitted track's slope), else zero: the flow prior, in de-flowed
-    coordinates (the established tracks' median would follow whichever group of
-    cells fills the view, not the channel's mean). Only the tracks trackpy passes
-    in (alive, or within memory) are kept, so the state does not grow with the
-    recording. With ``pool`` (channels: single file) a follower touching its
+    nearest fitted track's slope), else the prior :attr:`prior`: zero (the flow,
+    in de-flowed coordinates) without ``pool``; with it, the running median of the
+    established tracks' slopes over the latest ``HISTORY`` calls (weighted by their
+    tracks) -- the pace of the channel's cells over a stretch of the recording, not
+    of whichever group fills the view now, and right where the flow estimate is
+    not (a train's spacing can alias its cross-correlation by one spacing). Only
+    the tracks trackpy passes in (alive, or within memory) are kept, so the state
+    does not grow with the recording. With ``pool`` (channels: single file) a follower touching its
     leader is also predicted no nearer to it than it is now
     (:func:`_hold_behind_leaders`): once caught up it moves at the leader's pace,
     which its own fit, still carrying the faster steps, does not know yet.
@@ -48,6 +51,8 @@ class _TrackVelocityPredictor:
         self.pos = np.empty((0, window, ndim))
         self._spreads: list[tuple[float, int]] = []     # (spread, tracks) of latest calls
         self.spread = np.nan
+        self._medians: list[tuple[float, int]] = []     # (median slope, tracks) likewise
+        self.prior = np.zeros(ndim)
 
     def __call__(self, t1, points):
         points = list(points)
@@ -58,7 +63,7 @@ class _TrackVelocityPredictor:
         row = np.array([self.index.get(i, -1) for i in tid], dtype=np.int64)
         self.t, self.pos, out, vel, cnt = _line_predict(self.t, self.pos, row, pos, t,
                                                         float(t1), self.neighbour_px**2,
-                                                        self.pool)
+                                                        self.pool, self.prior)
         self.index = dict(zip(tid, range(n), strict=True))
         self._observe(vel[cnt >= 3, 0])
         return out
@@ -69,15 +74,24 @@ class _TrackVelocityPredictor:
         if slopes.size >= 3:
             mad = float(np.median(np.abs(slopes - np.median(slopes))))
             self._spreads = (self._spreads + [(1.4826 * mad, slopes.size)])[-self.HISTORY:]
-            spread = np.array([a for a, _ in self._spreads])
-            weight = np.array([b for _, b in self._spreads], float)
-            order = np.argsort(spread)
-            cum = np.cumsum(weight[order])
-            self.spread = float(spread[order][np.searchsorted(cum, 0.5 * cum[-1])])
+            self.spread = _weighted_median(self._spreads)
+            if self.pool:
+                self._medians = (self._medians
+                                 + [(float(np.median(slopes)), slopes.size)])[-self.HISTORY:]
+                self.prior[0] = _weighted_median(self._medians)
+
+
+def _weighted_median(pairs) -> float:
+    """Median of the values of ``(value, weight)`` pairs, weighted."""
+    value = np.array([a for a, _ in pairs])
+    weight = np.array([b for _, b in pairs], float)
+    order = np.argsort(value)
+    cum = np.cumsum(weight[order])
+    return float(value[order][np.searchsorted(cum, 0.5 * cum[-1])])
 
 
 @njit(cache=True)
-def _line_predict(old_t, old_p, row, pos, t, t1, near2, pool):
+def _line_predict(old_t, old_p, row, pos, t, t1, near2, pool, prior):
     """Histories joined by the new detections, and each row's position at ``t1``.
 
     ``old_t`` (m, k) frames (NaN: none, oldest first) and ``old_p`` (m, k, d)
@@ -142,7 +156,6 @@ def _line_predict(old_t, old_p, row, pos, t, t1, near2, pool):
             tm[i] = t[i]
             for c in range(d):
                 base[i, c] = pos[i, c]
-    prior = np.zeros(d)          # the flow, in de-flowed coordinates
     buf = np.empty(n)
     out = np.empty((n, d))
     for i in range(n):
