@@ -31,6 +31,7 @@ import statistics
 import subprocess
 import sys
 import tempfile
+import textwrap
 import time
 from pathlib import Path
 
@@ -167,6 +168,64 @@ def child_kernels(video: Path, jobs: int | None) -> None:
                       "timers": timers}))
 
 
+def child_plan(video: Path) -> None:
+    """Print :data:`rbcvision._compile.PLAN` for ``video``: the kernels a serial run
+    compiles first-hand (called from Python), in that order, with their signatures."""
+    import warnings
+
+    rec = _CompileListener()
+    from rbcvision.pipeline import process_video
+
+    warnings.simplefilter("ignore")
+    process_video(video, threads=False)
+    print("PLAN: tuple[tuple[str, str, tuple[str, ...]], ...] = (")
+    for disp in rec.top.values():
+        fn = disp.py_func
+        if not fn.__module__.startswith("rbcvision"):
+            continue
+        # literal arguments are those of calls from compiled code, not from Python
+        sigs = [t for t in map(_sig_text, disp.signatures) if t is not None]
+        print(f"    ({fn.__module__!r}, {fn.__qualname__!r}, (")
+        for sig in sigs:
+            lines = textwrap.wrap(sig, 78, break_on_hyphens=False)
+            print("\n".join(f"        {line + (' ' if k < len(lines) - 1 else '')!r}"
+                            for k, line in enumerate(lines)) + ",")
+        print("    )),")
+    print(")")
+
+
+def _sig_text(sig: tuple) -> str | None:
+    """``sig`` (numba types) as :func:`rbcvision._compile._signature` reads it back,
+    or None if it does not come back the same (literal or read-only arguments)."""
+    from numba import types
+
+    from rbcvision._compile import _signature
+
+    parts = []
+    for t in sig:
+        if isinstance(t, types.Array):
+            dims = [":"] * t.ndim
+            if t.layout == "C":
+                dims[-1] = "::1"
+            parts.append(f"{t.dtype}[{', '.join(dims)}]")
+        else:
+            parts.append(str(t))
+    text = ", ".join(parts)
+    try:
+        return text if _signature(text) == tuple(sig) else None
+    except Exception:
+        return None
+
+
+def write_plan(video: Path) -> None:
+    with tempfile.TemporaryDirectory(prefix="numba-cache-") as cache:
+        proc = subprocess.run([sys.executable, __file__, "--child-plan", str(video)],
+                              env=_env(cache), capture_output=True, text=True)
+    if proc.returncode != 0:
+        raise SystemExit(proc.stderr)
+    print(proc.stdout, end="")
+
+
 def kernel_table(video: Path, jobs: int | None, top: int) -> None:
     with tempfile.TemporaryDirectory(prefix="numba-cache-") as cache:
         proc = subprocess.run([sys.executable, __file__, "--child-kernels", str(video)]
@@ -206,6 +265,9 @@ def main() -> None:
                     help="the run's [run] jobs (default: automatic)")
     ap.add_argument("--top", type=int, default=30)
     ap.add_argument("--no-kernels", action="store_true", help="skip the per-kernel table")
+    ap.add_argument("--plan", action="store_true",
+                    help="print rbcvision._compile.PLAN for --video, and nothing else")
+    ap.add_argument("--child-plan", type=Path, help=argparse.SUPPRESS)
     ap.add_argument("--child-hot", type=Path, help=argparse.SUPPRESS)
     ap.add_argument("--child-kernels", type=Path, help=argparse.SUPPRESS)
     args = ap.parse_args()
@@ -213,6 +275,10 @@ def main() -> None:
         return child_hot(args.child_hot)
     if args.child_kernels:
         return child_kernels(args.child_kernels, args.jobs)
+    if args.child_plan:
+        return child_plan(args.child_plan)
+    if args.plan:
+        return write_plan(args.video)
 
     load = os.getloadavg()[0]
     runs = [one_run(args.video, args.jobs) for _ in range(args.runs)]

@@ -17,7 +17,7 @@ import sys
 import warnings
 
 from . import __version__
-from ._compile import note_if_cold
+from ._compile import compile_ahead
 
 COMMANDS = {
     "process": "measure cells, tracks, pairs and clusters in one recording",
@@ -114,8 +114,7 @@ def main(argv=None) -> int:
     from .errors import RbcVisionError
 
     try:
-        with _warnings_as_log_lines():
-            note_if_cold(args.command)
+        with _warnings_as_log_lines(), compile_ahead(args.command):
             return int(args._module.run(args) or 0)
     except RbcVisionError as exc:
         if args.debug:
