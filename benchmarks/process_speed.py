@@ -244,7 +244,8 @@ def child_trackpy(path: Path, tp: dict) -> None:
         first = f[f["frame"] == f["frame"].min()]
         pred = trackpy.predict.NearestVelocityPredict(
             initial_guess_positions=first[["y", "x"]].to_numpy(),
-            initial_guess_vels=np.tile([0.0, tp["velocity_px"]], (len(first), 1)))
+            initial_guess_vels=np.tile([0.0, tp["velocity_px"]], (len(first), 1)),
+            pos_columns=["y", "x"])
         linked = pred.link_df(f, tp["search_range"], memory=1)
     print(json.dumps({"features_per_frame": len(f) / len(frames),
                       "tracks": int(linked["particle"].nunique())}))
@@ -254,6 +255,7 @@ def pick_minmass(path: Path, diameter: int, cells_per_frame: float) -> float:
     """The largest minmass at which trackpy still finds about the true cells per frame."""
     import trackpy
 
+    trackpy.quiet()
     sample = trackpy_frames(path, 60)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")

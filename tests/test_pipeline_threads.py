@@ -333,3 +333,29 @@ def test_cpu_probe_counts_idle_cores():
     if idle is None:
         pytest.skip("no /proc/stat here")
     assert 0.0 <= idle <= os.cpu_count() - 0.5   # this loop held about one of them
+
+
+def test_one_job_keeps_opencv_on_one_thread_until_closed():
+    seen = []
+
+    def work(context, frames, index, keep_fg):
+        seen.append(cv2.getNumThreads())
+        return index
+
+    before = cv2.getNumThreads()
+    try:
+        cv2.setNumThreads(2)
+        ex = executor.ChunkExecutor(work, None, threads=True, processes=None, n_frames=8,
+                                    slot_bytes=64, idle_cores=None, jobs=1)
+        assert ex.mode == "serial"
+        ex.result(ex.submit(np.zeros((2, 2, 2), np.uint8), np.arange(2), False))
+        ex.close()
+        assert seen == [1] and cv2.getNumThreads() == 2
+        # automatic: OpenCV left as it was
+        ex = executor.ChunkExecutor(work, None, threads=False, processes=None, n_frames=8,
+                                    slot_bytes=64, idle_cores=None, jobs=0)
+        ex.result(ex.submit(np.zeros((2, 2, 2), np.uint8), np.arange(2), False))
+        ex.close()
+        assert seen == [1, 2]
+    finally:
+        cv2.setNumThreads(before)

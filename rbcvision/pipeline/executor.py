@@ -85,9 +85,10 @@ class ChunkExecutor:
         Idle cores measured by a :class:`CpuProbe` (None: unknown).
     jobs : int
         Cores the run may use (capped at the cores this process may run on): 1
-        serial; 2 or more in parallel (a worker process where ``processes`` allows
-        and forking is safe, else that many worker threads) however busy the
-        machine; 0 (default) automatic, as described under ``processes``.
+        serial, with OpenCV single-threaded until :meth:`close`; 2 or more in
+        parallel (a worker process where ``processes`` allows and forking is safe,
+        else that many worker threads) however busy the machine; 0 (default)
+        automatic, as described under ``processes``.
 
     Attributes
     ----------
@@ -123,6 +124,9 @@ class ChunkExecutor:
                       else workers if threads else 0)
         self.prefetch = _PREFETCH_CHUNKS if threads else 0
         self.chunks_in_process = 0
+        # jobs=1 means one core: OpenCV's own pool (a worker per core) would use the
+        # other one inside blurs and labelling. Given back at close.
+        self._cv_threads = _limit_opencv(1) if self.jobs == 1 else None
 
     @property
     def parallel(self) -> dict:
@@ -155,6 +159,11 @@ class ChunkExecutor:
         if self.process is not None:
             self.process.close(abort=abort)
             self.chunks_in_process = self.process.n_sent
+        if self._cv_threads is not None:
+            import cv2
+
+            cv2.setNumThreads(self._cv_threads)
+            self._cv_threads = None
 
     def _start_process(self, want: bool | None, n_frames: int, slot_bytes: int):
         """The forked chunk worker if process mode applies and it starts, else None."""
@@ -217,6 +226,15 @@ def split_tail(chunks, n_frames: int, chunk: int, step: int):
         half = (len(frames) + 1) // 2
         yield start, frames[:half]
         yield start + step * half, frames[half:]
+
+
+def _limit_opencv(n: int) -> int:
+    """Let OpenCV use ``n`` threads; return its setting before."""
+    import cv2
+
+    before = cv2.getNumThreads()
+    cv2.setNumThreads(n)
+    return before
 
 
 def _fork_unsafe() -> str | None:
