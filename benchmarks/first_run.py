@@ -1,7 +1,7 @@
 """The first ``rbcvision process`` after a fresh install: compiling the numba kernels.
 
     /work/venv/bin/python benchmarks/first_run.py [--runs 3] [--video PATH] [--top 30]
-        [--jobs N] [--no-kernels]
+        [--jobs N] [--no-kernels] [--plan]
 
 A fresh install has no numba caches: the first run compiles every kernel it
 calls (``cache=True`` then writes them to disk), the next ones load them. Each of
@@ -18,7 +18,14 @@ numba's ``numba:compile`` events: for each dispatcher (our kernels and the
 overloads of numpy functions that numba compiles as dispatchers of their own,
 e.g. ``np.median``'s), compilations, CPU seconds of its own (nested compiles of
 the kernels it calls subtracted) and in all, largest first. Thread CPU time is
-used, not wall time, so that a loaded machine does not inflate it.
+used, not wall time, so that a loaded machine does not inflate it. That run
+compiles everything itself (no helper process), the commands above compile as a
+user's would (with the helper of ``rbcvision._compile.compile_ahead`` where a
+core is spare).
+
+``--plan`` prints ``rbcvision._compile.PLAN`` for ``--video`` instead (the kernels
+a serial run calls from Python, in the order it first calls them, with their
+signatures), to paste into ``rbcvision/_compile.py`` after kernels change.
 """
 
 from __future__ import annotations
@@ -149,7 +156,10 @@ def _name(disp) -> str:
 def child_kernels(video: Path, jobs: int | None) -> None:
     """Run the command in-process on a cold cache and print the compile table."""
     rec = _CompileListener()
+    from rbcvision import _compile
     from rbcvision.cli import main
+
+    _compile._start_helper = lambda: None   # the whole compile in this process, listened to
 
     with tempfile.TemporaryDirectory(prefix="first-run-out-") as out:
         c0 = time.process_time()
