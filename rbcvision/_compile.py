@@ -195,15 +195,26 @@ def _compile_plan(plan) -> None:
 
 
 @contextlib.contextmanager
-def compile_ahead(command: str):
+def compile_ahead(command: str, *, jobs: int | None = None, config=None):
     """Around a command: on a cold cache, say so in one line and compile on a second core.
 
     For ``process`` with the kernels not cached (:func:`note_if_cold`) and a second
     core to run on, a forked helper process compiles the kernels of :data:`PLAN`
     from the back while the command runs (and compiles from the front); it is
     ended when the command ends.
+
+    Parameters
+    ----------
+    command : str
+        The CLI's subcommand.
+    jobs : int, optional
+        The command's ``--jobs``: 1 (one core) starts no helper.
+    config : str or Path, optional
+        The command's ``--config``: its ``[run] jobs`` counts where ``jobs`` is None.
     """
-    helper = _start_helper() if note_if_cold(command) else None
+    helper = None
+    if note_if_cold(command) and _jobs(jobs, config) != 1:
+        helper = _start_helper()
     try:
         yield
     finally:
@@ -211,6 +222,19 @@ def compile_ahead(command: str):
             if helper.is_alive():   # what is left, the run did not need or has done
                 helper.terminate()
             helper.join()
+
+
+def _jobs(jobs: int | None, config) -> int | None:
+    """``jobs``, else the config file's ``[run] jobs`` (None if unset or unreadable)."""
+    if jobs is not None or config is None:
+        return jobs
+    import tomllib
+
+    try:
+        with open(config, "rb") as f:
+            return tomllib.load(f).get("run", {}).get("jobs")
+    except (OSError, tomllib.TOMLDecodeError, AttributeError):
+        return None   # the command itself reports a bad config
 
 
 # The helper starts only if about this much of a core is spare (1-min load average):

@@ -114,7 +114,9 @@ def main(argv=None) -> int:
     from .errors import RbcVisionError
 
     try:
-        with _warnings_as_log_lines(), compile_ahead(args.command):
+        with _warnings_as_log_lines(), compile_ahead(
+                args.command, jobs=getattr(args, "jobs", None),
+                config=getattr(args, "config", None)):
             return int(args._module.run(args) or 0)
     except RbcVisionError as exc:
         if args.debug:

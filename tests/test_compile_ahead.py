@@ -91,3 +91,17 @@ def test_no_helper_when_warm_busy_or_another_command(monkeypatch):
     monkeypatch.setattr(os, "getloadavg", lambda: (busy, busy, busy))
     with _compile.compile_ahead("process"):
         assert multiprocessing.active_children() == []
+
+
+def test_one_job_starts_no_helper(monkeypatch, tmp_path):
+    monkeypatch.setattr(_compile, "_compile_plan", _sleep_plan)
+    monkeypatch.setattr(_compile, "kernels_cached", lambda: False)
+    monkeypatch.setattr(os, "getloadavg", lambda: (0.2, 0.2, 0.2))
+    with _compile.compile_ahead("process", jobs=1):
+        assert multiprocessing.active_children() == []
+    config = tmp_path / "one.toml"
+    config.write_text("[run]\njobs = 1\n")
+    with _compile.compile_ahead("process", config=config):
+        assert multiprocessing.active_children() == []
+    assert _compile._jobs(None, tmp_path / "missing.toml") is None
+    assert _compile._jobs(2, config) == 2
