@@ -218,7 +218,8 @@ def child_decode(path: Path) -> None:
 
 def trackpy_frames(path: Path, n: int | None = None) -> np.ndarray:
     """Frames read by the pipeline's reader, a median background subtracted (cells
-    bright, float32): what a trackpy user hands ``trackpy.batch``."""
+    bright, float32): what a trackpy user hands ``trackpy.batch``. ``n``: only that
+    many frames, spread over the recording (the first frames may hold fewer cells)."""
     from rbcvision.reading import open_recording
 
     with warnings.catch_warnings():
@@ -227,7 +228,8 @@ def trackpy_frames(path: Path, n: int | None = None) -> np.ndarray:
             idx = rec.frame_indices
             pick = idx[np.unique(np.linspace(0, len(idx) - 1, 100).round().astype(int))]
             background = np.median(rec.read(pick), axis=0).astype(np.float32)
-            frames = rec.read(idx[:n]) if n else np.concatenate(
+            spread = idx[np.unique(np.linspace(0, len(idx) - 1, n or 1).round().astype(int))]
+            frames = rec.read(spread) if n else np.concatenate(
                 [f for _, f in rec.iter_chunks(256, prefetch=0)])
     return np.clip(background - frames, 0, None, dtype=np.float32)
 
