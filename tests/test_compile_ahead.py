@@ -26,6 +26,11 @@ def test_every_plan_entry_is_a_cached_kernel_with_signatures_that_parse():
             assert all(hasattr(t, "key") for t in _compile._signature(sig)), sig
 
 
+def test_the_plan_holds_the_kernels_probed_for_a_cold_cache():
+    planned = {(module, name) for module, name, _ in _compile.PLAN}
+    assert set(_compile._PROBES) <= planned
+
+
 def test_a_one_argument_signature_is_a_tuple():
     (t,) = _compile._signature("float64[:, ::1]")
     assert t.ndim == 2 and t.layout == "C" and str(t.dtype) == "float64"
