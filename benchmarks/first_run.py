@@ -1,7 +1,7 @@
 """The first ``rbcvision process`` after a fresh install: compiling the numba kernels.
 
     /work/venv/bin/python benchmarks/first_run.py [--runs 3] [--video PATH] [--top 30]
-        [--jobs N] [--no-kernels]
+        [--jobs N] [--no-kernels] [--plan]
 
 A fresh install has no numba caches: the first run compiles every kernel it
 calls (``cache=True`` then writes them to disk), the next ones load them. Each of
@@ -18,7 +18,14 @@ numba's ``numba:compile`` events: for each dispatcher (our kernels and the
 overloads of numpy functions that numba compiles as dispatchers of their own,
 e.g. ``np.median``'s), compilations, CPU seconds of its own (nested compiles of
 the kernels it calls subtracted) and in all, largest first. Thread CPU time is
-used, not wall time, so that a loaded machine does not inflate it.
+used, not wall time, so that a loaded machine does not inflate it. That run
+compiles everything itself (no helper process), the commands above compile as a
+user's would (with the helper of ``rbcvision._compile.compile_ahead`` where a
+core is spare).
+
+``--plan`` prints ``rbcvision._compile.PLAN`` for ``--video`` instead (the kernels
+a serial run calls from Python, in the order it first calls them, with their
+signatures), to paste into ``rbcvision/_compile.py`` after kernels change.
 """
 
 from __future__ import annotations
@@ -31,6 +38,7 @@ import statistics
 import subprocess
 import sys
 import tempfile
+import textwrap
 import time
 from pathlib import Path
 
@@ -148,7 +156,10 @@ def _name(disp) -> str:
 def child_kernels(video: Path, jobs: int | None) -> None:
     """Run the command in-process on a cold cache and print the compile table."""
     rec = _CompileListener()
+    from rbcvision import _compile
     from rbcvision.cli import main
+
+    _compile._start_helper = lambda: None   # the whole compile in this process, listened to
 
     with tempfile.TemporaryDirectory(prefix="first-run-out-") as out:
         c0 = time.process_time()
@@ -165,6 +176,64 @@ def child_kernels(video: Path, jobs: int | None) -> None:
                 timers[key] += cres.metadata.get("timers", {}).get(key, 0.0)
     print(json.dumps({"cpu_s": cpu, "rows": rec.rows, "parents": parents,
                       "timers": timers}))
+
+
+def child_plan(video: Path) -> None:
+    """Print :data:`rbcvision._compile.PLAN` for ``video``: the kernels a serial run
+    compiles first-hand (called from Python), in that order, with their signatures."""
+    import warnings
+
+    rec = _CompileListener()
+    from rbcvision.pipeline import process_video
+
+    warnings.simplefilter("ignore")
+    process_video(video, threads=False)
+    print("PLAN: tuple[tuple[str, str, tuple[str, ...]], ...] = (")
+    for disp in rec.top.values():
+        fn = disp.py_func
+        if not fn.__module__.startswith("rbcvision"):
+            continue
+        # literal arguments are those of calls from compiled code, not from Python
+        sigs = [t for t in map(_sig_text, disp.signatures) if t is not None]
+        print(f"    ({fn.__module__!r}, {fn.__qualname__!r}, (")
+        for sig in sigs:
+            lines = textwrap.wrap(sig, 78, break_on_hyphens=False)
+            print("\n".join(f"        {line + (' ' if k < len(lines) - 1 else '')!r}"
+                            for k, line in enumerate(lines)) + ",")
+        print("    )),")
+    print(")")
+
+
+def _sig_text(sig: tuple) -> str | None:
+    """``sig`` (numba types) as :func:`rbcvision._compile._signature` reads it back,
+    or None if it does not come back the same (literal or read-only arguments)."""
+    from numba import types
+
+    from rbcvision._compile import _signature
+
+    parts = []
+    for t in sig:
+        if isinstance(t, types.Array):
+            dims = [":"] * t.ndim
+            if t.layout == "C":
+                dims[-1] = "::1"
+            parts.append(f"{t.dtype}[{', '.join(dims)}]")
+        else:
+            parts.append(str(t))
+    text = ", ".join(parts)
+    try:
+        return text if _signature(text) == tuple(sig) else None
+    except Exception:
+        return None
+
+
+def write_plan(video: Path) -> None:
+    with tempfile.TemporaryDirectory(prefix="numba-cache-") as cache:
+        proc = subprocess.run([sys.executable, __file__, "--child-plan", str(video)],
+                              env=_env(cache), capture_output=True, text=True)
+    if proc.returncode != 0:
+        raise SystemExit(proc.stderr)
+    print(proc.stdout, end="")
 
 
 def kernel_table(video: Path, jobs: int | None, top: int) -> None:
@@ -206,6 +275,9 @@ def main() -> None:
                     help="the run's [run] jobs (default: automatic)")
     ap.add_argument("--top", type=int, default=30)
     ap.add_argument("--no-kernels", action="store_true", help="skip the per-kernel table")
+    ap.add_argument("--plan", action="store_true",
+                    help="print rbcvision._compile.PLAN for --video, and nothing else")
+    ap.add_argument("--child-plan", type=Path, help=argparse.SUPPRESS)
     ap.add_argument("--child-hot", type=Path, help=argparse.SUPPRESS)
     ap.add_argument("--child-kernels", type=Path, help=argparse.SUPPRESS)
     args = ap.parse_args()
@@ -213,6 +285,10 @@ def main() -> None:
         return child_hot(args.child_hot)
     if args.child_kernels:
         return child_kernels(args.child_kernels, args.jobs)
+    if args.child_plan:
+        return child_plan(args.child_plan)
+    if args.plan:
+        return write_plan(args.video)
 
     load = os.getloadavg()[0]
     runs = [one_run(args.video, args.jobs) for _ in range(args.runs)]
