@@ -30,39 +30,27 @@ FOURSLITS = ROOT.parent / "shared" / "real" / "rbcdataset_fourslits"
 TABLES = ("cells", "pairs", "clusters", "tracks")
 
 # The measurement issue's scenes (tests/test_pipeline_scenes.py), shorter.
-SCENES = {
-    "A": {"um": 0.25, "fps": 30.0, "v": 1390.0, "w": 960, "flow": 1, "n": 60,
-          "mix": {"single": 0.5, "hydrodynamic": 0.5}, "kinds": ("parachute",)},
-    "B": {"um": 0.3, "fps": 30.0, "v": 900.0, "w": 800, "flow": 1, "n": 60,
-          "mix": {"single": 0.4, "hydrodynamic": 0.3, "adhering": 0.3},
-          "kinds": ("parachute", "bullet")},
-    "C": {"um": 0.2, "fps": 300.0, "v": 15750.0, "w": 960, "flow": -1, "n": 60,
-          "mix": {"single": 0.6, "hydrodynamic": 0.4}, "kinds": ("slipper",)},
-}
+#: frames of each end-to-end scene (shorter than the tests' scenes: a quick check)
+GOLDEN_FRAMES = 60
 
 
 def _scene(name: str, folder: Path) -> Path:
-    from rbcvision.render import ChannelSpec, SceneSpec, render_recording, write_recording
-    from rbcvision.render.scene import random_train
+    from rbcvision.render import render_recording, write_recording
+    from rbcvision.render.trains import end_to_end_scene
 
-    sc = SCENES[name]
-    rng = np.random.default_rng(0)
-    groups = random_train(rng, view_length_um=sc["w"] * sc["um"], duration_s=sc["n"] / sc["fps"],
-                          velocity_um_s=sc["v"], mix=sc["mix"], kinds=sc["kinds"])
-    spec = SceneSpec(width_px=sc["w"], height_px=int(round(22 / sc["um"])), um_per_px=sc["um"],
-                     fps=sc["fps"], n_frames=sc["n"], channels=(ChannelSpec(flow=sc["flow"]),),
-                     groups=groups)
+    spec = end_to_end_scene(name, n_frames=GOLDEN_FRAMES)
     frames, _, _ = render_recording(spec, seed=1)
-    return write_recording(frames, folder / f"scene_{name}.tif", um_per_px=sc["um"],
-                           fps=sc["fps"])
+    return write_recording(frames, folder / f"scene_{name}.tif", um_per_px=spec.um_per_px,
+                           fps=spec.fps)
 
 
 def _inputs(folder: Path) -> dict[str, tuple[Path, dict]]:
     """Input name -> (path, keyword arguments of ``process_video``)."""
     from rbcvision.calibration import Calibration
+    from rbcvision.render.trains import END_TO_END_SCENES
 
     out = {"sample": (SAMPLE, {})}
-    for name in SCENES:
+    for name in END_TO_END_SCENES:
         out[f"scene_{name}"] = (_scene(name, folder), {})
     if FOURSLITS.is_dir():
         out["fourslits"] = (FOURSLITS, {"calibration": Calibration(um_per_px=None, fps=None)})

@@ -16,31 +16,17 @@ from scipy.spatial import cKDTree
 from rbcvision import contracts
 from rbcvision.pipeline import process_video
 from rbcvision.quality import QualityParams
-from rbcvision.render import ChannelSpec, SceneSpec, render_recording, write_recording
-from rbcvision.render.scene import random_train
+from rbcvision.render import render_recording, write_recording
+from rbcvision.render.trains import END_TO_END_SCENES, end_to_end_scene
 
-SCENES = {
-    "A": {"um": 0.25, "fps": 30.0, "v": 1390.0, "w": 960, "flow": 1, "n": 150,
-          "mix": {"single": 0.5, "hydrodynamic": 0.5}, "kinds": ("parachute",)},
-    "B": {"um": 0.3, "fps": 30.0, "v": 900.0, "w": 800, "flow": 1, "n": 150,
-          "mix": {"single": 0.4, "hydrodynamic": 0.3, "adhering": 0.3},
-          "kinds": ("parachute", "bullet")},
-    "C": {"um": 0.2, "fps": 300.0, "v": 15750.0, "w": 960, "flow": -1, "n": 200,
-          "mix": {"single": 0.6, "hydrodynamic": 0.4}, "kinds": ("slipper",)},
-}
+SCENES = END_TO_END_SCENES
 
 
 def build(name, tmp_path, seed=0):
-    sc = SCENES[name]
-    rng = np.random.default_rng(seed)
-    groups = random_train(rng, view_length_um=sc["w"] * sc["um"], duration_s=sc["n"] / sc["fps"],
-                          velocity_um_s=sc["v"], mix=sc["mix"], kinds=sc["kinds"])
-    spec = SceneSpec(width_px=sc["w"], height_px=int(round(22 / sc["um"])), um_per_px=sc["um"],
-                     fps=sc["fps"], n_frames=sc["n"], channels=(ChannelSpec(flow=sc["flow"]),),
-                     groups=groups)
+    spec = end_to_end_scene(name, seed=seed)
     frames, truth, channels = render_recording(spec, seed=seed + 1)
-    path = write_recording(frames, tmp_path / f"scene_{name}.tif", um_per_px=sc["um"],
-                           fps=sc["fps"])
+    path = write_recording(frames, tmp_path / f"scene_{name}.tif", um_per_px=spec.um_per_px,
+                           fps=spec.fps)
     return path, truth, channels, spec
 
 

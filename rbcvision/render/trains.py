@@ -182,3 +182,42 @@ def preset_scene(name: str, *, n_frames: int = 300, um_per_px: float = 0.25,
                      fps=p["fps"], n_frames=n_frames,
                      channels=(ChannelSpec(tilt_deg=tilt_deg, flow=p["flow"]),),
                      groups=groups, optics=optics)
+
+
+#: the end-to-end scenes A-C of the pipeline's tests and of the golden tables
+#: (benchmarks/golden_tables.py): pixel size (um), fps, velocity (um/s), view width
+#: (px), flow direction, frames, train mix and cell kinds
+END_TO_END_SCENES = {
+    "A": {"um": 0.25, "fps": 30.0, "v": 1390.0, "w": 960, "flow": 1, "n": 150,
+          "mix": {"single": 0.5, "hydrodynamic": 0.5}, "kinds": ("parachute",)},
+    "B": {"um": 0.3, "fps": 30.0, "v": 900.0, "w": 800, "flow": 1, "n": 150,
+          "mix": {"single": 0.4, "hydrodynamic": 0.3, "adhering": 0.3},
+          "kinds": ("parachute", "bullet")},
+    "C": {"um": 0.2, "fps": 300.0, "v": 15750.0, "w": 960, "flow": -1, "n": 200,
+          "mix": {"single": 0.6, "hydrodynamic": 0.4}, "kinds": ("slipper",)},
+}
+
+
+def end_to_end_scene(name: str, *, n_frames: int | None = None, seed: int = 0) -> SceneSpec:
+    """One of :data:`END_TO_END_SCENES` as a scene (a 22-um-high view of one channel).
+
+    Parameters
+    ----------
+    name : str
+        ``A``, ``B`` or ``C``.
+    n_frames : int, optional
+        Frames to render (default the table's); the train fills their duration.
+    seed : int
+        Draws the train (``np.random.default_rng(seed)``).
+    """
+    if name not in END_TO_END_SCENES:
+        raise RbcVisionError(f"unknown scene {name!r}; expected one of "
+                             f"{list(END_TO_END_SCENES)}")
+    sc = END_TO_END_SCENES[name]
+    n = sc["n"] if n_frames is None else n_frames
+    rng = np.random.default_rng(seed)
+    groups = random_train(rng, view_length_um=sc["w"] * sc["um"], duration_s=n / sc["fps"],
+                          velocity_um_s=sc["v"], mix=sc["mix"], kinds=sc["kinds"])
+    return SceneSpec(width_px=sc["w"], height_px=int(round(22 / sc["um"])),
+                     um_per_px=sc["um"], fps=sc["fps"], n_frames=n,
+                     channels=(ChannelSpec(flow=sc["flow"]),), groups=groups)
