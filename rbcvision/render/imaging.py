@@ -259,7 +259,11 @@ def aperture_fraction(phase: np.ndarray, *, um_per_px: float, wavelength_um: flo
     aperture, which the (first-order) transfer functions do not hold: it darkens
     steep edges even in focus, and on the far side of an oblique beam more.
     """
-    gy, gx = np.gradient(phase.astype(np.float32), um_per_px)
+    phase = np.asarray(phase, np.float32)
+    # a patch one pixel thin (a cell's sliver entering the view) has no gradient
+    # across it: np.gradient needs two samples along an axis
+    gy, gx = (np.gradient(phase, um_per_px, axis=k) if phase.shape[k] > 1
+              else np.zeros_like(phase) for k in (0, 1))
     a = math.radians(tilt_angle_deg)
     cx = gx / (2 * np.pi) + tilt_na * math.cos(a) / wavelength_um
     cy = gy / (2 * np.pi) + tilt_na * math.sin(a) / wavelength_um
