@@ -117,7 +117,7 @@ def detect_cells(foreground: np.ndarray, start_index: int, channels, *,
     counts["empty_frames"] = int(n - active.size)
     cells: list = []
     if active.size:
-        tracer = RegionTracer(segment, measure, channels, (h, w), (y0, x0))
+        tracer = RegionTracer(segment, measure, channels, (h, w), (y0, x0), split_free=not phase)
         cells = _trace_frames(tracer, work, active, thr, start_index, frame_step,
                               segment.min_area_px, counts)
         if phase:

@@ -208,27 +208,22 @@ def contrast_energy(fg: np.ndarray, sigma_px: float) -> np.ndarray:
 def filled_energy(fg: np.ndarray, sigma_px: float) -> np.ndarray:
     """:func:`contrast_energy` with its enclosed basins filled, per frame.
 
-    Grey-level reconstruction by erosion from the image border: a basin enclosed by
-    higher values (the pale inside of a ring-shaped cell's energy) rises to the
-    lowest point of its rim; a valley open to the border (between two cells) keeps
+    Grey-level reconstruction by erosion from the image border (scikit-image's): a
+    basin enclosed by higher values (the pale inside of a ring-shaped cell's energy)
+    rises to the lowest point of its rim; a valley open to the border (between two cells) keeps
     its values, so touching cells still narrow where they meet.
     """
-    import cv2
+    from skimage.morphology import reconstruction
 
     e = contrast_energy(fg, sigma_px)
     frames = e[None] if e.ndim == 2 else e
-    kernel = cv2.getStructuringElement(cv2.MORPH_CROSS, (3, 3))
+    cross = np.array([[0, 1, 0], [1, 1, 1], [0, 1, 0]], bool)
     for i, f in enumerate(frames):
         if f.size == 0:
             continue
         seed = np.full_like(f, f.max())
         seed[0], seed[-1], seed[:, 0], seed[:, -1] = f[0], f[-1], f[:, 0], f[:, -1]
-        for _ in range(sum(f.shape)):
-            nxt = np.maximum(cv2.erode(seed, kernel, borderType=cv2.BORDER_REPLICATE), f)
-            if np.array_equal(nxt, seed):
-                break
-            seed = nxt
-        frames[i] = seed
+        frames[i] = reconstruction(seed, f, method="erosion", footprint=cross)
     return e
 
 
@@ -341,16 +336,65 @@ def resolve_optics(setting: str, recognised: CellOptics) -> CellOptics:
 
 
 def phase_cells(cells: list, optics: CellOptics, channels, measure, params) -> list:
-    """A chunk's traced cells (phase optics) moved to the physical boundary; those
-    then smaller than ``params.min_area_px`` or than ``params.min_area_fraction`` of
-    the chunk's median whole cell (specks of a neighbour's ring, a cell's tip
-    entering the view) dropped."""
-    moved = [inset_candidate(c, optics, channels, measure) for c in cells]
+    """A chunk's traced cells (phase optics) moved to the physical boundary; outside
+    the channels, touching cells then split (:func:`split_outline`) and crescents
+    completed (:func:`crescent_cell`); those then smaller than ``params.min_area_px``
+    or than ``params.min_area_fraction`` of the chunk's median whole cell (specks of
+    a neighbour's ring, a cell's tip entering the view) dropped."""
+    from ..measure import measure_cell
+
+    def measured(cell, xy, cut):
+        ch = next((c for c in channels if c.id == cell.channel), None)
+        return replace(cell.moved(xy, measure_cell(xy, ch, params=measure)),
+                       cut=cell.cut or cut)
+
+    moved, completed = [], []
+    for c in cells:
+        xy = optics.inset(c.outline)
+        if c.channel >= 0:
+            moved.append(measured(c, xy, False))
+            completed.append(None)
+            continue
+        # outside the channels (no axis orders the cells) touching cells are split
+        # where the distance to the edge of their moved outline has a saddle: the
+        # traced one, outside the cells by the inset, narrows too little between them
+        pieces = (split_outline(xy, depth=_FREE_SPLIT_DEPTH, apart=params.min_piece_widths)
+                  if params.split else [xy])
+        cut = len(pieces) > 1
+        for q in pieces:
+            moved.append(measured(c, q, cut))
+            whole = crescent_cell(q)
+            completed.append(None if whole is q else measured(c, whole, cut))
+    # a completion much larger than the chunk's median cell (the arc of touching
+    # cells' joined crescents) keeps its crescent
+    best = [w or m for m, w in zip(moved, completed, strict=True)]
+    sizes = np.array([c.measures["area"] for c in best if not c.border])
+    limit = _MAX_COMPLETED_CELLS * float(np.median(sizes)) if sizes.size else math.inf
+    moved = _distinct([w if w is not None and w.measures["area"] <= limit else m
+                       for m, w in zip(moved, completed, strict=True)])
     areas = np.array([c.measures["area"] for c in moved])
     whole = np.array([not c.border for c in moved], bool)
     typical = float(np.median(areas[whole])) if whole.any() else 0.0
     floor = max(params.min_area_px, params.min_area_fraction * typical)
     return [c for c, a in zip(moved, areas, strict=True) if a >= floor]
+
+
+def _distinct(cells: list) -> list:
+    """``cells`` less those outside the channels whose centre lies within half the
+    equivalent radius of a larger one's of the same frame (two pieces of one cell's
+    crescent, each completed to the cell)."""
+    order = sorted(range(len(cells)), key=lambda i: -cells[i].measures["area"])
+    kept: list[int] = []
+    for i in order:
+        c = cells[i]
+        if c.channel < 0 and any(
+                cells[j].channel < 0 and cells[j].frame == c.frame
+                and math.hypot(cells[j].measures["x"] - c.measures["x"],
+                               cells[j].measures["y"] - c.measures["y"])
+                < 0.5 * math.sqrt(cells[j].measures["area"] / math.pi) for j in kept):
+            continue
+        kept.append(i)
+    return [cells[i] for i in sorted(kept)]
 
 
 def inset_candidate(cell, optics: CellOptics, channels, measure):
@@ -361,6 +405,155 @@ def inset_candidate(cell, optics: CellOptics, channels, measure):
     xy = optics.inset(cell.outline)
     ch = next((c for c in channels if c.id == cell.channel), None)
     return cell.moved(xy, measure_cell(xy, ch, params=measure))
+
+
+#: outside the channels, a saddle of the distance to a moved outline's edge this
+#: fraction of its largest value below both maxima separates two cells (two
+#: touching discs' saddle lies >= 0.3 radius lower unless they overlap by over a
+#: third of their diameter; a crescent's bumps are shallower)
+_FREE_SPLIT_DEPTH = 0.14
+
+
+def split_outline(xy: np.ndarray, *, depth: float, apart: float) -> list:
+    """A closed outline ``(K, 2)`` (px) split by a distance-transform watershed of its
+    inside: the pieces' outlines, or ``[xy]``.
+
+    Markers are the maxima of the distance to the edge that stand ``depth`` x its
+    largest value ``D`` above their saddles, at least ``apart`` x ``2 D`` from a
+    higher one; each basin, supersampled 2x and smoothed by half a pixel, is traced
+    at half its level.
+    """
+    import cv2
+    from skimage.morphology import h_maxima
+    from skimage.segmentation import watershed
+
+    from ..edges import outer_contours
+
+    xy = np.asarray(xy, np.float64)
+    if len(xy) < 8:
+        return [xy]
+    ss = 2
+    lo = np.floor(xy.min(axis=0)) - 2
+    size = np.ceil(xy.max(axis=0) - lo).astype(int) + 3
+    grid = (xy - lo + 0.5) * ss - 0.5
+    mask = np.zeros((size[1] * ss, size[0] * ss), np.uint8)
+    cv2.fillPoly(mask, [np.round(grid * 16).astype(np.int32)], 1, lineType=cv2.LINE_8,
+                 shift=4)
+    dist = cv2.distanceTransform(mask, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+    dmax = float(dist.max())
+    if dmax <= 0:
+        return [xy]
+    local = (dist >= cv2.dilate(dist, np.ones((3, 3), np.uint8))) & (mask > 0)
+    ys, xs = np.nonzero(local)
+    y0, x0 = np.unravel_index(int(np.argmax(dist)), dist.shape)
+    far = apart * 2 * dmax
+    if not np.any(np.hypot(ys - y0, xs - x0) >= far):
+        return [xy]   # one maximum region (most lone cells): no reconstruction
+    peaks, n = ndi.label(h_maxima(dist, depth * dmax))
+    if n < 2:
+        return [xy]
+    at = np.array(ndi.maximum_position(dist, peaks, np.arange(1, n + 1)))
+    keep = []
+    for i in np.argsort(-dist[at[:, 0], at[:, 1]], kind="stable"):
+        if all(np.hypot(*(at[i] - at[j])) >= far for j in keep):
+            keep.append(i)
+    if len(keep) < 2:
+        return [xy]
+    basins = watershed(-dist, np.where(np.isin(peaks, np.array(keep) + 1), peaks, 0),
+                       mask=mask > 0)
+    pieces = []
+    for k in np.array(keep) + 1:
+        soft = cv2.GaussianBlur((basins == k).astype(np.float32), (0, 0), 0.5 * ss)
+        loops = outer_contours(soft, 0.5, 1.0)
+        if loops:
+            q = max(loops, key=lambda v: abs(_shoelace(v)))
+            pieces.append((q + 0.5) / ss - 0.5 + lo)
+    return pieces if len(pieces) > 1 else [xy]
+
+
+#: an outline whose convex hull is at least this many times its area is a crescent
+_CRESCENT_HULL = 1.25
+#: ... or, from this many times, a cell with a dent
+_DENT_HULL = 1.05
+#: hull edges longer than this fraction of the hull's perimeter are a crescent's chord
+_CHORD_FRACTION = 0.2
+#: the completed cell is at most this many times the crescent's hull (else kept)
+_MAX_COMPLETION = 8.0
+#: an ellipse fitted to a crescent's arc with axes further apart than this ratio is
+#: replaced by a circle fitted to the arc
+_MAX_AXES = 1.6
+#: a completed cell larger than this many times the chunk's median cell keeps its
+#: crescent (the arc of touching cells' joined crescents)
+_MAX_COMPLETED_CELLS = 1.8
+
+
+def crescent_cell(xy: np.ndarray) -> np.ndarray:
+    """The whole cell of a crescent-shaped outline ``(K, 2)`` (px): an ellipse fitted
+    to the crescent's outer arc; other outlines as they are.
+
+    Under relief the cell's dark side shows and its bright side, where absorption and
+    phase contrast cancel, may stay below the threshold: the outline is the dark
+    side's crescent, whose outer arc is the cell's own edge. Its hull is at least
+    1.25 times its area; the arc is the outline's points on the hull, less those on
+    the hull's long edges (the chord across the pale side). A fit that is not a
+    plausible cell (axes over 2.5:1, more than 3 times the hull, centre outside the
+    hull's box) keeps the outline.
+    """
+    import cv2
+
+    from ..geometry import densify
+
+    xy = np.asarray(xy, np.float64)
+    if len(xy) < 8:
+        return xy
+    hull = cv2.convexHull(xy.astype(np.float32)).reshape(-1, 2).astype(np.float64)
+    hull_area = abs(_shoelace(hull))
+    area = abs(_shoelace(xy))
+    if not (area > 0 and hull_area >= _DENT_HULL * area):
+        return xy
+    if hull_area < _CRESCENT_HULL * area:
+        return densify(hull, 1.0)   # a dent: the hull is the cell
+    edges = np.roll(hull, -1, axis=0) - hull
+    lengths = np.hypot(edges[:, 0], edges[:, 1])
+    # distance of each outline point to each hull edge (segment)
+    rel = xy[:, None, :] - hull[None, :, :]
+    t = np.clip((rel * edges[None]).sum(-1) / np.maximum(lengths ** 2, 1e-12), 0, 1)
+    dist = np.hypot(*(rel - t[..., None] * edges[None]).transpose(2, 0, 1))
+    nearest = dist.argmin(axis=1)
+    on_hull = dist[np.arange(len(xy)), nearest] <= 1.0
+    long_edges = lengths > _CHORD_FRACTION * lengths.sum()
+    arc = xy[on_hull & ~long_edges[nearest]]
+    if len(arc) < 6:
+        return xy
+    (cx, cy), (a, b), angle = cv2.fitEllipse(arc.astype(np.float32))
+    if not (min(a, b) > 0 and max(a, b) <= _MAX_AXES * min(a, b)):
+        # a short arc leaves the ellipse's width free: a circle is the safer cell
+        cx, cy, r = _circle_fit(arc)
+        a = b = 2 * r
+        angle = 0.0
+    if not (math.isfinite(a) and math.pi / 4 * a * b <= _MAX_COMPLETION * hull_area):
+        return xy
+    k = max(16, int(math.pi * (a + b) / 2))
+    phi = np.linspace(0, 2 * math.pi, k, endpoint=False)
+    ca, sa = math.cos(math.radians(angle)), math.sin(math.radians(angle))
+    ex, ey = 0.5 * a * np.cos(phi), 0.5 * b * np.sin(phi)
+    return np.column_stack([cx + ex * ca - ey * sa, cy + ex * sa + ey * ca])
+
+
+def _circle_fit(xy: np.ndarray) -> tuple[float, float, float]:
+    """Centre and radius (px) of the least-squares circle through points ``(K, 2)``
+    (algebraic fit; NaN if degenerate)."""
+    x, y = xy[:, 0] - xy[:, 0].mean(), xy[:, 1] - xy[:, 1].mean()
+    m = np.column_stack([x, y, np.ones_like(x)])
+    try:
+        (p, q, c), *_ = np.linalg.lstsq(m, x * x + y * y, rcond=None)
+    except np.linalg.LinAlgError:
+        return math.nan, math.nan, math.nan
+    r2 = c + 0.25 * (p * p + q * q)
+    if not r2 > 0:
+        return math.nan, math.nan, math.nan
+    return (float(0.5 * p + xy[:, 0].mean()), float(0.5 * q + xy[:, 1].mean()),
+            float(math.sqrt(r2)))
 
 
 def inset_outline(xy: np.ndarray, d: float, *, along: float | None = None,

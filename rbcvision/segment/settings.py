@@ -54,7 +54,8 @@ class SegmentParams:
     hull is the cell (> 1)."""
 
     split: bool = True
-    """Split touching cells at the narrowing of their union outline."""
+    """Split touching cells at the narrowing of their union outline (outside every
+    channel: at the saddles of the distance to its edge, a watershed)."""
     split_method: Literal["notch", "watershed"] = "notch"
     """``"notch"``: cut at the width minima of the outline along its channel, along the
     shape of the cluster's free rear; ``"watershed"``: a distance-transform watershed

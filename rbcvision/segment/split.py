@@ -134,12 +134,14 @@ class Splitter:
         return rear, rear_low
 
 
-def watershed_pieces(around, xy, level, origin, p: SegmentParams) -> list:
+def watershed_pieces(around, xy, level, origin, p: SegmentParams, *,
+                     depth: float | None = None) -> list:
     """Pieces of outline ``xy`` (image px; ``origin`` the crop's corner, ``around`` the
     crop as traced at ``level``) split by a distance-transform watershed (``[xy]`` if it
     has one basin): markers are the maxima of the distance to the edge of the
-    outline's pixel mask that stand ``notch_depth`` x its largest value above their
-    saddles (a width dip of ``notch_depth``, as the notch method asks), and each
+    outline's pixel mask that stand ``depth`` (default ``notch_depth``: a width dip
+    of that much, as the notch method asks) x its largest value above their
+    saddles, and each
     basin's pixels, on the crop as traced, give its piece's contour. (OpenCV's and
     scikit-image's pieces: the method a user would otherwise pick, as they would.)"""
     import cv2
@@ -159,7 +161,7 @@ def watershed_pieces(around, xy, level, origin, p: SegmentParams) -> list:
     y0, x0 = np.unravel_index(int(np.argmax(dist)), dist.shape)
     if not np.any(np.hypot(ys - y0, xs - x0) >= apart):
         return [xy]
-    peaks, n = label(h_maxima(dist, p.notch_depth * dmax))
+    peaks, n = label(h_maxima(dist, (p.notch_depth if depth is None else depth) * dmax))
     if n < 2:
         return [xy]
     # markers closer than a piece's shortest length (min_piece_widths x the widest

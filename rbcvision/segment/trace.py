@@ -20,11 +20,16 @@ from ..measure import MeasureParams, measure_cell
 from ..selection import select_kth
 from .candidate import Candidate
 from .settings import SegmentParams
-from .split import Splitter
+from .split import Splitter, watershed_pieces
 
 #: cells per chunk whose edge widths are measured (their median is what is used;
 #: measuring every cell costs ~8 % of the detection)
 _EDGE_CELLS = 40
+#: outside the channels, a saddle of the distance to the edge this fraction of its
+#: largest value below both maxima separates two cells (a crescent's bumps are
+#: shallower; two touching discs' saddle lies >= 0.3 radius lower unless they overlap
+#: by over a third of their diameter)
+_FREE_SPLIT_DEPTH = 0.14
 
 
 class RegionTracer:
@@ -40,6 +45,9 @@ class RegionTracer:
         The frame's shape.
     corner : (y0, x0)
         Image position of the crop's first pixel.
+    split_free : bool
+        Split touching cells outside every channel here (False: the caller does, as
+        the phase optics' path does once its outlines are moved inward).
 
     Attributes
     ----------
@@ -50,8 +58,10 @@ class RegionTracer:
         absorbing cells.
     """
 
-    def __init__(self, params: SegmentParams, measure: MeasureParams, channels, shape, corner):
+    def __init__(self, params: SegmentParams, measure: MeasureParams, channels, shape, corner,
+                 *, split_free: bool = True):
         self.p = params
+        self.split_free = split_free
         self.m = measure
         self.channels = channels
         self.shape = shape
@@ -90,6 +100,11 @@ class RegionTracer:
             if self.p.split and ch is not None:
                 pieces, tilted = self.splitter.pieces(vals, vals if ringlike else around, xy,
                                                       level, ch, (ox, oy))
+            elif self.p.split and self.split_free:
+                # outside every channel no axis orders the cells: touching ones are
+                # split where the distance to their union's edge has a saddle
+                pieces = watershed_pieces(vals if ringlike else around, xy, level, (ox, oy),
+                                          self.p, depth=_FREE_SPLIT_DEPTH)
             found.append((ch, pieces, tilted))
         if len(found) > 1:
             # specks beside a cell (a ring cell's dark spot) are not cells; "small"

@@ -1,0 +1,98 @@
+"""Touching cells split outside every channel (a chamber), under the wave optics.
+
+Truth from the renderer (rbcvision.render.render_frame): round cells of 7.8 um at
+0.25 um/px, in touching pairs (centres 0.85-0.95 diameters apart, any orientation)
+and alone, scattered over a view with no channel; the background from empty frames of
+the same optics.
+"""
+
+import math
+
+import numpy as np
+import pytest
+
+from rbcvision.background import background_from_samples
+from rbcvision.render import optics_preset
+from rbcvision.render.optics import render_frame
+from rbcvision.segment import detect_cells
+from rbcvision.segment.optics import CellOptics, crescent_cell
+
+UM = 0.25
+DIAMETER_PX = 7.8 / UM
+SHAPE = (200, 280)
+
+
+def _circle(cx, cy, r, k=96):
+    t = np.linspace(0, 2 * math.pi, k, endpoint=False)
+    return np.column_stack([cx + r * np.cos(t), cy + r * np.sin(t)])
+
+
+def _layout(rng):
+    """Centres (x, y) px of two touching pairs and two lone cells, apart from each
+    other and from the border."""
+    r = DIAMETER_PX / 2
+    slots = [(60, 55), (200, 55), (70, 145), (210, 145)]
+    centres = []
+    for k, (sx, sy) in enumerate(slots):
+        sx, sy = sx + rng.uniform(-6, 6), sy + rng.uniform(-6, 6)
+        if k < 2:
+            a = rng.uniform(0, math.pi)
+            d = rng.uniform(0.85, 0.95) * 2 * r
+            u = np.array([math.cos(a), math.sin(a)]) * d / 2
+            centres += [(sx - u[0], sy - u[1]), (sx + u[0], sy + u[1])]
+        else:
+            centres.append((sx, sy))
+    return np.array(centres)
+
+
+def _frames(preset: str, seed: int, n: int = 8):
+    rng = np.random.default_rng(seed)
+    optics = optics_preset(preset, um_per_px=UM)
+    empty = [render_frame([], SHAPE, optics=optics, seed=seed * 100 + 50 + f) for f in range(n)]
+    frames, truth = [], []
+    for f in range(n):
+        c = _layout(rng)
+        outlines = [_circle(x, y, DIAMETER_PX / 2) for x, y in c]
+        frames.append(render_frame(outlines, SHAPE, optics=optics, seed=seed * 100 + f))
+        truth.append(c)
+    return np.asarray(frames, np.float32), truth, np.asarray(empty, np.float32)
+
+
+@pytest.mark.parametrize("preset,kind", [
+    pytest.param("relief", "relief", marks=pytest.mark.xfail(
+        strict=True, reason="open: under the rendered relief preset the energy of "
+        "touching cells merges across their neck, so pairs stay one outline")),
+    ("defocus_above", "defocus"), ("in_focus", "dark")])
+def test_touching_cells_in_a_chamber_split(preset, kind):
+    frames, truth, empty = _frames(preset, seed=3)
+    bg = background_from_samples(empty, np.arange(len(empty)))
+    fg = bg.foreground(frames, 0)
+    det = detect_cells(fg, 0, [], optics=CellOptics(kind=kind), noise=bg.noise,
+                       um_per_px=UM)
+    once = 0
+    n = 0
+    for f, centres in enumerate(truth):
+        d = det[det["frame"] == f]
+        for x, y in centres:
+            dist = np.hypot(d["x"] - x, d["y"] - y)
+            once += int((dist < 0.25 * DIAMETER_PX).sum() == 1)
+            n += 1
+    assert once >= 0.95 * n, f"{preset}: {once} of {n} cells found once"
+    assert len(det) <= 1.05 * n, f"{preset}: {len(det)} detections of {n} cells"
+
+
+def test_crescent_completed_to_its_cell():
+    # the dark half-ring of a round cell (outer arc r = 16 px over 200 degrees, 5 px
+    # thick): completed, the centre within 1 px and the radius within 1 px
+    r, t = 16.0, np.radians(np.linspace(-100, 100, 60))
+    outer = np.column_stack([50 + r * np.cos(t), 40 + r * np.sin(t)])
+    inner = np.column_stack([50 + (r - 5) * np.cos(t[::-1]), 40 + (r - 5) * np.sin(t[::-1])])
+    xy = crescent_cell(np.vstack([outer, inner]))
+    centre = xy.mean(axis=0)
+    radius = np.hypot(*(xy - centre).T).mean()
+    assert np.hypot(*(centre - (50, 40))) < 1.0 and abs(radius - r) < 1.0
+
+
+def test_round_outline_not_completed():
+    xy = _circle(30, 30, 12)
+    assert crescent_cell(xy) is not None and np.array_equal(crescent_cell(xy), xy)
