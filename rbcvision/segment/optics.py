@@ -380,21 +380,41 @@ def phase_cells(cells: list, optics: CellOptics, channels, measure, params) -> l
 
 
 def _distinct(cells: list) -> list:
-    """``cells`` less those outside the channels whose centre lies within half the
-    equivalent radius of a larger one's of the same frame (two pieces of one cell's
-    crescent, each completed to the cell)."""
+    """``cells`` less those outside the channels that lie mostly (over half of their
+    equivalent disc) on a larger one's of the same frame: two pieces of one cell's
+    crescent, each completed to the cell."""
     order = sorted(range(len(cells)), key=lambda i: -cells[i].measures["area"])
+    disc = [(c.measures["x"], c.measures["y"], math.sqrt(c.measures["area"] / math.pi))
+            for c in cells]
     kept: list[int] = []
     for i in order:
         c = cells[i]
         if c.channel < 0 and any(
                 cells[j].channel < 0 and cells[j].frame == c.frame
-                and math.hypot(cells[j].measures["x"] - c.measures["x"],
-                               cells[j].measures["y"] - c.measures["y"])
-                < 0.5 * math.sqrt(cells[j].measures["area"] / math.pi) for j in kept):
+                and _disc_overlap(disc[j], disc[i]) > _MAX_SHARED for j in kept):
             continue
         kept.append(i)
     return [cells[i] for i in sorted(kept)]
+
+
+#: a cell outside the channels sharing more than this fraction of its equivalent
+#: disc with a larger one's is a second piece of that cell
+_MAX_SHARED = 0.5
+
+
+def _disc_overlap(big, small) -> float:
+    """Area shared by two discs ``(x, y, r)`` over the second one's area."""
+    (x1, y1, r1), (x2, y2, r2) = big, small
+    d = math.hypot(x1 - x2, y1 - y2)
+    if not r2 > 0 or d >= r1 + r2:
+        return 0.0
+    if d <= abs(r1 - r2):
+        return 1.0 if r2 <= r1 else (r1 / r2) ** 2
+    a1 = r1 * r1 * math.acos((d * d + r1 * r1 - r2 * r2) / (2 * d * r1))
+    a2 = r2 * r2 * math.acos((d * d + r2 * r2 - r1 * r1) / (2 * d * r2))
+    k = 0.5 * math.sqrt(max((-d + r1 + r2) * (d + r1 - r2) * (d - r1 + r2) * (d + r1 + r2),
+                            0.0))
+    return (a1 + a2 - k) / (math.pi * r2 * r2)
 
 
 def inset_candidate(cell, optics: CellOptics, channels, measure):
