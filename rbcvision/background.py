@@ -105,6 +105,19 @@ class Background:
         # and its cost no longer grows with the frame (a 2048 x 2048 frame had 600k).
         self._gain_sel = np.arange(0, self.image.size,
                                    max(7, self.image.size // _GAIN_SAMPLES))
+        self._handover = None   # (indices, frames) kept by estimate_background
+
+    def take_samples(self):
+        """The sample frames :func:`estimate_background` kept for the optics'
+        recognition, once: ``(indices, frames)`` (float32, ``(n, H, W)``; the samples'
+        rows :func:`handover_rows`), or None (taken already, or built from samples
+        in memory). Taking them frees them."""
+        kept, self._handover = self._handover, None
+        return kept
+
+    def __getstate__(self):
+        # the handed-over frames never travel to worker processes
+        return {**self.__dict__, "_handover": None}
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -252,8 +265,24 @@ def estimate_background(recording, *, params: BackgroundParams | None = None) ->
     if len(samples) < 3:
         warnings.warn(f"background from {len(samples)} frame(s): moving cells cannot be "
                       "told from the background; give more frames", stacklevel=2)
-    return background_from_samples(samples, pick, params=params,
-                                   step=recording.params.step)
+    bg = background_from_samples(samples, pick, params=params, step=recording.params.step)
+    # the optics' recognition reads a few of these samples next: they are handed
+    # over (Background.take_samples) instead of read and decoded again
+    rows = handover_rows(len(pick))
+    bg._handover = (pick[rows].copy(), samples[rows].copy())
+    return bg
+
+
+#: sample frames of the background handed over to the optics' recognition
+HANDOVER_SAMPLES = 8
+
+
+def handover_rows(n: int) -> np.ndarray:
+    """Rows of ``n`` background samples (spread evenly, at most
+    :data:`HANDOVER_SAMPLES`) that :meth:`Background.take_samples` hands over."""
+    if n <= 0:
+        return np.zeros(0, np.int64)
+    return np.unique(np.linspace(0, n - 1, min(HANDOVER_SAMPLES, n)).round().astype(np.int64))
 
 
 def background_from_samples(samples: np.ndarray, indices, *,

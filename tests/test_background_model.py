@@ -189,3 +189,38 @@ def test_leave_one_out_medians_from_the_sorted_samples(n):
     # and spread over the grey-level steps (1 level, in contrast units against them)
     assert _loo_noise(np.sort(x.T, axis=1), x, 1.0) == pytest.approx(
         _robust_std(1 - x / others, 1.0 / others), rel=1e-6)
+
+
+class _CountingReads:
+    """A recording that counts the frames read through it."""
+
+    def __init__(self, rec):
+        self._rec, self.read_frames = rec, 0
+
+    def __getattr__(self, name):
+        return getattr(self._rec, name)
+
+    def read(self, idx):
+        self.read_frames += len(np.atleast_1d(idx))
+        return self._rec.read(idx)
+
+
+def test_optics_take_the_background_samples_instead_of_reading(tmp_path):
+    import pickle
+
+    from rbcvision.segment.optics import optics_of_recording
+
+    frames, _ = _scene(40)
+    path = tmp_path / "s.tif"
+    tifffile.imwrite(path, frames)
+    with open_recording(path) as rec:
+        counted = _CountingReads(rec)
+        bg = estimate_background(counted)
+        assert pickle.loads(pickle.dumps(bg)).take_samples() is None   # not shipped
+        before = counted.read_frames
+        handed = optics_of_recording(counted, bg)
+        assert counted.read_frames == before          # nothing read again
+        assert bg.take_samples() is None              # handed over once
+        read = optics_of_recording(counted, bg)       # now read: same optics
+        assert counted.read_frames > before
+    assert handed == read

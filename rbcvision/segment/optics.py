@@ -660,10 +660,6 @@ def _shoelace(xy: np.ndarray) -> float:
     return 0.5 * float(np.dot(x, np.roll(y, -1)) - np.dot(np.roll(x, -1), y))
 
 
-#: sample frames of the background the recognition reads again
-_SAMPLES = 8
-
-
 def optics_of_recording(recording, background, setting: str = "auto",
                         mask: np.ndarray | None = None) -> CellOptics:
     """The optics the segmenter uses for a recording (before its frames stream).
@@ -673,7 +669,8 @@ def optics_of_recording(recording, background, setting: str = "auto",
     recording : Recording
         The recording (as cropped to the view).
     background : Background
-        Its background; up to 8 of its sample frames are read again.
+        Its background; up to 8 of its sample frames are measured (those
+        :func:`~rbcvision.background.estimate_background` kept, else read again).
     setting : str
         ``[segment] optics``: ``"auto"`` recognises (:func:`recognise_optics`);
         ``"dark"`` forces dark cells without reading a frame; ``"relief"`` or
@@ -687,12 +684,18 @@ def optics_of_recording(recording, background, setting: str = "auto",
     """
     if setting == "dark":
         return CellOptics(kind="dark", forced=True)
+    from ..background import handover_rows
+
     idx = np.asarray(background.sample_indices, np.int64)
     if idx.size == 0:
         return CellOptics()
-    idx = idx[np.linspace(0, idx.size - 1, min(_SAMPLES, idx.size)).round().astype(int)]
-    idx = np.unique(idx)
-    fg = background.foreground(recording.read(idx), int(idx[0]), indices=idx)
+    idx = np.unique(idx[handover_rows(idx.size)])
+    kept = background.take_samples() if hasattr(background, "take_samples") else None
+    if kept is not None and np.array_equal(kept[0], idx):
+        frames = kept[1]   # the background's own samples: not read again
+    else:
+        frames = recording.read(idx)
+    fg = background.foreground(frames, int(idx[0]), indices=idx)
     if mask is not None:
         fg *= mask
     # a forced phase kind keeps the measured numbers (the relief direction)
