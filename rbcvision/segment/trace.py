@@ -30,6 +30,9 @@ _EDGE_CELLS = 40
 #: shallower; two touching discs' saddle lies >= 0.3 radius lower unless they overlap
 #: by over a third of their diameter)
 _FREE_SPLIT_DEPTH = 0.14
+#: ... and only an outline whose convex hull is less than this many times its area
+#: (two touching discs: 1.14; a ring cell's dark crescent: more)
+_SOLID_HULL = 1.25
 
 
 class RegionTracer:
@@ -100,9 +103,10 @@ class RegionTracer:
             if self.p.split and ch is not None:
                 pieces, tilted = self.splitter.pieces(vals, vals if ringlike else around, xy,
                                                       level, ch, (ox, oy))
-            elif self.p.split and self.split_free:
+            elif self.p.split and self.split_free and not ringlike and _solid(xy):
                 # outside every channel no axis orders the cells: touching ones are
-                # split where the distance to their union's edge has a saddle
+                # split where the distance to their union's edge has a saddle (not a
+                # crescent, whose bumps would cut one cell into pieces)
                 pieces = watershed_pieces(vals if ringlike else around, xy, level, (ox, oy),
                                           self.p, depth=_FREE_SPLIT_DEPTH)
             found.append((ch, pieces, tilted))
@@ -214,6 +218,15 @@ class RegionTracer:
         if deep != 1:
             return xy
         return densify(hull, 1.0)
+
+
+def _solid(xy: np.ndarray) -> bool:
+    """Whether an outline's convex hull is under ``_SOLID_HULL`` times its area."""
+    import cv2
+
+    area = outline_area(xy)
+    hull = cv2.convexHull(xy.astype(np.float32))
+    return area > 0 and cv2.contourArea(hull) < _SOLID_HULL * area
 
 
 def edge_width_px(vals: np.ndarray, contrast: float, outlines) -> float:
