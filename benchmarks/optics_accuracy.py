@@ -5,7 +5,8 @@ For each preset (``rbcvision.render.optics_preset``) and pixel size, a channel s
 rendered with the wave image model, processed with ``[segment] optics = "auto"`` and
 scored against the truth (the physical boundary) with
 :func:`rbcvision.validate.score_tables`. Prints one row per preset: the recognised
-optics and the image-stage metrics of ``rbcvision.validate.TARGETS``. A second table
+optics, every metric of ``rbcvision.validate.TARGETS`` and how many targets it
+misses. A second table
 runs the segmentation alone with the true channel (under relief and defocus the
 channel finder does not find the channel yet, and without it touching cells are not
 split): the share of true cells found by exactly one detection, the detections left
@@ -34,11 +35,16 @@ from rbcvision.render import (
     write_recording,
 )
 from rbcvision.render.scene import random_train
-from rbcvision.validate import score_tables
+from rbcvision.validate import TARGETS, missed_targets, score_tables
 
 PRESETS = ("dark", "in_focus", "relief", "defocus_above", "defocus_below")
-METRICS = ("precision", "recall", "centroid_err_um", "length_err_um", "gap_err_um",
-           "cluster_n_acc")
+#: every target of ``validate`` (rbcvision.validate.TARGETS), in its order
+METRICS = tuple(TARGETS)
+#: their column heads
+SHORT = {"precision": "prec", "recall": "recall", "centroid_err_um": "centr_um",
+         "length_err_um": "len_um", "gap_err_um": "gap_um", "offset_err_um": "offs_um",
+         "velocity_rel_err": "v_rel", "velocity_rel_err_p90": "v_rel_p90",
+         "cluster_n_acc": "clust_n", "link_acc": "links", "adhering_acc": "adhering"}
 
 
 MIXES = {"pairs": {"single": 0.5, "hydrodynamic": 0.5}, "singles": {"single": 1.0}}
@@ -125,16 +131,17 @@ def main(argv=None) -> None:
     ap.add_argument("--mix", default="pairs,singles")
     args = ap.parse_args(argv)
     head = f"{'preset':14s} {'mix':8s} {'um/px':>5s} {'found':8s} " + " ".join(
-        f"{m[:12]:>12s}" for m in METRICS) + f" {'n_truth':>7s} {'cpu_s':>6s}"
+        f"{SHORT[m]:>9s}" for m in METRICS) + f" {'n_truth':>7s} {'cpu_s':>6s} missed"
     print(head)
     with tempfile.TemporaryDirectory() as tmp:
         for um in (float(u) for u in args.um.split(",")):
             for mix in args.mix.split(","):
                 for preset in args.presets.split(","):
                     s = run_one(preset, um, args.frames, args.optics, Path(tmp), mix)
+                    missed = missed_targets(s)
                     print(f"{preset:14s} {mix:8s} {um:5.2f} {s['optics']:8s} " + " ".join(
-                        f"{s[m]:12.3f}" for m in METRICS) + f" {s['n_truth']:7d} "
-                        f"{s['cpu_s']:6.1f}", flush=True)
+                        f"{s.get(m, np.nan):9.3f}" for m in METRICS) + f" {s['n_truth']:7d} "
+                        f"{s['cpu_s']:6.1f} {len(missed)}", flush=True)
     print("\nsegmentation alone, true channel (the channel finder may miss it):")
     print(f"{'preset':14s} {'mix':8s} {'um/px':>5s} {'found':8s} {'found_once':>10s} "
           f"{'extra':>5s} {'centroid_um':>11s} {'length_um':>9s} {'n_truth':>7s}")

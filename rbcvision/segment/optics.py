@@ -399,7 +399,7 @@ def _distinct(cells: list) -> list:
 
 #: a cell outside the channels sharing more than this fraction of its equivalent
 #: disc with a larger one's is a second piece of that cell
-_MAX_SHARED = 0.5
+_MAX_SHARED = 0.15
 
 
 def _disc_overlap(big, small) -> float:
