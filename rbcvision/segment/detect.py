@@ -59,7 +59,8 @@ def detect_cells(foreground: np.ndarray, start_index: int, channels, *,
         Noise of the unsmoothed foreground (``Background.noise``, contrast units);
         estimated from the chunk if omitted.
     um_per_px : float, optional
-        Pixel size (um), for ``segment.fit_alone = "auto"`` (without it: not fitted).
+        Pixel size (um), for ``segment.fit_alone = "auto"`` (without it: not fitted)
+        and the phase optics' inset (a physical length with it).
     stats : dict, optional
         Filled with counters: ``chunks`` (1), ``frames``, ``empty_frames``, ``blobs``,
         ``splits``, ``corrected_pairs``, ``fitted``, ``fitted_alone_chunks``; and the image's
@@ -92,6 +93,8 @@ def detect_cells(foreground: np.ndarray, start_index: int, channels, *,
     (y0, y1, x0, x1), inside = _region(channels if segment.crop_to_channels else [],
                                        (h, w), segment.channel_margin_px)
     phase = optics is not None and optics.phase
+    if phase and um_per_px and optics.um_per_px != um_per_px:
+        optics = replace(optics, um_per_px=float(um_per_px))   # the inset in um
     if phase:
         # every cell one positive blob; its noise is measured on it, and the dark-cell
         # rules (rings, the optics' kernel fit) do not apply to it

@@ -56,6 +56,13 @@ _BLOB_SIGMAS = 6.0
 #: per kind, from benchmarks/optics_accuracy.py on the wave model's presets at
 #: 0.25 um/px (relief; defocus: defocus_above)
 _INSET_PX = {"relief": 3.9, "defocus": 4.8}
+#: the pixel size those insets were calibrated at (um); with a known pixel size the
+#: inset is ``_INSET_FIXED_PX`` (the energy's own smoothing and closing, in px) plus
+#: the rest as a physical length (the optics' blur and rings): on defocus_above
+#: singles with the true channel the best insets were ~5.2, 4.8 and ~3.5 px at 0.2,
+#: 0.25 and 0.35 um/px, ~1.2 px + 0.8 um (docs/image_stages.md)
+_INSET_CALIBRATED_UM_PER_PX = 0.25
+_INSET_FIXED_PX = 1.2
 #: supersampling of the mask an outline is eroded in (px per px)
 _INSET_SUPERSAMPLE = 4
 #: further inset of a relief cell's dark and bright sides (px), from the same benchmark
@@ -86,6 +93,8 @@ class CellOptics:
         Smoothing of the contrast energy (phase optics), px.
     forced : bool
         Set by ``[segment] optics`` rather than recognised.
+    um_per_px : float
+        Pixel size (um; NaN unknown): the inset is then mostly a physical length.
     """
 
     kind: str = "dark"
@@ -96,6 +105,7 @@ class CellOptics:
     cells: int = 0
     energy_sigma_px: float = _ENERGY_SIGMA_PX
     forced: bool = False
+    um_per_px: float = math.nan
 
     @property
     def phase(self) -> bool:
@@ -111,8 +121,13 @@ class CellOptics:
     @property
     def inset_px(self) -> float:
         """How far inside the traced outline the cell's physical edge lies, px (the
-        part in every direction)."""
-        return _INSET_PX.get(self.kind, 0.0)
+        part in every direction): where ``um_per_px`` is known, 1.2 px plus a
+        physical length, else the pixels calibrated at 0.25 um/px."""
+        px = _INSET_PX.get(self.kind, 0.0)
+        if px > 0 and math.isfinite(self.um_per_px) and self.um_per_px > 0:
+            fixed = min(_INSET_FIXED_PX, px)
+            return fixed + (px - fixed) * _INSET_CALIBRATED_UM_PER_PX / self.um_per_px
+        return px
 
     @property
     def relief_inset_px(self) -> tuple[float, float]:
