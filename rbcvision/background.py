@@ -78,6 +78,10 @@ class Background:
         Fraction of the sampled frames in which something moved over each pixel.
     cell_size_px : float
         Median equivalent diameter of the moving blobs in the samples (NaN if none).
+    blob_size_px : float
+        The same for blobs of contrast of either sign, filled (NaN if none): whole
+        cells also under relief and defocus, where ``cell_size_px`` is the size of
+        their dark part.
     sample_indices : (n,) int64
         Input frames the model was built from.
     """
@@ -98,6 +102,7 @@ class Background:
         self.activity = (np.zeros(self.image.shape, np.float32) if activity is None
                          else activity.astype(np.float32))
         self.cell_size_px = float(cell_size_px)
+        self.blob_size_px = float(cell_size_px)
         self.sample_indices = (np.zeros(0, np.int64) if sample_indices is None
                                else np.asarray(sample_indices, np.int64))
         # A median gain from ~4096 pixels spread over the frame (every 7th at least)
@@ -356,6 +361,19 @@ def background_from_samples(samples: np.ndarray, indices, *,
     if cells.any():  # outline at half the typical contrast, so sizes are true sizes
         cells &= smooth > 0.5 * float(np.percentile(smooth[cells], 90))
     cells, bg.cell_size_px = _blobs(cells)
+    # the same on contrast of either sign: under relief or defocus the darkness is
+    # only part of a cell (a crescent, a ring) and cell_size_px its part's size
+    # (the contrast energy, as the optics' recognition measures it: |G_1 * fg| smoothed
+    # by 2.5 px joins a relief cell's dark and bright sides; less its median)
+    either = ndi.gaussian_filter(np.abs(ndi.gaussian_filter(fg, (0, 1.0, 1.0), truncate=3.0)),
+                                 (0, 2.5, 2.5), truncate=3.0)
+    either -= np.median(either[:, ::2, ::2])
+    blobs = either > 5.0 * max(_robust_std(either), 1e-6)
+    if blobs.any():
+        blobs &= either > 0.5 * float(np.percentile(either[blobs], 90))
+    # (only where something moved: the smoothed energy of noise alone has blobs too)
+    bg.blob_size_px = (_blobs(_filled(blobs))[1] if np.isfinite(bg.cell_size_px)
+                       else float("nan"))
     bg.activity = cells.mean(axis=0).astype(np.float32)
     bg.sample_indices = indices
     log.debug("background: %d samples, noise %.4g, cell size %.3g px", len(s), bg.noise,
@@ -496,6 +514,11 @@ def _band_median(rows, lower, upper, *, min_count, fallback):
     bad = count < min_count
     med[bad] = np.nan if fallback is None else fallback[bad]
     return med.astype(np.float32)
+
+
+def _filled(masks: np.ndarray) -> np.ndarray:
+    """Each frame's mask with its holes filled (a ring's pale inside)."""
+    return np.stack([ndi.binary_fill_holes(m) for m in masks]) if len(masks) else masks
 
 
 def _blobs(cells: np.ndarray):

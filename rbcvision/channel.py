@@ -65,7 +65,7 @@ def find_channels(background, *, params: ChannelParams | None = None) -> list[Ch
     ----------
     background : Background
         From :func:`rbcvision.background.estimate_background` (uses ``image``,
-        ``activity``, ``noise`` and ``cell_size_px``).
+        ``activity``, ``noise``, ``cell_size_px`` and ``blob_size_px``).
     params : ChannelParams, optional
 
     Returns
@@ -83,7 +83,10 @@ def find_channels(background, *, params: ChannelParams | None = None) -> list[Ch
     # noise of the median image, not of one frame (a median of n samples: 1.25/sqrt(n))
     n_samples = max(1, len(getattr(background, "sample_indices", ())))
     noise = float(getattr(background, "noise", 0.0)) * 1.2533 / math.sqrt(n_samples)
-    cell = float(getattr(background, "cell_size_px", np.nan))
+    # a cell's size: under relief and defocus its dark part is only a piece of it
+    cell = float(np.nanmax([getattr(background, "cell_size_px", np.nan),
+                            getattr(background, "blob_size_px", np.nan), -np.inf]))
+    cell = cell if math.isfinite(cell) else math.nan
     orientations = (("horizontal", "vertical") if params.orientation == "auto"
                     else (params.orientation,))
     proposal = dominant_direction(image)
