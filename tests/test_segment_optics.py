@@ -64,14 +64,25 @@ def _found_once(det, truth) -> tuple[int, int]:
     return found, len(cells)
 
 
-def test_relief_cells_one_detection_each(rendered):
-    # isolated cells (singles only): every true cell found once, no extra pieces
+@pytest.mark.parametrize("where", [
+    "outside channels",
+    pytest.param("in the channel", marks=pytest.mark.xfail(
+        strict=True, reason="issue 20, open: in a channel (parachutes may be concave, so "
+        "crescents are not completed) 3 of 47 relief outlines reach 7-10 px along the "
+        "axis past their cell, beyond a quarter of its length")),
+])
+def test_relief_cells_one_detection_each(rendered, where):
+    # isolated cells (singles only): every true cell found once, no extra pieces; the
+    # channel is found under relief since the background measures whole cells'
+    # size, so both paths are tested (this test ran outside channels before)
     preset, frames, truth, bg, _ = rendered
     if preset != "relief":
         pytest.skip("relief only")
     fg = bg.foreground(frames.astype(np.float32), 0)
-    det = detect_cells(fg, 0, find_channels(bg), optics=CellOptics(kind="relief"),
-                       um_per_px=UM)
+    channels = find_channels(bg)
+    assert len(channels) == 1
+    det = detect_cells(fg, 0, channels if where == "in the channel" else [],
+                       optics=CellOptics(kind="relief"), um_per_px=UM)
     found, n = _found_once(det, truth)
     assert found >= 0.95 * n, f"{found} of {n} cells found once"
     assert len(det) <= 1.1 * n
@@ -120,3 +131,48 @@ def test_forced_optics_and_bad_setting():
     assert math.isnan(CellOptics().dark_cover)
     with pytest.raises(RbcVisionError, match="segment.optics"):
         SegmentParams(optics="phase")
+
+
+def test_the_summary_records_the_optics_as_detection_used_them(tmp_path):
+    # the inset the summary reports is the one detect_cells applied: in um where the
+    # recording's pixel size is known (0.35 um/px: fewer pixels than at 0.25)
+    from rbcvision.pipeline import process_video
+    from rbcvision.render import write_recording
+
+    um = 0.35
+    rng = np.random.default_rng(4)
+    groups = random_train(rng, view_length_um=480 * um, duration_s=16 / 30.0,
+                          velocity_um_s=1390.0, mix={"single": 1.0}, kinds=("parachute",))
+    spec = SceneSpec(width_px=480, height_px=int(round(22 / um)), um_per_px=um, fps=30.0,
+                     n_frames=16, channels=(ChannelSpec(flow=1),), groups=groups,
+                     optics=optics_preset("defocus_above", um_per_px=um))
+    frames, _, _ = render_recording(spec, seed=5)
+    path = write_recording(frames, tmp_path / "defocus.tif", um_per_px=um, fps=30.0)
+    s = process_video(path).summary["optics"]
+    assert s["kind"] == "defocus" and s["um_per_px"] == um
+    assert s["inset_px"] == pytest.approx(CellOptics(kind="defocus", um_per_px=um).inset_px)
+    assert s["inset_px"] < CellOptics(kind="defocus").inset_px
+
+
+@pytest.mark.parametrize("preset, kind", [("relief", "relief"), ("defocus_above", "defocus"),
+                                          ("dark", "dark")])
+@pytest.mark.parametrize("um", [0.2, 0.35])
+def test_optics_recognised_at_the_ends_of_the_pixel_range(preset, kind, um, tmp_path):
+    # the recognition's smoothing follows the cells' size in pixels (no calibration
+    # needed): with 2.5 px at 0.35 um/px defocus and relief were taken for dark
+    from rbcvision.background import estimate_background
+    from rbcvision.reading import open_recording
+    from rbcvision.render import write_recording
+    from rbcvision.segment.optics import optics_of_recording
+
+    rng = np.random.default_rng(2)
+    groups = random_train(rng, view_length_um=480 * um, duration_s=16 / 30.0,
+                          velocity_um_s=1390.0, mix={"single": 0.5, "hydrodynamic": 0.5},
+                          kinds=("parachute",))
+    spec = SceneSpec(width_px=480, height_px=int(round(22 / um)), um_per_px=um, fps=30.0,
+                     n_frames=16, channels=(ChannelSpec(flow=1),), groups=groups,
+                     optics=optics_preset(preset, um_per_px=um))
+    frames, _, _ = render_recording(spec, seed=3)
+    path = write_recording(frames, tmp_path / "rec.tif")   # no calibration
+    with open_recording(path) as rec:
+        assert optics_of_recording(rec, estimate_background(rec)).kind == kind

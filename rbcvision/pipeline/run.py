@@ -181,7 +181,9 @@ def _process(path: Path, calibration, config, viscosity_mPas, notes: list, *, th
         work_s=col.work_s, parallel=col.parallel, quality=quality, notes=notes,
         config=config)
     summary["fragments"] = fragments.to_dict()
-    summary["optics"] = optics.to_dict()
+    # as detect_cells used them: its inset in um where the pixel size is known
+    summary["optics"] = dataclasses.replace(
+        optics, um_per_px=calibration.um_per_px or math.nan).to_dict()
     summary["view"] = (None if view is None else
                        {"box": list(view.box), "masked": view.mask is not None})
     if col.field is not None:

@@ -36,6 +36,9 @@ from scipy import ndimage as ndi
 #: dark and bright parts more surely, and nearby cells too (1.5-2.5 px tried, see
 #: docs/image_stages.md)
 _ENERGY_SIGMA_PX = 1.5
+# recognise_optics' smoothing (px) and the cells' size (px across) it was measured on
+_RECOGNITION_SIGMA_PX = 2.5
+_RECOGNITION_CELL_PX = 30.0
 #: the values of ``[segment] optics``; "auto" recognises one per recording
 OPTICS = ("auto", "dark", "relief", "defocus")
 #: a median ``dark_cover`` below this: the darkness covers only part of each cell
@@ -242,7 +245,7 @@ def filled_energy(fg: np.ndarray, sigma_px: float) -> np.ndarray:
     return e
 
 
-def recognise_optics(fg: np.ndarray, *, energy_sigma_px: float = 2.5,
+def recognise_optics(fg: np.ndarray, *, energy_sigma_px: float = _RECOGNITION_SIGMA_PX,
                      min_area_px: float = 40.0) -> CellOptics:
     """Recognise the optics from sample foreground frames.
 
@@ -714,4 +717,19 @@ def optics_of_recording(recording, background, setting: str = "auto",
     if mask is not None:
         fg *= mask
     # a forced phase kind keeps the measured numbers (the relief direction)
-    return resolve_optics(setting, recognise_optics(fg))
+    return resolve_optics(setting, recognise_optics(
+        fg, energy_sigma_px=recognition_sigma_px(getattr(background, "blob_size_px", None))))
+
+
+def recognition_sigma_px(cell_px: float | None) -> float:
+    """Smoothing of :func:`recognise_optics` for cells ``cell_px`` across (the
+    background's ``blob_size_px``; None or NaN: unknown).
+
+    The recognition's thresholds hold with 2.5 px on cells ~30 px across
+    (0.25 um/px); the same smoothing in pixels blurs a small cell's defocus ring or
+    relief over its inside (at 0.35 um/px defocus and relief were taken for dark), so
+    it scales with the cells' size, which needs no calibration.
+    """
+    if cell_px is None or not math.isfinite(cell_px) or cell_px <= 0:
+        return _RECOGNITION_SIGMA_PX
+    return float(np.clip(_RECOGNITION_SIGMA_PX * cell_px / _RECOGNITION_CELL_PX, 1.0, 8.0))
