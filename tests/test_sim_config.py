@@ -140,8 +140,8 @@ x_um = 10.0
 [[vesicle]]
 x_um = 16.0
 [run]
-t_end_s = 0.004
-save_every_s = 0.002
+t_end_s = 0.002
+save_every_s = 0.001
 points_per_vesicle = 32
 """)
     out = tmp_path / "out"
@@ -150,13 +150,13 @@ points_per_vesicle = 32
     for key in ("steps", "wall_s", "t_end_s", "area_drift", "perimeter_drift", "vesicles",
                 "gaps_um", "steady"):
         assert key in summary
-    assert summary["t_end_s"] == pytest.approx(0.004)
+    assert summary["t_end_s"] == pytest.approx(0.002)
     assert set(summary["vesicles"][0]) == {"x_um", "y_um", "velocity_mm_s", "length_um"}
     assert 0 < summary["vesicles"][0]["velocity_mm_s"] < 1.0
     assert len(summary["gaps_um"]) == 1 and 0 < summary["gaps_um"][0] < 6
     df = pd.read_parquet(out / "outlines.parquet")
     assert list(df.columns) == ["t_s", "vesicle", "node", "x_um", "y_um"]
-    assert sorted(df["t_s"].unique()) == pytest.approx([0.0, 0.002, 0.004])
+    assert sorted(df["t_s"].unique()) == pytest.approx([0.0, 0.001, 0.002])
     assert df["y_um"].abs().max() < 6.0 and len(df) == 3 * 2 * 32
     assert (out / "final_shapes.png").stat().st_size > 1000
     # user mistakes: one line on stderr, exit 2, no output folder

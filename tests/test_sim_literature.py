@@ -27,11 +27,17 @@ def test_inclination_measure_recovers_a_rotated_ellipse():
         assert lit.inclination_deg(X) == pytest.approx(angle, abs=0.01)
 
 
-def test_tank_treading_inclination_in_unbounded_shear():
+@pytest.fixture(scope="module")
+def tank_treading():
+    """lambda = 1, Ca = 1, N = 32, 8 tau: shared by the inclination and tumbling tests."""
+    return lit.shear_run(n=32, t_end=8.0)
+
+
+def test_tank_treading_inclination_in_unbounded_shear(tank_treading):
     # reduced area 0.65, lambda = 1, Ca = 1: steady tank-treading near 20 deg (the 2D
     # range of Veerapaneni et al. 2009; 20.4 deg in SIMULATOR_NOTES' quick experiment);
     # measured 20.30 at N = 32 and 20.30 at N = 64 (8 tau, tol 1e-3)
-    r32 = lit.shear_run(n=32, t_end=8.0)
+    r32 = tank_treading
     r48 = lit.shear_run(n=48, t_end=8.0)
     assert not r32["tumbling"]
     assert r32["change_last_quarter"] < 0.1  # steady
@@ -46,11 +52,13 @@ def test_inclination_rises_towards_45_degrees_as_the_vesicle_swells():
     assert angles[2] > 30.0
 
 
-def test_high_viscosity_contrast_tumbles():
+def test_high_viscosity_contrast_tumbles(tank_treading):
     # tank-treading at lambda = 1, tumbling at lambda = 10 (2D: Beaucourt et al. 2004;
-    # Kaoui et al. 2009 PRE); measured: the long axis turns > 180 deg within 20 tau
-    tt = lit.shear_run(lam=1.0, t_end=20.0, samples=80)
-    tb = lit.shear_run(lam=10.0, t_end=20.0, samples=80)
+    # Kaoui et al. 2009 PRE). Measured (samples every 0.25 tau): at lambda = 10 the long
+    # axis has turned 190 deg by 13 tau, 213 by 16, 233 by 20; at lambda = 1 it settles
+    # after 5 tau, 18.6 deg from its start (the same to 20 tau)
+    tt = tank_treading
+    tb = lit.shear_run(lam=10.0, t_end=16.0, samples=64)
     assert not tt["tumbling"] and np.ptp(tt["unwrapped"]) < 30.0
     assert tb["tumbling"] and np.ptp(tb["unwrapped"]) > 180.0
 

@@ -12,9 +12,11 @@ from rbcvision.sim.solver import Model, Simulation, StepParams
 
 
 def test_continued_case_starts_from_the_previous_final_pair(tmp_path):
-    # two velocities of one solution: the second case starts from the first's last save
+    # two velocities of one solution: the second case starts from the first's last save.
+    # The plumbing needs no long run: 0.02 boxes (0.018 tau at 1 mm/s) move the pair by
+    # ~1 um, so a second case started afresh would fail the shift check below
     table = run_paper(tmp_path, quick=True, solutions=("BS",), velocities=(2.5, 1.0),
-                      workers=1, bs_start="ellipses")
+                      workers=1, bs_start="ellipses", boxes=0.02)
     assert table["vmax_mm_s"].tolist() == [1.0, 2.5]
     assert table["start"].tolist() == ["ellipses", "continued"]
     first = pd.read_parquet(tmp_path / "BS_1mm_s" / "outlines.parquet")

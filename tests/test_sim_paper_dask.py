@@ -12,14 +12,19 @@ from rbcvision.sim.paper import run_paper
 
 
 def test_sweep_cases_run_on_the_dask_cluster(tmp_path, batch_client):
-    table = run_paper(tmp_path, quick=True, solutions=("BS",), velocities=(1.0,),
-                      mapper=as_mapper(client=batch_client))
-    assert len(table) == 1
-    row = table.iloc[0]
-    assert row["solution"] == "BS" and row["vmax_mm_s"] == 1.0
-    assert math.isfinite(row["gap_um"]) and row["gap_um"] > 0
+    # the mapper's plumbing, not the physics: two tiny cases (one job each, from
+    # ellipses, 0.005 boxes: ~0.01 tau, 70-100 steps) instead of a BS case at its stable
+    # gap (a 12 tau relaxation and a search of the pair law)
+    table = run_paper(tmp_path, quick=True, solutions=("BS",), velocities=(0.5, 1.0),
+                      mapper=as_mapper(client=batch_client), continuation=False,
+                      bs_start="ellipses", boxes=0.005)
+    assert len(table) == 2
+    assert table["solution"].tolist() == ["BS", "BS"]
+    assert table["vmax_mm_s"].tolist() == [0.5, 1.0]
+    assert table["gap_um"].map(math.isfinite).all() and (table["gap_um"] > 0).all()
     written = pd.read_csv(tmp_path / "paper_pairs.csv")
-    assert written["gap_um"].iloc[0] == row["gap_um"]
+    assert written["gap_um"].tolist() == table["gap_um"].tolist()
+    assert written["stopped"].isna().all()  # both ran to their end
 
 
 def test_a_failed_case_is_recorded_with_its_reason(tmp_path):

@@ -23,10 +23,12 @@ from sim_slipper_core import Case, run_case
 def slippers():
     # two different starts, on opposite sides of the axis: one aligned with the flow,
     # one a bent, tilted outline; a steady slipper is an attractor both reach
-    a = run_case(Case(ca=3.0, confinement=None, start="aligned", y0=0.5, t_max=18.0,
-                      t_min=18.0))
+    # measured peak-to-peak of y_c over the last 3 tau: 7.8e-4 at 16 tau for a (3.2e-4
+    # at 18), 1.6e-4 at 10 tau for b; |y_c| 0.1068 and 0.1067, mirror 0.2293 and 0.2295
+    a = run_case(Case(ca=3.0, confinement=None, start="aligned", y0=0.5, t_max=16.0,
+                      t_min=16.0))
     b = run_case(Case(ca=3.0, confinement=None, start="slipper", y0=-0.3, angle_deg=40.0,
-                      t_max=14.0, t_min=14.0))
+                      t_max=10.0, t_min=10.0))
     return a, b
 
 
@@ -54,8 +56,9 @@ def test_slipper_is_the_same_attractor_from_both_sides(slippers):
 
 
 def test_strong_unbounded_flow_gives_a_centred_symmetric_shape():
-    r = run_case(Case(ca=30.0, confinement=None, start="aligned", y0=0.5, t_max=10.0,
-                      t_min=10.0))
+    # measured at 8 tau: y_c 8.7e-4, mirror 1.3e-3, angle 89.6 deg (10 tau: 3.7e-4, 4.4e-4)
+    r = run_case(Case(ca=30.0, confinement=None, start="aligned", y0=0.5, t_max=8.0,
+                      t_min=8.0))
     assert r["stopped"] is None
     assert abs(r["yc"]) < 0.01
     assert r["mirror"] < 0.01
@@ -64,8 +67,9 @@ def test_strong_unbounded_flow_gives_a_centred_symmetric_shape():
 
 def test_strong_channel_flow_gives_a_centred_parachute():
     # the paper's confinement (2 R0 / W = 0.5, W = 12 um), Ca 25 (1.1 mm/s at R0 = 3 um)
-    r = run_case(Case(ca=25.0, confinement=0.5, start="aligned", y0=0.3, t_max=12.0,
-                      t_min=12.0))
+    # measured at 8 tau: y_c < 1e-5, mirror 4e-5, angle 89.9 deg (settled from 7 tau on)
+    r = run_case(Case(ca=25.0, confinement=0.5, start="aligned", y0=0.3, t_max=8.0,
+                      t_min=8.0))
     assert r["stopped"] is None
     assert abs(r["yc"]) < 0.01
     assert r["mirror"] < 0.01

@@ -167,9 +167,43 @@ def test_dex150_pair_at_contact_stays_adhered_for_two_tau():
     d = np.sqrt(((sim.state.X[0][:, None] - sim.state.X[1][None]) ** 2).sum(-1)).min()
     h0 = forces.lj_line_equilibrium(sig)  # 1.063 sig
     assert abs(d - h0) < 0.05 * h0  # measured 0.991 h0 = 1.054 sig
-    # without the projection the same run drifted 5.6e-3 (and the paper's case failed)
+    # without the projection the same run once drifted 5.6e-3 (and the paper's case
+    # failed); since the velocity filter it passes here too (lj_targets=False: drift
+    # 3.8e-4, gap 0.983 h0), so the projection is checked on its own in
+    # test_projected_adhesion_force_matches_the_resolved_one. Not shorter: at 1 tau the
+    # perimeter drift is 2.1e-5 (it swings, 7e-6 at 0.75 and 1.5 tau, 5e-8 at 2)
     da, dl = sim.drift()
     assert da < 1e-3 and dl < 1e-5  # measured 3.1e-4, 1e-9 (2.0e-4 at factor 2)
+
+
+def _flat_faced(n, cx):
+    """Superellipse |x / 0.6|^4 + |y / 1.3|^4 = 1 (units of R0) at x = cx, ``n`` nodes."""
+    t = 2 * np.pi * np.arange(4096) / 4096
+    c, s = np.cos(t), np.sin(t)
+    xy = np.stack([0.6 * np.sign(c) * np.sqrt(np.abs(c)) + cx,
+                   1.3 * np.sign(s) * np.sqrt(np.abs(s))], 1)
+    return outline.equal_arclength(xy, n)
+
+
+def test_projected_adhesion_force_matches_the_resolved_one():
+    # lj_targets: two flat faces at the line equilibrium, N = 48, Dex150 (sig 0.143 R0 <
+    # node spacing 0.2 R0): the force density changes across the contact's edge faster
+    # than the nodes resolve. Truth: the force at 16 N nodes, cut to the N modes.
+    # Measured: projected 5.4 % of its peak off, sampled at the nodes 56 % (aliasing)
+    N = 48
+    sig = 0.48 / 2 ** (1 / 6) / 3.0
+    m = Model(eps=270.0, sig=sig, **FREE)  # the force needs no flow: cheap to set up
+    X = [_flat_faced(N, 2.0), _flat_faced(N, 3.2 + forces.lj_line_equilibrium(sig))]
+    sims = {on: Simulation(m, X, StepParams(lj_targets=on)) for on in (True, False)}
+    fine = [outline.resample(x.T, 16 * N).T for x in X]
+    truth = outline.resample(sims[False].lj_forces(
+        fine, [outline.geometry(x) for x in fine])[0], N)
+    err = {}
+    for on, sim in sims.items():
+        f = sim.lj_forces(X, [outline.geometry(x) for x in X])[0]
+        err[on] = np.abs(f - truth).max() / np.abs(truth).max()
+    assert err[True] < 0.1
+    assert err[False] > 0.3  # the case does alias: the check above has something to catch
 
 
 def test_cross_jacobian_is_the_derivative_and_cancels_a_common_translation():

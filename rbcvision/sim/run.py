@@ -404,13 +404,16 @@ def simulate(config: SimConfig, out=None, **kwargs) -> SimResult:
 
 # ---------------------------------------------------------------------------- pair law
 def relaxed_outline(model: Model, n: int, *, reduced: float = 0.65, t_relax: float = 12.0,
-                    tol: float = 2e-4, start: np.ndarray | None = None) -> np.ndarray:
+                    tol: float = 2e-3, start: np.ndarray | None = None) -> np.ndarray:
     """Stationary shape of one vesicle in ``model``'s channel, centred on its centroid.
 
     Started as an ellipse across the channel (the parachute branch; at low flow a
     vesicle started along the flow can stay elongated instead: docs/simulator.md,
     "Separated pairs"), or from ``start`` (an ``(M, 2)`` outline, units of R0, e.g.
     the shape at a lower flow: no start-up transient), and run for ``t_relax`` (tau).
+    ``tol``: the step tolerance; only the end state is kept, and the start-up transient
+    it would resolve is forgotten (BS, 1 mm/s, N = 32, 12 tau: tol 2e-3 gives the outline
+    of tol 2e-4 to 6.5e-8 R0 in a fifth of the CPU).
 
     Returns
     -------
