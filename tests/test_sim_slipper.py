@@ -56,9 +56,10 @@ def test_slipper_is_the_same_attractor_from_both_sides(slippers):
 
 
 def test_strong_unbounded_flow_gives_a_centred_symmetric_shape():
-    # measured at 8 tau: y_c 8.7e-4, mirror 1.3e-3, angle 89.6 deg (10 tau: 3.7e-4, 4.4e-4)
-    r = run_case(Case(ca=30.0, confinement=None, start="aligned", y0=0.5, t_max=8.0,
-                      t_min=8.0))
+    # 10 tau: y_c 3.7e-4, mirror 4.4e-4 (8.7e-4 and 1.3e-3 at 8 tau, but the last 2 tau
+    # cost next to nothing: the start-up is the cost)
+    r = run_case(Case(ca=30.0, confinement=None, start="aligned", y0=0.5, t_max=10.0,
+                      t_min=10.0))
     assert r["stopped"] is None
     assert abs(r["yc"]) < 0.01
     assert r["mirror"] < 0.01
