@@ -452,6 +452,21 @@ def inset_candidate(cell, optics: CellOptics, channels, measure):
 _FREE_SPLIT_DEPTH = 0.14
 
 
+def _raster(xy: np.ndarray, ss: int) -> tuple[np.ndarray, np.ndarray]:
+    """An outline filled on a grid ``ss`` times finer than the pixels, with a 2-px
+    margin: the (uint8) mask and the pixel position ``lo`` of its corner (grid point
+    ``g`` is pixel ``lo + (g + 0.5) / ss - 0.5``)."""
+    import cv2
+
+    lo = np.floor(xy.min(axis=0)) - 2
+    size = np.ceil(xy.max(axis=0) - lo).astype(int) + 3
+    grid = (xy - lo + 0.5) * ss - 0.5
+    mask = np.zeros((size[1] * ss, size[0] * ss), np.uint8)
+    cv2.fillPoly(mask, [np.round(grid * 16).astype(np.int32)], 1, lineType=cv2.LINE_8,
+                 shift=4)
+    return mask, lo
+
+
 def split_outline(xy: np.ndarray, *, depth: float, apart: float) -> list:
     """A closed outline ``(K, 2)`` (px) split by a distance-transform watershed of its
     inside: the pieces' outlines, or ``[xy]``.
@@ -471,12 +486,7 @@ def split_outline(xy: np.ndarray, *, depth: float, apart: float) -> list:
     if len(xy) < 8:
         return [xy]
     ss = 2
-    lo = np.floor(xy.min(axis=0)) - 2
-    size = np.ceil(xy.max(axis=0) - lo).astype(int) + 3
-    grid = (xy - lo + 0.5) * ss - 0.5
-    mask = np.zeros((size[1] * ss, size[0] * ss), np.uint8)
-    cv2.fillPoly(mask, [np.round(grid * 16).astype(np.int32)], 1, lineType=cv2.LINE_8,
-                 shift=4)
+    mask, lo = _raster(xy, ss)
     dist = cv2.distanceTransform(mask, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
     dmax = float(dist.max())
     if dmax <= 0:
@@ -633,12 +643,7 @@ def inset_outline(xy: np.ndarray, d: float, *, along: float | None = None,
     if len(xy) < 3 or (d <= 0 and half <= 0):
         return xy
     ss = _INSET_SUPERSAMPLE
-    lo = np.floor(xy.min(axis=0)) - 2
-    size = np.ceil(xy.max(axis=0) - lo).astype(int) + 3
-    grid = (xy - lo + 0.5) * ss - 0.5
-    mask = np.zeros((size[1] * ss, size[0] * ss), np.uint8)
-    cv2.fillPoly(mask, [np.round(grid * 16).astype(np.int32)], 1, lineType=cv2.LINE_8,
-                 shift=4)
+    mask, lo = _raster(xy, ss)
     if d > 0:
         dist = cv2.distanceTransform(mask, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
         mask = (dist > d * ss).astype(np.uint8)
