@@ -16,6 +16,11 @@ from numba.core.registry import CPUDispatcher
 from rbcvision import _compile
 
 
+def _helpers():
+    """The compile helpers alive (other tests' worker processes may still be ending)."""
+    return [p for p in multiprocessing.active_children() if p.name == "rbcvision-compile"]
+
+
 def test_every_plan_entry_is_a_cached_kernel_with_signatures_that_parse():
     assert _compile.PLAN
     for module, name, sigs in _compile.PLAN:
@@ -76,9 +81,9 @@ def test_the_helper_ends_with_the_command(monkeypatch, caplog):
     monkeypatch.setattr(_compile, "_compile_plan", _sleep_plan)
     monkeypatch.setattr(os, "getloadavg", lambda: (0.2, 0.2, 0.2))
     with _compile.compile_ahead("process"):
-        (helper,) = multiprocessing.active_children()
+        (helper,) = _helpers()
         assert helper.name == "rbcvision-compile" and helper.is_alive()
-    assert not helper.is_alive() and multiprocessing.active_children() == []
+    assert not helper.is_alive() and _helpers() == []
     assert len(caplog.records) == 1 and "compiling" in caplog.records[0].getMessage()
 
 
@@ -87,15 +92,15 @@ def test_no_helper_when_warm_busy_or_another_command(monkeypatch):
     monkeypatch.setattr(os, "getloadavg", lambda: (0.2, 0.2, 0.2))
     monkeypatch.setattr(_compile, "kernels_cached", lambda: True)
     with _compile.compile_ahead("process"):
-        assert multiprocessing.active_children() == []
+        assert _helpers() == []
     monkeypatch.setattr(_compile, "kernels_cached", lambda: False)
     with _compile.compile_ahead("simulate"):
-        assert multiprocessing.active_children() == []
+        assert _helpers() == []
     # the other core busy with other sessions' work: the helper would get no core
     busy = len(os.sched_getaffinity(0)) + 4.0
     monkeypatch.setattr(os, "getloadavg", lambda: (busy, busy, busy))
     with _compile.compile_ahead("process"):
-        assert multiprocessing.active_children() == []
+        assert _helpers() == []
 
 
 def test_one_job_starts_no_helper(monkeypatch, tmp_path):
@@ -103,10 +108,10 @@ def test_one_job_starts_no_helper(monkeypatch, tmp_path):
     monkeypatch.setattr(_compile, "kernels_cached", lambda: False)
     monkeypatch.setattr(os, "getloadavg", lambda: (0.2, 0.2, 0.2))
     with _compile.compile_ahead("process", jobs=1):
-        assert multiprocessing.active_children() == []
+        assert _helpers() == []
     config = tmp_path / "one.toml"
     config.write_text("[run]\njobs = 1\n")
     with _compile.compile_ahead("process", config=config):
-        assert multiprocessing.active_children() == []
+        assert _helpers() == []
     assert _compile._jobs(None, tmp_path / "missing.toml") is None
     assert _compile._jobs(2, config) == 2
