@@ -8,7 +8,12 @@ cell's next position is predicted from the velocity field at its position
 (:mod:`rbcvision.motion`), corrected by its own track's mean departure from the
 field over its latest steps once it has any (a cell deeper in the chamber, or
 squeezed in a slit, moves slower than the field's tile average, and keeps doing
-so); trackpy then searches a fraction of the cell size around that prediction.
+so). Each frame's detections are then assigned to the tracks by one optimal
+(Hungarian) assignment over the candidates within a fraction of the cell size of
+the predictions, which weighs the miss from the prediction and the change of size
+(a fragment of a cell, or two touching cells outlined as one, is the worse
+candidate for a whole cell's track than the whole cell at the same miss). The
+result does not depend on the order of the rows within a frame.
 
 Velocities in the image plane (:func:`planar_velocities`, for every linked cell,
 in channels too): per cell, the slope of a least-squares line of ``x`` and ``y``
@@ -18,11 +23,7 @@ tracks curve); per track, the slope over the whole track (its mean velocity).
 
 from __future__ import annotations
 
-import contextlib
-import functools
-import logging
 import math
-import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -38,8 +39,8 @@ class ChamberParams:
 
     search_fraction: float = 0.8
     """Search range around the predicted position, as a fraction of the median cell
-    size (> 0). Cells in a crowd are about one size apart, and trackpy assigns each
-    frame's candidates jointly; a detection that is part of a cell (one half of a
+    size (> 0). Cells in a crowd are about one size apart, and each frame's
+    candidates are assigned jointly; a detection that is part of a cell (one half of a
     cell under relief optics) lands up to half a size from the cell's centre."""
     memory: int = 2
     """Frames a cell may vanish for and keep its id (>= 0); it is looked for at the
@@ -50,8 +51,21 @@ class ChamberParams:
     velocity_window: int = 5
     """Detections of a track (centred on each cell) whose line fit gives the cell's
     velocity (>= 2)."""
+    size_weight: float = 0.5
+    """Weight of a change of size against a miss in position (>= 0; 0: position only).
+    Among the links within the search range the assignment minimises the sum of
+    ``d**2 + (size_weight * s * ln r)**2`` for a miss ``d`` (px) from the prediction,
+    the median cell size ``s`` (px) and the ratio ``r`` of the two detections' sizes
+    (sqrt of ``area``): a fragment of a cell, or two cells outlined as one, is the
+    worse candidate for a whole cell's track than a whole cell at the same miss. A
+    track's size is the median over its latest five detections. The size never
+    refuses a link on its own (sizes jump when an outline flips between a crescent
+    and the whole cell); rows without an ``area`` link on position alone."""
 
     def __post_init__(self):
+        if not (math.isfinite(self.size_weight) and self.size_weight >= 0):
+            raise RbcVisionError(f"chamber.size_weight must be a number >= 0, got "
+                                 f"{self.size_weight!r}")
         if not (math.isfinite(self.search_fraction) and self.search_fraction > 0):
             raise RbcVisionError(f"chamber.search_fraction must be a positive number, got "
                                  f"{self.search_fraction!r}")
@@ -62,34 +76,34 @@ class ChamberParams:
                                      f"{value!r}")
 
 
-@contextlib.contextmanager
-def _quiet_trackpy():
-    """Silence trackpy's per-frame INFO lines (it logs to stdout) and restore after."""
-    logger = logging.getLogger("trackpy")
-    level = logger.level
-    logger.setLevel(max(level, logging.WARNING))
-    try:
-        with warnings.catch_warnings():
-            warnings.filterwarnings("ignore", module="trackpy")
-            yield
-    finally:
-        logger.setLevel(level)
+#: latest detections whose median size is a track's size (one fragment or one merged
+#: outline among them does not change it)
+_SIZE_STEPS = 5
 
 
-#: largest group of cells within reach of each other that trackpy solves at once (its
-#: default, 15, can take minutes on one crowded frame: the search is exhaustive); larger
-#: groups shrink the search range (trackpy's adaptive search), else are not linked
-_MAX_SUBNET = 10
+class _Track:
+    """A track's state: its id, last detection (frame, x, y, size) and latest steps'
+    departures from the field (px/frame)."""
 
+    __slots__ = ("id", "t", "x", "y", "sizes", "residuals")
 
-@functools.lru_cache(maxsize=1)
-def _bounded_linker(trackpy):
-    return type("ChamberTrackpyLinker", (trackpy.linking.Linker,),
-                {"MAX_SUB_NET_SIZE_ADAPTIVE": _MAX_SUBNET})
+    def __init__(self, track_id: int, t: int, x: float, y: float, z: float):
+        self.id, self.t, self.x, self.y = track_id, t, x, y
+        self.sizes = [z]
+        self.residuals: list[tuple[float, float]] = []
+
+    @property
+    def z(self) -> float:
+        """The track's size: the median of its latest detections' (NaN if unknown)."""
+        known = [v for v in self.sizes if v == v]
+        return float(np.median(known)) if known else math.nan
 
 
 class FieldPredictor:
     """trackpy predictor: the field at each point plus its track's departure from it.
+
+    For linking with trackpy directly (``trackpy.linking.Linker(..., predictor=...)``);
+    :class:`ChamberLinker` predicts the same way on its own tracks.
 
     A point of a track seen once moves by the field at its position; a track with
     steps moves by the field plus the mean over its latest ``steps`` steps of
@@ -144,6 +158,16 @@ class FieldPredictor:
 class ChamberLinker:
     """Link whole frames of cells outside every channel, one frame after the other.
 
+    Each frame, every live track (seen within ``memory + 1`` frames) predicts its
+    position: the field at its last position plus the mean of its latest
+    ``residual_steps`` departures from the field, times the frames elapsed. The
+    tracks and the frame's detections are then paired by one optimal assignment
+    (Hungarian) that minimises the sum over links of the squared miss from the
+    prediction plus the squared size penalty (see ``ChamberParams.size_weight``);
+    only misses within the search range may link, and leaving a track or a
+    detection unlinked costs the squared search range (so a link is made whenever
+    it is cheaper than two unlinked ends).
+
     Parameters
     ----------
     field : VelocityField
@@ -165,20 +189,15 @@ class ChamberLinker:
 
     def __init__(self, field: VelocityField, cell_size_px: float, *,
                  params: ChamberParams = ChamberParams()):
-        import trackpy
-
         if not (math.isfinite(cell_size_px) and cell_size_px > 0):
             raise RbcVisionError(f"cell_size_px must be a positive number, got "
                                  f"{cell_size_px!r}")
-        self.params = params
+        self.params, self.field = params, field
         self.search_px = max(params.search_fraction * float(cell_size_px), 1.0)
-        self.oversize = trackpy.linking.utils.SubnetOversizeException
-        self.linker = _bounded_linker(trackpy)(
-            self.search_px, memory=params.memory,
-            predictor=FieldPredictor(field, params.residual_steps),
-            adaptive_stop=0.1 * self.search_px, adaptive_step=0.9)
-        self.dense_frames = 0
+        self.size_scale = params.size_weight * float(cell_size_px)
+        self.dense_frames = 0     # the summary's note on crowds; the assignment never gives up
         self.last_t: int | None = None
+        self._tracks: list[_Track] = []
         self._next_id = 0
         self._ids: list[np.ndarray] = []
 
@@ -189,51 +208,118 @@ class ChamberLinker:
         """
         frame = detections["frame"].to_numpy(np.int64)
         pos = np.c_[detections["x"].to_numpy(float), detections["y"].to_numpy(float)]
+        size = _log_size(detections)
         if len(frame) and np.any(np.diff(frame) < 0):
             raise RbcVisionError("ChamberLinker.add needs rows sorted by frame")
         out = np.full(len(frame), -1, np.int64)
         good = np.flatnonzero(np.isfinite(pos).all(axis=1))
         if len(good):
             cuts = np.flatnonzero(np.diff(frame[good])) + 1
-            with _quiet_trackpy():
-                for idx in np.split(good, cuts):
-                    out[idx] = self._level(int(frame[idx[0]]), pos[idx])
+            for idx in np.split(good, cuts):
+                out[idx] = self._level(int(frame[idx[0]]), pos[idx], size[idx])
         self._ids.append(out)
 
     def particles(self) -> np.ndarray:
         """Track id (int64, from 0, -1 unlinked) of every row added, in the order added."""
         return np.concatenate(self._ids) if self._ids else np.zeros(0, np.int64)
 
-    def _level(self, t: int, coords: np.ndarray) -> np.ndarray:
+    def _level(self, t: int, coords: np.ndarray, z: np.ndarray) -> np.ndarray:
         if self.last_t is not None and t <= self.last_t:
             raise RbcVisionError(f"ChamberLinker.add needs whole frames after the last one "
                                  f"added: got frame {t} after frame {self.last_t}")
-        if self.last_t is None:
-            self.linker.init_level(coords, t)
-        else:
-            for gap in range(self.last_t + 1, t):   # frames without cells count for memory
-                self.linker.next_level(np.empty((0, 2)), gap)
-            try:
-                self.linker.next_level(coords, t)
-            except self.oversize:
-                # too many cells within reach of each other even for the adaptive
-                # search: their tracks end here and new ones start
-                self.dense_frames += 1
-                self.linker.init_level(coords, t)
         self.last_t = t
-        return self._track_ids()
-
-    def _track_ids(self) -> np.ndarray:
-        """Our ids of the current points' tracks (trackpy's restart at every init_level,
-        and its counter is shared by every linker in the process)."""
-        ids = np.empty(len(self.linker.hash.points), np.int64)
-        for i, point in enumerate(self.linker.hash.points):
-            d = point.track.__dict__
-            if "chamber_id" not in d:
-                d["chamber_id"] = self._next_id
+        live = [tr for tr in self._tracks if t - tr.t <= self.params.memory + 1]
+        link = self._assign(live, self._predict(live, t), coords, z)
+        ids = np.empty(len(coords), np.int64)
+        for j, (x, y) in enumerate(coords.tolist()):
+            if j in link:
+                tr = live[link[j]]
+                self._step(tr, t, x, y, float(z[j]))
+            else:
+                tr = _Track(self._next_id, t, x, y, float(z[j]))
                 self._next_id += 1
-            ids[i] = d["chamber_id"]
+                live.append(tr)
+            ids[j] = tr.id
+        self._tracks = live
         return ids
+
+    def _predict(self, live: list[_Track], t: int) -> np.ndarray:
+        """Predicted positions (k, 2) at frame ``t`` of the live tracks: the last
+        position moved on by the field there plus the track's mean residual."""
+        last = np.array([(tr.x, tr.y) for tr in live], float).reshape(len(live), 2)
+        fx, fy = self.field.at(last[:, 0], last[:, 1])
+        res = np.array([np.mean(tr.residuals, axis=0) if tr.residuals else (0.0, 0.0)
+                        for tr in live], float).reshape(len(live), 2)
+        dt = np.array([t - tr.t for tr in live], float)[:, None]
+        return last + dt * (np.c_[fx, fy] + res)
+
+    def _assign(self, live: list[_Track], pred: np.ndarray, coords: np.ndarray,
+                z: np.ndarray) -> dict[int, int]:
+        """The optimal links: detection index -> live-track index.
+
+        Solved per group of tracks and detections connected by links within reach
+        (a whole frame at once would need memory quadratic in the cells).
+        """
+        from scipy.sparse import coo_matrix
+        from scipy.sparse.csgraph import connected_components
+
+        if not live or not len(coords):
+            return {}
+        miss2 = ((pred[:, None, :] - coords[None, :, :]) ** 2).sum(-1)
+        tz = np.array([tr.z for tr in live])
+        jump = np.nan_to_num(self.size_scale * (tz[:, None] - z[None, :]))
+        cost = miss2 + jump ** 2
+        reach = miss2 <= self.search_px ** 2
+        ti, dj = np.nonzero(reach)
+        if not len(ti):
+            return {}
+        m = len(live)
+        graph = coo_matrix((np.ones(len(ti)), (ti, m + dj)), shape=(m + len(coords),) * 2)
+        _, label = connected_components(graph, directed=False)
+        link: dict[int, int] = {}
+        for g in np.unique(label[ti]):
+            rows = np.flatnonzero(label[:m] == g)
+            cols = np.flatnonzero(label[m:] == g)
+            for rr, kk in self._solve(cost[np.ix_(rows, cols)], reach[np.ix_(rows, cols)]):
+                link[int(cols[kk])] = int(rows[rr])
+        return link
+
+    def _solve(self, c: np.ndarray, ok: np.ndarray) -> list[tuple[int, int]]:
+        """Minimum-cost links (row, column) of one group, unlinked ends at the squared
+        search range each."""
+        from scipy.optimize import linear_sum_assignment
+
+        m, n = c.shape
+        none = self.search_px ** 2
+        forbid = 1e6 * (none + c[ok].max() + 1.0)
+        full = np.full((m + n, n + m), forbid)
+        full[:m, :n] = np.where(ok, c, forbid)
+        full[:m, n:][np.diag_indices(m)] = none      # a track left unlinked
+        full[m:, :n][np.diag_indices(n)] = none      # a detection left unlinked
+        full[m:, n:] = 0.0
+        r, k = linear_sum_assignment(full)
+        keep = (r < m) & (k < n)
+        return [(int(rr), int(kk)) for rr, kk in zip(r[keep], k[keep], strict=True)
+                if ok[rr, kk]]
+
+    def _step(self, tr: _Track, t: int, x: float, y: float, z: float) -> None:
+        """Move ``tr`` to its new detection and record its departure from the field."""
+        fx, fy = self.field.at(np.array([tr.x]), np.array([tr.y]))
+        dt = t - tr.t
+        tr.residuals.append(((x - tr.x) / dt - float(fx[0]), (y - tr.y) / dt - float(fy[0])))
+        del tr.residuals[:-self.params.residual_steps]
+        tr.t, tr.x, tr.y = t, x, y
+        tr.sizes.append(z)
+        del tr.sizes[:-_SIZE_STEPS]
+
+
+def _log_size(detections: pd.DataFrame) -> np.ndarray:
+    """ln(sqrt(``area``)) of each row (NaN where unknown: no size penalty)."""
+    if "area" not in detections:
+        return np.full(len(detections), np.nan)
+    area = detections["area"].to_numpy(float)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(np.isfinite(area) & (area > 0), 0.5 * np.log(area), np.nan)
 
 
 def cell_size(detections: pd.DataFrame) -> float:
