@@ -99,62 +99,6 @@ class _Track:
         return float(np.median(known)) if known else math.nan
 
 
-class FieldPredictor:
-    """trackpy predictor: the field at each point plus its track's departure from it.
-
-    For linking with trackpy directly (``trackpy.linking.Linker(..., predictor=...)``);
-    :class:`ChamberLinker` predicts the same way on its own tracks.
-
-    A point of a track seen once moves by the field at its position; a track with
-    steps moves by the field plus the mean over its latest ``steps`` steps of
-    (observed displacement per frame - field at the step's start). Each track's
-    history is kept on trackpy's track object (only the tracks trackpy still
-    passes in, so the state does not grow with the recording).
-
-    Parameters
-    ----------
-    field : VelocityField
-        Displacement per frame (px) over the image.
-    steps : int
-        Latest steps whose mean residual corrects the prediction.
-    """
-
-    def __init__(self, field: VelocityField, steps: int):
-        self.field, self.steps = field, steps
-
-    def __call__(self, t1, points):
-        points = list(points)
-        if not points:
-            return np.empty((0, 2))
-        pos = np.array([p.pos for p in points], float).reshape(len(points), 2)
-        t = np.array([p.t for p in points], float)
-        fx, fy = self.field.at(pos[:, 0], pos[:, 1])
-        res = np.array([self._residual(p, xy, ti, u, v) for p, xy, ti, u, v
-                        in zip(points, pos.tolist(), t.tolist(), fx.tolist(), fy.tolist(),
-                               strict=True)])
-        dt = (float(t1) - t)[:, None]
-        return pos + dt * (np.c_[fx, fy] + res)
-
-    def _residual(self, point, pos, t, fx, fy) -> tuple[float, float]:
-        """Update the track's history with ``point`` and return its mean residual.
-
-        Plain Python on at most ``steps + 1`` entries: numpy's per-call overhead
-        would cost more than the arithmetic (a few dozen tracks per frame).
-        """
-        hist = point.track.__dict__.setdefault("chamber_history", [])   # (t, x, y, fx, fy)
-        if not hist or hist[-1][0] < t:
-            hist.append((t, pos[0], pos[1], fx, fy))
-            del hist[:-(self.steps + 1)]
-        rx = ry = 0.0
-        for (t0, x0, y0, fx0, fy0), (t1, x1, y1, _, _) in zip(hist[:-1], hist[1:],
-                                                              strict=True):
-            dt = t1 - t0
-            rx += (x1 - x0) / dt - fx0
-            ry += (y1 - y0) / dt - fy0
-        n = len(hist) - 1
-        return (rx / n, ry / n) if n else (0.0, 0.0)
-
-
 class ChamberLinker:
     """Link whole frames of cells outside every channel, one frame after the other.
 
