@@ -148,11 +148,10 @@ class StepParams:
     """Damp the top Fourier modes of the adhesion force (anti-aliasing; _spectral_filter)."""
     lj_step_factor: float = 0.5
     """Explicit scheme: dt <= lj_step_factor / (adhesion relaxation rate of the stiffest node)."""
-    lj_step_factor_implicit: float = 4.0
-    """The same bound for the semi-implicit scheme. With ``lj_joint`` (default) 5 runs
-    smoothly: Dex150 pair at 1 mm/s, N = 96, 1 tau: 735 steps, gap 1.096 sig, against
-    1952 steps and 1.071 sig at 1. With the partner lagged (``lj_joint=False``) keep
-    it <= 1: at 5 the same pair broke symmetry and stopped at 0.92 tau (docs/simulator.md)."""
+    lj_step_factor_implicit: float = 8.0
+    """The same bound for the semi-implicit scheme, with ``lj_joint``; 4-8 measured
+    safe over the paper sweep's cases, 16 not (docs/simulator_benchmarks.md, section
+    6). With the partner lagged (``lj_joint=False``) keep it <= 1."""
     lj_joint: bool = True
     """Take the partner's side of the adhesion Jacobian implicitly too: a close pair's
     unknowns go into one joint solve with the cross terms ``d f_i / d X_j`` (as Quaife &
