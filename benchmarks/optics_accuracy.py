@@ -65,17 +65,16 @@ def scene(preset: str, um: float, n_frames: int, seed: int = 0,
                      optics=optics_preset(preset, um_per_px=um))
 
 
+def _rendered(preset: str, um: float, n_frames: int, mix: str):
+    """The scene (seed 1) and its frames, truth and channels."""
+    spec = scene(preset, um, n_frames, 1, mix)
+    return (spec, *render_recording(spec, seed=2))
+
+
 def run_one(preset: str, um: float, n_frames: int, optics: str, folder: Path,
             mix: str = "pairs") -> dict:
     """Render, process and score one preset at one pixel size."""
-    for seed in range(1, 9):
-        # (the renderer fails on some cells just entering the view: next seed)
-        spec = scene(preset, um, n_frames, seed, mix)
-        try:
-            frames, truth, _ = render_recording(spec, seed=seed + 1)
-            break
-        except ValueError:
-            continue
+    spec, frames, truth, _ = _rendered(preset, um, n_frames, mix)
     path = write_recording(frames, folder / f"{preset}_{um}.tif", um_per_px=um, fps=spec.fps)
     config = PipelineConfig.from_dict({"segment": {"optics": optics}} if optics != "auto" else {})
     t0 = time.process_time()
@@ -95,13 +94,7 @@ def segment_only(preset: str, um: float, n_frames: int, mix: str = "pairs") -> d
     from rbcvision.segment import detect_cells
     from rbcvision.segment.optics import recognise_optics
 
-    for seed in range(1, 9):
-        spec = scene(preset, um, n_frames, seed, mix)
-        try:
-            frames, truth, channels = render_recording(spec, seed=seed + 1)
-            break
-        except ValueError:
-            continue
+    _, frames, truth, channels = _rendered(preset, um, n_frames, mix)
     bg = background_from_samples(frames, np.arange(len(frames)))
     fg = bg.foreground(frames.astype(np.float32), 0)
     optics = recognise_optics(fg[::2])
