@@ -277,7 +277,8 @@ def run_condition(job) -> list[dict]:
             rows.append({"condition": name, "setting": setting,
                          **measure(folder, overrides, repeat=0),
                          "frame_coverage": 1.0 / overrides.get("read", {}).get("step", 1)})
-        speed = interleaved_speed(folder, repeat, settings)
+        speed = (interleaved_speed(folder, repeat, settings) if repeat
+                 else dict.fromkeys(settings, math.nan))  # --repeat 0: errors only
         for row in rows:
             row["seed"] = seed
             row["frames_per_s"] = speed[row["setting"]]
@@ -352,7 +353,9 @@ def background_ratios(df: pd.DataFrame) -> pd.DataFrame:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--frames", type=int, default=400)
-    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--repeat", type=int, default=3,
+                    help="timing rounds per scene (0: errors only, frames/s left empty, "
+                         "for --scheduler runs whose timings would be discarded)")
     ap.add_argument("--out", default="benchmarks/out")
     ap.add_argument("--settings", nargs="*", default=list(SETTINGS),
                     help="settings to compare (the default is always included)")
