@@ -5,7 +5,7 @@ import pandas as pd
 import pytest
 
 from rbcvision.flow import ChannelFlow
-from rbcvision.link import cell_velocities, link_tracks, summarize_tracks
+from rbcvision.link import LinkParams, cell_velocities, link_tracks, summarize_tracks
 from rbcvision.link.velocity import adaptive_windows
 from rbcvision.pipeline.tables import gap_rates
 from rbcvision.render.motion import MotionSpec
@@ -94,10 +94,10 @@ def spread_detections(spread, fps, n_frames, seed=3):
     return det, channels
 
 
-def link_scores(det, channels, fps):
-    v = V / UM / fps
+def link_scores(det, channels, fps, *, v=None, params=LinkParams()):  # noqa: B008 (frozen)
+    v = V / UM / fps if v is None else v
     flow = {0: ChannelFlow(0, v, 0.05 * v, 50, 0.8)}
-    out = link_tracks(det.drop(columns=["particle", "velocity"]), channels, flow)
+    out = link_tracks(det.drop(columns=["particle", "velocity"]), channels, flow, params=params)
     d = pd.DataFrame({"tp": det["particle"], "f": det["frame"], "rp": out["particle"]})
     d = d.sort_values(["tp", "f"])
     step = d["tp"].diff().eq(0)
@@ -125,6 +125,18 @@ def test_links_hold_with_12_to_20_percent_spread_at_30_fps(spread, seed):
     det, channels = spread_detections(spread, 30.0, 90, seed=seed)
     kept, med, p90 = link_scores(det, channels, 30.0)
     assert kept >= 0.995 and med <= 0.01 and p90 <= 0.03, (kept, med, p90)
+
+
+@pytest.mark.parametrize(("seed", "flow"), [(3, 78.0), (4, 130.0), (5, 130.0)])
+def test_links_hold_when_the_flow_misses_the_pace_of_the_first_frames(seed, flow):
+    # 20 % spread: the first frames' cells move at a pace 25-30 % off the flow
+    # estimate (78: the pipeline's estimate on a scene like seed 3, whose later cells
+    # move at it); the channel is linked again at the pace its tracks measured
+    det, channels = spread_detections(0.2, 30.0, 90, seed=seed)
+    kept, med, p90 = link_scores(det, channels, 30.0, v=flow)
+    assert kept >= 0.995 and med <= 0.01 and p90 <= 0.03, (kept, med, p90)
+    once, _, _ = link_scores(det, channels, 30.0, v=flow, params=LinkParams(relink=False))
+    assert once < 0.99, once                # linked once: 0.983, 0.976, 0.978
 
 
 def test_adaptive_window_follows_the_displacement_per_frame():

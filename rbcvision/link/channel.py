@@ -11,6 +11,7 @@ import pandas as pd
 from ..errors import RbcVisionError
 from .params import LinkParams
 from .predict import _TrackVelocityPredictor
+from .relink import ESTABLISHED, relink_end, splice, track_pace
 from .single_file import single_file_linker
 from .velocity import track_velocity
 
@@ -40,6 +41,14 @@ def _costlier_unlinked(trackpy, factor: float):
     return subnet_linker
 
 
+#: a prior pace further than this many median cell lengths per frame from the pace
+#: the tracks measured missed it: the channel is linked again (``LinkParams.relink``)
+RELINK_TOL = 0.25
+#: largest axial search range of that second look, in median cell lengths: it knows the
+#: spread between the channel's tracks, and a young track 4 spreads off the pace at 20 %
+#: spread is ~1.7 lengths from its prediction (1.6: the first pass's default cap)
+RELINK_SEARCH_FRACTION = 2.0
+
 #: a track seen once may depart from the median track velocity by this many spreads
 SPREAD_SIGMAS = 4.0
 
@@ -50,14 +59,17 @@ class _ChannelLinker:
 
     def __init__(self, trackpy, search_range, params: LinkParams, neighbour_px: float, *,
                  v: float | None = None, stitch=None, cut: _CutEnds | None = None,
-                 length_px: float = math.inf, width_px: float = 0.0):
+                 length_px: float = math.inf, width_px: float = 0.0, pace=None):
         ndim = 2
+        self.trackpy, self.params, self.neighbour_px = trackpy, params, neighbour_px
+        self.length_px, self.width_px = length_px, width_px
         self.oversize = trackpy.linking.utils.SubnetOversizeException
         self.dense_frames = 0
         # pooling over a rouleau is for channels (single file); a chamber's
         # neighbours may move apart
         self.predictor = _TrackVelocityPredictor(ndim, neighbour_px, params.velocity_window,
-                                                 params.pool_velocities and v is not None)
+                                                 params.pool_velocities and v is not None,
+                                                 pace=pace)
         # trackpy measures distances in units of the search range (so that it is 1):
         # ``scale`` (px per unit along s, offset) is read at every frame, and the
         # axial range widens with the measured spread of the tracks' velocities
@@ -87,8 +99,15 @@ class _ChannelLinker:
         else:
             s = self.cut.axial(sub) if self.cut is not None else sub["s"].to_numpy(float)
             pos = np.c_[s - self.v * frame, sub["offset"].to_numpy(float)]
+        part = {"frame": frame, "particle": self._link(frame, pos)}
+        if self.v is not None:
+            part.update(s=s, offset=sub["offset"].to_numpy(float))
+        self.parts.append(part)
+
+    def _link(self, frame: np.ndarray, pos: np.ndarray) -> np.ndarray:
+        """Track ids of rows of whole frames (in frame order) at ``pos``; -1 where not finite."""
         good = np.isfinite(pos).all(axis=1)
-        particle = np.full(len(sub), -1, np.int64)
+        particle = np.full(len(pos), -1, np.int64)
         where = np.flatnonzero(good)
         if len(where):
             fr = frame[where]
@@ -96,10 +115,7 @@ class _ChannelLinker:
             for idx in np.split(where, cuts):
                 self._level(int(frame[idx[0]]), pos[idx])
                 particle[idx] = self.linker.particle_ids
-        part = {"frame": frame, "particle": particle}
-        if self.v is not None:
-            part.update(s=s, offset=sub["offset"].to_numpy(float))
-        self.parts.append(part)
+        return particle
 
     def _level(self, t: int, coords: np.ndarray) -> None:
         if self.last_t is None:
@@ -151,7 +167,60 @@ class _ChannelLinker:
         f = pd.DataFrame({k: np.concatenate([p[k] for p in self.parts]) for k in self.parts[0]})
         if self.v is None:
             return f["particle"].to_numpy(np.int64).copy()
-        return _stitch(f, self.v, *self.stitch, self.memory)
+        particle = _stitch(f, self.v, *self.stitch, self.memory)
+        return self._relinked(f, particle) if self.params.relink else particle
+
+    def _relinked(self, f: pd.DataFrame, particle: np.ndarray) -> np.ndarray:
+        """The channel's ids, linked again where the prior missed the tracks' pace
+        (:mod:`rbcvision.link.relink`), up to a few frames past the last miss."""
+        frame = f["frame"].to_numpy(np.int64)
+        reach = self.params.velocity_window
+        slope = track_velocity(f.assign(particle=particle)) - self.v     # de-flowed
+
+        def pace_at(t):
+            return track_pace(frame, particle, slope, t, reach)
+
+        priors = self.predictor.priors
+        end = relink_end(priors, pace_at, RELINK_TOL * self.length_px, reach)
+        if end is None:
+            return particle
+        again = _ChannelLinker(self.trackpy, self.base, self.params, self.neighbour_px,
+                               v=self.v, stitch=self.stitch, length_px=self.length_px,
+                               width_px=self.width_px, pace=_pace_schedule(priors, pace_at, end))
+        # a new track may move at any of the channel's paces: its tracks' spread
+        again.spread_prior = max(again.spread_prior, _spread_between(particle, slope))
+        again.max_axial = max(again.max_axial, RELINK_SEARCH_FRACTION * self.length_px)
+        early = np.flatnonzero(frame <= end)
+        order = early[np.argsort(frame[early], kind="stable")]
+        pos = np.c_[f["s"].to_numpy(float) - self.v * frame, f["offset"].to_numpy(float)]
+        second = np.full(len(f), -1, np.int64)
+        tracks = self.linker.track_cls
+        after = next(tracks.counter) if hasattr(tracks, "counter") else 0
+        try:
+            second[order] = again._link(frame[order], pos[order])
+        finally:
+            tracks.reset_counter(after)    # trackpy's counter is shared by the channels
+        joined = splice(f["particle"].to_numpy(np.int64), second, frame, end, self.memory)
+        return _stitch(f.assign(particle=joined), self.v, *self.stitch, self.memory)
+
+
+def _pace_schedule(priors, pace_at, end: int):
+    """``t -> prior`` for another look: the tracks' pace around ``t``, the flow (0,
+    de-flowed) where too few tracks measured one (as the first pass did there)."""
+    t = np.array([p[0] for p in priors if p[0] <= end], np.int64)
+    pace = dict(zip(t.tolist(), np.nan_to_num(pace_at(t), nan=0.0).tolist(), strict=True))
+    return lambda t1: pace.get(int(t1), 0.0)
+
+
+def _spread_between(particle: np.ndarray, slope: np.ndarray) -> float:
+    """Robust spread (px per frame, 1.4826 MAD) of the slopes of the established tracks
+    (NaN with fewer than three)."""
+    ok = (particle >= 0) & np.isfinite(slope)
+    by = pd.Series(slope[ok]).groupby(particle[ok])
+    slopes = by.first().to_numpy()[by.size().to_numpy() >= ESTABLISHED]
+    if slopes.size < 3:
+        return math.nan
+    return 1.4826 * float(np.median(np.abs(slopes - np.median(slopes))))
 
 
 class _CutEnds:

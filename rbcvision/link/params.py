@@ -46,6 +46,11 @@ class LinkParams:
     """Least spread of velocities between cells assumed by ``spread_search``, as a
     fraction of the flow velocity (the paper's Table 1: about +-10 %), before (and
     while) the tracks measure a larger one; >= 0."""
+    relink: bool = True
+    """Once a channel is linked, link it again where a track without a velocity of its
+    own was predicted at a pace the tracks did not move at (its first frames: the
+    flow; a train entering at its own pace), now at the pace the tracks measured
+    around each frame (:mod:`rbcvision.link.relink`). Channels only."""
     max_search_fraction: float = 1.6
     """Largest axial search range the spread may ask for, as a fraction of the
     median cell length, > 0."""

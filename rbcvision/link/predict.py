@@ -35,6 +35,11 @@ class _TrackVelocityPredictor:
     (:func:`_hold_behind_leaders`): once caught up it moves at the leader's pace,
     which its own fit, still carrying the faster steps, does not know yet.
 
+    With ``pace`` (a callable: frame -> axial slope) the prior is ``pace(t1)`` at
+    every call instead: a second look at a channel knows the pace its tracks
+    measured around each frame (:mod:`rbcvision.link.relink`). :attr:`priors`
+    keeps each call's frame and prior.
+
     After each call :attr:`spread` holds the robust spread (px per frame: 1.4826
     times the median absolute deviation) of the established tracks' axial slopes,
     over the latest calls: the spread of velocities between tracks, which sets the
@@ -44,8 +49,12 @@ class _TrackVelocityPredictor:
     #: calls whose spreads are pooled into :attr:`spread`
     HISTORY = 50
 
-    def __init__(self, ndim: int, neighbour_px: float, window: int, pool: bool):
+    def __init__(self, ndim: int, neighbour_px: float, window: int, pool: bool, *,
+                 pace=None):
         self.ndim, self.neighbour_px, self.window, self.pool = ndim, neighbour_px, window, pool
+        self.pace = pace
+        #: per call: the frame predicted and the prior's axial slope (px per frame)
+        self.priors: list[tuple[int, float]] = []
         self.index: dict[int, int] = {}                 # track id -> row of the arrays
         self.t = np.empty((0, window))                  # frames, oldest first, NaN-padded
         self.pos = np.empty((0, window, ndim))
@@ -61,6 +70,9 @@ class _TrackVelocityPredictor:
         pos = np.array([p.pos for p in points], dtype=float).reshape(n, self.ndim)
         t = np.array([p.t for p in points], dtype=float)
         row = np.array([self.index.get(i, -1) for i in tid], dtype=np.int64)
+        if self.pace is not None:
+            self.prior[0] = self.pace(t1)
+        self.priors.append((int(t1), float(self.prior[0])))
         self.t, self.pos, out, vel, cnt = _line_predict(self.t, self.pos, row, pos, t,
                                                         float(t1), self.neighbour_px**2,
                                                         self.pool, self.prior)
@@ -75,7 +87,7 @@ class _TrackVelocityPredictor:
             mad = float(np.median(np.abs(slopes - np.median(slopes))))
             self._spreads = (self._spreads + [(1.4826 * mad, slopes.size)])[-self.HISTORY:]
             self.spread = _weighted_median(self._spreads)
-            if self.pool:
+            if self.pool and self.pace is None:
                 self._medians = (self._medians
                                  + [(float(np.median(slopes)), slopes.size)])[-self.HISTORY:]
                 self.prior[0] = _weighted_median(self._medians)
