@@ -1,7 +1,7 @@
 """Tracks and each cell's own velocity when cells move at different paces (issue 24).
 
     nice -n 10 /work/venv/bin/python benchmarks/velocity_spread.py [--spreads 0.05,0.12,0.2]
-        [--fps 30,300] [--frames 90,300] [--fluctuation 0.03] [--seed 3] [--link-only]
+        [--fps 30,300] [--frames 90,300] [--fluctuation 0.03] [--seed 3[,4,...]] [--link-only]
 
 Scenes like the issue's Dex70 recording (0.3 um/px, 800 px view, ~920 um/s,
 parachutes and bullets, a fifth of the groups adhering pairs, a tenth clusters
@@ -133,7 +133,7 @@ def main():
     ap.add_argument("--fps", default="30,300")
     ap.add_argument("--frames", default="90,300", help="frames per scene, one per --fps")
     ap.add_argument("--fluctuation", type=float, default=0.03)
-    ap.add_argument("--seed", type=int, default=3)
+    ap.add_argument("--seed", default="3", help="scene seed, or several: 3,4,5")
     ap.add_argument("--link-only", action="store_true")
     args = ap.parse_args()
     fpss = [float(f) for f in args.fps.split(",")]
@@ -143,13 +143,14 @@ def main():
             print(f"\n{fps:g} fps, {n} frames, +-{100 * args.fluctuation:g} % along a track "
                   f"({V / UM / fps:.0f} px per frame){' (linker only)' if args.link_only else ''}")
             cols = [c for c in COLUMNS if not args.link_only or not c.startswith(("gap", "cl"))]
-            print(f"{'spread':>7s} " + " ".join(f"{c[:14]:>14s}" for c in cols))
+            print(f"{'spread':>7s} {'seed':>4s} " + " ".join(f"{c[:14]:>14s}" for c in cols))
             for spread in (float(x) for x in args.spreads.split(",")):
-                spec = scene(spread, fps, n, args.fluctuation, args.seed)
-                s = (run_link_only(spec, args.seed) if args.link_only
-                     else run_pipeline(spec, args.seed, Path(tmp)))
-                print(f"{spread:7.2f} " + " ".join(f"{s.get(c, np.nan):14.4g}" for c in cols),
-                      flush=True)
+                for seed in (int(x) for x in args.seed.split(",")):
+                    spec = scene(spread, fps, n, args.fluctuation, seed)
+                    s = (run_link_only(spec, seed) if args.link_only
+                         else run_pipeline(spec, seed, Path(tmp)))
+                    print(f"{spread:7.2f} {seed:4d} "
+                          + " ".join(f"{s.get(c, np.nan):14.4g}" for c in cols), flush=True)
 
 
 if __name__ == "__main__":
