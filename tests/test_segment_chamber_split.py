@@ -15,7 +15,7 @@ from rbcvision.background import background_from_samples
 from rbcvision.render import optics_preset
 from rbcvision.render.optics import render_frame
 from rbcvision.segment import detect_cells
-from rbcvision.segment.optics import CellOptics, crescent_cell
+from rbcvision.segment.optics import CellOptics, _shallow_split, crescent_cell
 
 UM = 0.25
 DIAMETER_PX = 7.8 / UM
@@ -58,13 +58,13 @@ def _frames(preset: str, seed: int, n: int = 8):
     return np.asarray(frames, np.float32), truth, np.asarray(empty, np.float32)
 
 
+@pytest.mark.parametrize("seed", [3, 4])
 @pytest.mark.parametrize("preset,kind", [
-    pytest.param("relief", "relief", marks=pytest.mark.xfail(
-        strict=True, reason="open: under the rendered relief preset the energy of "
-        "touching cells merges across their neck, so pairs stay one outline")),
-    ("defocus_above", "defocus"), ("in_focus", "dark")])
-def test_touching_cells_in_a_chamber_split(preset, kind):
-    frames, truth, empty = _frames(preset, seed=3)
+    # relief: the energy of touching cells fills their neck (a shallow saddle); an
+    # outline of two cells' size is split there when both pieces are cell-sized
+    ("relief", "relief"), ("defocus_above", "defocus"), ("in_focus", "dark")])
+def test_touching_cells_in_a_chamber_split(preset, kind, seed):
+    frames, truth, empty = _frames(preset, seed=seed)
     bg = background_from_samples(empty, np.arange(len(empty)))
     fg = bg.foreground(frames, 0)
     det = detect_cells(fg, 0, [], optics=CellOptics(kind=kind), noise=bg.noise,
@@ -96,3 +96,31 @@ def test_crescent_completed_to_its_cell():
 def test_round_outline_not_completed():
     xy = _circle(30, 30, 12)
     assert crescent_cell(xy) is not None and np.array_equal(crescent_cell(xy), xy)
+
+
+
+def _union(c1, r1, c2, r2, k=240):
+    """Outline of the union of two overlapping discs (star-shaped about the point
+    between their centres)."""
+    pts = [p for c, r, (o, ro) in ((c1, r1, (c2, r2)), (c2, r2, (c1, r1)))
+           for p in _circle(*c, r, k) if np.hypot(*(p - o)) >= ro]
+    pts = np.array(pts)
+    mid = 0.5 * (np.asarray(c1) + np.asarray(c2))
+    return pts[np.argsort(np.arctan2(pts[:, 1] - mid[1], pts[:, 0] - mid[0]))]
+
+
+def test_shallow_split_cuts_two_cells_not_a_cell_and_a_piece():
+    # the shallow split (outlines of >= 1.5 typical cells): a lone disc is not
+    # looked at; two touching discs 0.9 diameters apart become two cell-sized pieces;
+    # a disc with a bump attached (its saddle cuts off 0.45 of a cell, under 0.6)
+    # stays whole
+    r = 15.0
+    typical = math.pi * r * r
+    assert len(_shallow_split(_circle(50, 50, r), typical, 0.45)) == 1
+    pieces = _shallow_split(_union((40, 50), r, (40 + 1.8 * r, 50), r), typical, 0.45)
+    assert len(pieces) == 2
+    for q, cx in zip(sorted(pieces, key=lambda q: q[:, 0].mean()), (40, 40 + 1.8 * r),
+                     strict=True):
+        assert abs(q[:, 0].mean() - cx) < 3
+    bump = _union((40, 50), 1.1 * r, (40 + 1.6 * r, 50), 0.67 * r)
+    assert len(_shallow_split(bump, typical, 0.45)) == 1

@@ -367,8 +367,11 @@ def phase_cells(cells: list, optics: CellOptics, channels, measure, params) -> l
                        cut=cell.cut or cut)
 
     moved, completed = [], []
-    for c in cells:
-        xy = optics.inset(c.outline)
+    insets = [optics.inset(c.outline) for c in cells]
+    free = [abs(_shoelace(xy)) for c, xy in zip(cells, insets, strict=True)
+            if c.channel < 0 and not c.border]
+    typical = _typical_area(free)
+    for c, xy in zip(cells, insets, strict=True):
         if c.channel >= 0:
             moved.append(measured(c, xy, False))
             completed.append(None)
@@ -378,6 +381,8 @@ def phase_cells(cells: list, optics: CellOptics, channels, measure, params) -> l
         # traced one, outside the cells by the inset, narrows too little between them
         pieces = (split_outline(xy, depth=_FREE_SPLIT_DEPTH, apart=params.min_piece_widths)
                   if params.split else [xy])
+        if params.split and len(pieces) == 1:
+            pieces = _shallow_split(xy, typical, params.min_piece_widths)
         cut = len(pieces) > 1
         for q in pieces:
             moved.append(measured(c, q, cut))
@@ -395,6 +400,41 @@ def phase_cells(cells: list, optics: CellOptics, channels, measure, params) -> l
     typical = float(np.median(areas[whole])) if whole.any() else 0.0
     floor = max(params.min_area_px, params.min_area_fraction * typical)
     return [c for c, a in zip(moved, areas, strict=True) if a >= floor]
+
+
+#: an outline at least this many times the chunk's typical (lower-quartile) free
+#: outline ...
+_SHALLOW_SPLIT_SIZE = 1.5
+#: ... is also split at saddles this shallow (a fraction of the largest distance to
+#: its edge: the contrast energy of touching relief cells fills their neck) ...
+_SHALLOW_SPLIT_DEPTH = 0.05
+#: ... if every piece is at least this fraction of the typical outline (whole cells,
+#: not the halves of one cell that a shallow saddle also cuts)
+_SHALLOW_PIECE = 0.6
+
+
+def _typical_area(areas) -> float:
+    """A lone cell's area among outline ``areas`` (px^2; NaN if none): the lower
+    quartile of those over half the median (merged touching cells raise the median,
+    pieces and specks lower the quartile)."""
+    a = np.asarray(areas, float)
+    if a.size == 0:
+        return math.nan
+    return float(np.percentile(a[a >= 0.5 * np.median(a)], 25))
+
+
+def _shallow_split(xy: np.ndarray, typical: float, apart: float) -> list:
+    """An outline of several cells' size split at shallow saddles of the distance
+    to its edge when each piece is cell-sized (``typical``: a typical outline's
+    area, px^2); else ``[xy]``."""
+    area = abs(_shoelace(xy))
+    if not (typical > 0 and area >= _SHALLOW_SPLIT_SIZE * typical):
+        return [xy]
+    pieces = split_outline(xy, depth=_SHALLOW_SPLIT_DEPTH, apart=apart)
+    if len(pieces) > 1 and all(abs(_shoelace(q)) >= _SHALLOW_PIECE * typical
+                               for q in pieces):
+        return pieces
+    return [xy]
 
 
 def _distinct(cells: list) -> list:
