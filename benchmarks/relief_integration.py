@@ -121,6 +121,9 @@ def run_rendered(um, mix, ratios, levels) -> None:
         det = detect_cells(fg, 0, ch, optics=optics, noise=bg.noise, um_per_px=um)
         ms = (time.process_time() - t0) / len(fg) * 1e3
         _print("default (energy, inset)", where, rendered_row(det, truth, um), ms)
+        if not math.isfinite(optics.relief_direction_deg):
+            print("(no relief direction recognised: nothing to integrate along)")
+            continue
         for ratio in ratios:
             for level in levels:
                 det, ms = integrated_cells(fg, optics, cell, ratio, level, ch, um)
