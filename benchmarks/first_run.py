@@ -1,7 +1,7 @@
 """The first ``rbcvision process`` after a fresh install: compiling the numba kernels.
 
     /work/venv/bin/python benchmarks/first_run.py [--runs 3] [--video PATH] [--top 30]
-        [--jobs N] [--no-kernels] [--plan]
+        [--jobs N] [--no-kernels | --kernels-only] [--signatures] [--plan]
 
 A fresh install has no numba caches: the first run compiles every kernel it
 calls (``cache=True`` then writes them to disk), the next ones load them. Each of
@@ -22,6 +22,9 @@ used, not wall time, so that a loaded machine does not inflate it. That run
 compiles everything itself (no helper process), the commands above compile as a
 user's would (with the helper of ``rbcvision._compile.compile_ahead`` where a
 core is spare).
+``--signatures`` lists, after the table, the argument types of every dispatcher
+compiled more than once (each is a full compile: the call sites to unify);
+``--kernels-only`` prints the table alone.
 
 ``--plan`` prints ``rbcvision._compile.PLAN`` for ``--video`` instead (the kernels
 a serial run calls from Python, in the order it first calls them, with their
@@ -121,6 +124,8 @@ class _CompileListener:
         class Listener(event.Listener):
             def on_start(inner, ev):
                 self._stack.append((ev.data["dispatcher"], time.thread_time(), 0.0))
+                self.signatures.setdefault(_name(ev.data["dispatcher"]), []).append(
+                    ", ".join(map(str, ev.data["args"])))
 
             def on_end(inner, ev):
                 disp, t0, nested = self._stack.pop()
@@ -141,6 +146,7 @@ class _CompileListener:
         self.top: dict[str, object] = {}   # dispatchers compiled first-hand (not nested)
         self.rows: dict[str, list] = {}
         self.parents: dict[str, set] = {}
+        self.signatures: dict[str, list[str]] = {}   # argument types of each compilation
         self.listener = Listener()
         event.register("numba:compile", self.listener)
 
@@ -175,7 +181,7 @@ def child_kernels(video: Path, jobs: int | None) -> None:
             for key in timers:
                 timers[key] += cres.metadata.get("timers", {}).get(key, 0.0)
     print(json.dumps({"cpu_s": cpu, "rows": rec.rows, "parents": parents,
-                      "timers": timers}))
+                      "timers": timers, "signatures": rec.signatures}))
 
 
 def child_plan(video: Path) -> None:
@@ -236,7 +242,7 @@ def write_plan(video: Path) -> None:
     print(proc.stdout, end="")
 
 
-def kernel_table(video: Path, jobs: int | None, top: int) -> None:
+def kernel_table(video: Path, jobs: int | None, top: int, signatures: bool = False) -> None:
     with tempfile.TemporaryDirectory(prefix="numba-cache-") as cache:
         proc = subprocess.run([sys.executable, __file__, "--child-kernels", str(video)]
                               + ([] if jobs is None else ["--jobs", str(jobs)]),
@@ -261,6 +267,13 @@ def kernel_table(video: Path, jobs: int | None, top: int) -> None:
         rest = rows[top:]
         print(f"{f'... {len(rest)} more':64s} {sum(r[0] for _, r in rest):3d} "
               f"{sum(r[1] for _, r in rest):7.2f}")
+    if signatures:
+        print("\ndispatchers compiled more than once, with the argument types of each:")
+        for name, (n, _, _) in rows:
+            if n > 1:
+                print(f"{name}")
+                for sig in data["signatures"].get(name, []):
+                    print(f"    ({sig})")
 
 
 def _first(text: str) -> str:
@@ -275,6 +288,11 @@ def main() -> None:
                     help="the run's [run] jobs (default: automatic)")
     ap.add_argument("--top", type=int, default=30)
     ap.add_argument("--no-kernels", action="store_true", help="skip the per-kernel table")
+    ap.add_argument("--signatures", action="store_true",
+                    help="after the table, the argument types of every dispatcher "
+                         "compiled more than once")
+    ap.add_argument("--kernels-only", action="store_true",
+                    help="only the per-kernel table (no cold/warm commands)")
     ap.add_argument("--plan", action="store_true",
                     help="print rbcvision._compile.PLAN for --video, and nothing else")
     ap.add_argument("--child-plan", type=Path, help=argparse.SUPPRESS)
@@ -289,6 +307,8 @@ def main() -> None:
         return child_plan(args.child_plan)
     if args.plan:
         return write_plan(args.video)
+    if args.kernels_only:
+        return kernel_table(args.video, args.jobs, args.top, args.signatures)
 
     load = os.getloadavg()[0]
     runs = [one_run(args.video, args.jobs) for _ in range(args.runs)]
@@ -304,7 +324,7 @@ def main() -> None:
     print(f"  cold run's first stderr line: {_first(runs[0]['cold_stderr'])!r}")
     print(f"  warm run's first stderr line: {_first(runs[0]['warm_stderr'])!r}")
     if not args.no_kernels:
-        kernel_table(args.video, args.jobs, args.top)
+        kernel_table(args.video, args.jobs, args.top, args.signatures)
 
 
 if __name__ == "__main__":
