@@ -195,7 +195,7 @@ class Background:
         return out.reshape(frames.shape)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _contrast(frames, inv, lo, hi, frac, gain_sel, per_frame_gain, p0, p1):
     """``1 - frame / (gain * background)`` per frame, in one pass (any input dtype).
 
@@ -205,7 +205,9 @@ def _contrast(frames, inv, lo, hi, frac, gain_sel, per_frame_gain, p0, p1):
     """
     n, p = frames.shape
     out = np.empty((n, p), np.float32)
-    sample = np.empty(len(gain_sel), np.float32)
+    # float64 scratch holding float32 values: the selection kernels are compiled for
+    # float64 buffers only (one compilation per run), and give the same values
+    sample = np.empty(len(gain_sel))
     for k in range(n):
         for j in range(p0):   # (loops, not slice assignments: cheaper to compile)
             out[k, j] = 0.0
@@ -218,7 +220,7 @@ def _contrast(frames, inv, lo, hi, frac, gain_sel, per_frame_gain, p0, p1):
             for m in range(len(gain_sel)):
                 j = gain_sel[m]
                 v = inv[a, j] if not mix else (1 - t) * inv[a, j] + t * inv[b, j]
-                sample[m] = np.float32(frames[k, j]) * v
+                sample[m] = np.float32(np.float32(frames[k, j]) * v)
             gain = np.float32(median_inplace(sample, len(sample)))
             if not gain > 0:
                 gain = np.float32(1.0)
@@ -266,7 +268,9 @@ def estimate_background(recording, *, params: BackgroundParams | None = None) ->
     # spread across the recording, which is all the median and the drift need.
     if hasattr(recording, "cheap_indices"):
         pick = recording.cheap_indices(pick)
-    samples = recording.read(pick).astype(np.float32)
+    # (in the recording's dtype: background_from_samples converts, and the contrast
+    # kernel then runs on the same dtype as the frames of the run, compiled once)
+    samples = recording.read(pick)
     if len(samples) < 3:
         warnings.warn(f"background from {len(samples)} frame(s): moving cells cannot be "
                       "told from the background; give more frames", stacklevel=2)

@@ -260,7 +260,7 @@ def _pair_kernel(xy, start, back, front, frame_of, at):
     return gap, line, dist
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _gap_on_line(sa, oa, sb, ob, at):
     oa0, oa1 = _range(oa)
     ob0, ob1 = _range(ob)
@@ -273,7 +273,7 @@ def _gap_on_line(sa, oa, sb, ob, at):
     return _first_crossing(sb, ob, at) - _last_crossing(sa, oa, at), at
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _range(v):
     """Smallest and largest of a non-empty 1-D array (a loop: cheaper to compile)."""
     lo, hi = v[0], v[0]
@@ -282,7 +282,7 @@ def _range(v):
     return lo, hi
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _crossings(su, off, at):
     m = su.shape[0]
     out = np.empty(m)
@@ -297,13 +297,13 @@ def _crossings(su, off, at):
     return out[:c]
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _first_crossing(su, off, at):
     c = _crossings(su, off, at)
     return _range(c)[0] if c.shape[0] else np.nan
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _last_crossing(su, off, at):
     c = _crossings(su, off, at)
     return _range(c)[1] if c.shape[0] else np.nan

@@ -44,9 +44,12 @@ def _edge_point(img, eid, h, w, level):
 def _march(img, level):
     """Closed contours of ``img > level``: (n, 2) vertices (x, y) and loop start offsets."""
     h, w = img.shape
-    nxt = np.empty(2 * h * w, np.int64)   # (filled in a loop: np.full is one more compilation)
+    # (filled in a loop: np.full and np.zeros are compilations of their own)
+    nxt = np.empty(2 * h * w, np.int64)
+    seen = np.empty(2 * h * w, np.bool_)
     for e in range(2 * h * w):
         nxt[e] = -1
+        seen[e] = False
     hi = np.empty(4, np.bool_)
     eids = np.empty(4, np.int64)
     enter = np.empty(4, np.bool_)
@@ -56,7 +59,10 @@ def _march(img, level):
             tl, tr = img[r, c], img[r, c + 1]
             br, bl = img[r + 1, c + 1], img[r + 1, c]
             hi[0], hi[1], hi[2], hi[3] = tl > level, tr > level, br > level, bl > level
-            n_hi = int(hi[0]) + int(hi[1]) + int(hi[2]) + int(hi[3])
+            n_hi = 0   # (a loop: int() of a bool is one more compilation)
+            for k in range(4):
+                if hi[k]:
+                    n_hi += 1
             if n_hi == 0 or n_hi == 4:
                 continue
             eids[0] = r * w + c  # top
@@ -79,9 +85,8 @@ def _march(img, level):
                     if leave[j]:
                         nxt[eids[k]] = eids[j]
                         break
-    xy = np.empty((2 * h * w, 2), np.float64)
+    xy = np.empty((2 * h * w, 2))
     starts = np.empty(2 * h * w + 1, np.int64)
-    seen = np.zeros(2 * h * w, np.bool_)
     n_pts = 0
     n_loops = 0
     for e0 in range(2 * h * w):
@@ -113,8 +118,8 @@ def _march(img, level):
 def _loop_stats(xy, starts):
     """Signed shoelace area and vertex mean (x, y) of each loop of :func:`_march`."""
     n = len(starts) - 1
-    area = np.zeros(n)
-    mean = np.zeros((n, 2))
+    area = np.empty(n)
+    mean = np.empty((n, 2))   # (every element set below: np.zeros is one more compilation)
     for m in range(n):
         a, b = starts[m], starts[m + 1]
         acc = 0.0
@@ -129,6 +134,8 @@ def _loop_stats(xy, starts):
         if b > a:
             mean[m, 0] = sx / (b - a)
             mean[m, 1] = sy / (b - a)
+        else:
+            mean[m, 0] = mean[m, 1] = 0.0
     return area, mean
 
 
@@ -290,31 +297,38 @@ def cell_contrast(crop: np.ndarray, cov: np.ndarray) -> float:
     ``cov`` (0 if none), or over the fully covered ones for cells too thin for that
     core. Compiled: a 7 x 7 erosion and a median per cell of every frame."""
     h, w = cov.shape
-    full = cov > 0.99
-    rows = np.zeros((h, w), np.bool_)
+    # (element tests and a filling loop, not an array expression and np.zeros:
+    # each of those is compiled as a kernel of its own on a first run)
+    rows = np.empty((h, w), np.bool_)
     for r in range(h):
         run = 0
+        for c in range(w):
+            rows[r, c] = False
         for c in range(w):  # rows[r, c]: the 7 pixels centred on c are all full
-            run = run + 1 if full[r, c] else 0
+            run = run + 1 if cov[r, c] > 0.99 else 0
             if run >= 7:
                 rows[r, c - 3] = True
-    vals = np.empty(h * w, np.float32)
-    n = 0
+    # (float64 scratch: the selection kernels are compiled for float64 buffers only;
+    # the float32 median rounded back below is the same value)
+    vals = np.empty(h * w)
+    # (counts start as np.int64: from a literal 0 numba would type the median's call
+    # with that constant first and compile it once more)
+    n = np.int64(0)
     for c in range(w):
         run = 0
         for r in range(h):
             run = run + 1 if rows[r, c] else 0
             if run >= 7:
-                vals[n] = crop[r - 3, c]
+                vals[n] = np.float32(crop[r - 3, c])
                 n += 1
     if n < 5:
-        n = 0
+        n = np.int64(0)
         for r in range(h):
             for c in range(w):
-                if full[r, c]:
-                    vals[n] = crop[r, c]
+                if cov[r, c] > 0.99:
+                    vals[n] = np.float32(crop[r, c])
                     n += 1
-    return float(median_inplace(vals, n)) if n else 0.0
+    return float(np.float32(median_inplace(vals, n))) if n else 0.0
 
 
 def _gauss(img, sigma):
@@ -362,8 +376,10 @@ def _fixed_point(xy, h, w, ss):
     normal first (as the renderer does: :func:`rbcvision.render.optics.rasterise`).
     """
     x0, x1, y0, y1 = outline_box(xy)
-    c0, r0 = max(int(math.floor(x0)) - 1, 0), max(int(math.floor(y0)) - 1, 0)
-    c1, r1 = min(int(math.ceil(x1)) + 2, w), min(int(math.ceil(y1)) + 2, h)
+    # (math.floor and math.ceil give ints in numba; np.rint below is np.round of a
+    # float, without the compilation of np.round's own code)
+    c0, r0 = max(math.floor(x0) - 1, 0), max(math.floor(y0) - 1, 0)
+    c1, r1 = min(math.ceil(x1) + 2, w), min(math.ceil(y1) + 2, h)
     k = len(xy)
     a2 = 0.0
     for i in range(k):
@@ -376,8 +392,8 @@ def _fixed_point(xy, h, w, ss):
         # (-ty, tx) is the left of the walking direction: inside when counter-clockwise
         x = xy[i, 0] - inset * ty / norm
         y = xy[i, 1] + inset * tx / norm
-        pts[i, 0] = np.round(((x - c0 + 0.5) * ss - 0.5) * 16)
-        pts[i, 1] = np.round(((y - r0 + 0.5) * ss - 0.5) * 16)
+        pts[i, 0] = np.rint(((x - c0 + 0.5) * ss - 0.5) * 16)
+        pts[i, 1] = np.rint(((y - r0 + 0.5) * ss - 0.5) * 16)
     return c0, c1, r0, r1, pts
 
 
@@ -470,7 +486,8 @@ def _hit_along(px, py, nx, ny, poly, reach, last):
                          last + len(poly) + _FIT_WINDOW + 1)
         if at >= 0:
             return t, at
-    return _ray_hit(px, py, nx, ny, poly, reach, 0, len(poly))
+    # (np.int64: a literal 0 would compile _ray_hit once more, for the constant)
+    return _ray_hit(px, py, nx, ny, poly, reach, np.int64(0), len(poly))
 
 
 @njit(cache=True, nogil=True)
@@ -497,9 +514,10 @@ def fit_step(outline, data, model):
         a2 += outline[i, 0] * outline[j, 1] - outline[j, 0] * outline[i, 1]
     sign = 1.0 if a2 > 0 else -1.0
     nrm = np.empty((k, 2))
-    move = np.zeros(k)
-    last_d = last_m = -1
+    move = np.empty(k)   # (each set in the loop: np.zeros is one more compilation)
+    last_d = last_m = np.int64(-1)   # (not a literal: see _hit_along)
     for i in range(k):
+        move[i] = 0.0
         tx = outline[(i + 1) % k, 0] - outline[i - 1, 0]
         ty = outline[(i + 1) % k, 1] - outline[i - 1, 1]
         norm = math.hypot(tx, ty)
@@ -513,7 +531,7 @@ def fit_step(outline, data, model):
                                 reach, last_m)
         if not (math.isnan(d) or math.isnan(md)):
             move[i] = min(max(d - md, -most), most)
-    out = np.empty_like(outline)
+    out = np.empty((k, 2))
     for i in range(k):
         dm = 0.25 * move[i - 1] + 0.5 * move[i] + 0.25 * move[(i + 1) % k]
         out[i, 0] = outline[i, 0] + dm * nrm[i, 0]

@@ -206,7 +206,7 @@ def axial_extent(su: np.ndarray) -> tuple[float, float]:
 # --- compiled kernels (numba: pairs of cells are measured in every frame) ---
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def min_distance_nb(a, b, ub):
     """:func:`min_distance` for numba callers (float64 C arrays), bounded by ``ub``.
 
@@ -223,7 +223,7 @@ def min_distance_nb(a, b, ub):
     return min(_vertex_edge(a, b, bbox, abox, ub), _vertex_edge(b, a, abox, bbox, ub))
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _bbox(p):
     """``(x_min, y_min, x_max, y_max)`` of a (K, 2) array (loops: cheap to compile)."""
     x0, y0 = p[0, 0], p[0, 1]
@@ -234,12 +234,12 @@ def _bbox(p):
     return x0, y0, x1, y1
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _near_box(x, y, box, r):
     return box[0] - r <= x <= box[2] + r and box[1] - r <= y <= box[3] + r
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _vertex_edge(points, poly, pbox, qbox, ub):
     """Min distance from ``points`` (box ``qbox``) to the edges of ``poly`` (box ``pbox``)."""
     m = poly.shape[0]
@@ -272,7 +272,7 @@ def _vertex_edge(points, poly, pbox, qbox, ub):
     return np.sqrt(best) if np.isfinite(best) else ub
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _inside(x, y, poly):
     # Even-odd rule, as matplotlib's Path.contains_points for a simple polygon.
     m = poly.shape[0]
@@ -287,7 +287,7 @@ def _inside(x, y, poly):
     return c
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _side(ax, ay, ex, ey, px, py):
     # Orientation of p about the edge a + t e; 0 within rounding of collinear.
     c = ex * (py - ay) - ey * (px - ax)
@@ -295,7 +295,7 @@ def _side(ax, ay, ex, ey, px, py):
     return 0.0 if abs(c) <= tol else (1.0 if c > 0 else -1.0)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _intersect(a, b):
     """True if the outlines cross or one holds the other.
 
@@ -326,7 +326,7 @@ def _intersect(a, b):
 @njit(cache=True, nogil=True)
 def shift_clip(xy, ox, oy, w, h):
     """``xy + (ox, oy)`` clipped to the extent of a ``(h, w)`` image (-0.5 .. size - 0.5)."""
-    out = np.empty_like(xy)
+    out = np.empty((len(xy), 2))   # (float64, as xy; np.empty_like is one more compilation)
     for i in range(len(xy)):
         out[i, 0] = min(max(xy[i, 0] + ox, -0.5), w - 0.5)
         out[i, 1] = min(max(xy[i, 1] + oy, -0.5), h - 0.5)

@@ -111,7 +111,7 @@ def _line_predict(old_t, old_p, row, pos, t, t1, near2, pool, prior):
     vel = np.empty((n, d))
     base = np.empty((n, d))      # the fitted line's mean position, at frame tm
     tm = np.empty(n)
-    count = np.zeros(n, np.int64)
+    count = np.empty(n, np.int64)   # (each set below)
     for i in range(n):
         tm[i] = t[i]
         for c in range(d):
@@ -163,7 +163,9 @@ def _line_predict(old_t, old_p, row, pos, t, t1, near2, pool, prior):
             v = vel[i, c]
             if pool or v != v:
                 # the median over fitted tracks within reach (pool), or the nearest one's
-                m, best, vbest = 0, np.inf, np.nan
+                # (m starts as np.int64: from a literal 0 numba would type the
+                # median's call with that constant first and compile it once more)
+                m, best, vbest = np.int64(0), np.inf, np.nan
                 for j in range(n):
                     if vel[j, 0] != vel[j, 0]:
                         continue

@@ -263,12 +263,12 @@ def _interior_contrast(vals, core_px):
 def _core_median(vals, dist, core_px):
     """Upper median of ``vals`` over pixels with ``dist >= core_px`` (NaN if < 5)."""
     v, d = vals.ravel(), dist.ravel()
-    n = 0
+    n = np.int64(0)   # (a literal 0 would compile select_kth once more, for it)
     for i in range(len(v)):
         n += d[i] >= core_px
     if n < 5:
         return np.nan
-    core = np.empty(n, v.dtype)
+    core = np.empty(n)   # (float64: the one buffer dtype the selection kernels are compiled for)
     k = 0
     for i in range(len(v)):
         if d[i] >= core_px:
@@ -280,7 +280,10 @@ def _core_median(vals, dist, core_px):
 @njit(cache=True, nogil=True)
 def _region_crop(img, labels, lab, y0, x0, hh, ww, pad):
     """Values (float32) of region ``lab`` in its box, zero elsewhere, padded by ``pad``."""
-    out = np.zeros((hh + 2 * pad, ww + 2 * pad), np.float32)
+    out = np.empty((hh + 2 * pad, ww + 2 * pad), np.float32)
+    for r in range(out.shape[0]):   # (zeroed in a loop: np.zeros is one more compilation)
+        for c in range(out.shape[1]):
+            out[r, c] = 0.0
     for r in range(hh):
         for c in range(ww):
             if labels[y0 + r, x0 + c] == lab:
@@ -293,7 +296,10 @@ def _open_crop(img, labels, lab, y0, x0, hh, ww, pad):
     """:func:`_region_crop` with the background (label 0) around the region kept, in
     the padding too; other regions' pixels are zero."""
     h, w = img.shape
-    out = np.zeros((hh + 2 * pad, ww + 2 * pad), np.float32)
+    out = np.empty((hh + 2 * pad, ww + 2 * pad), np.float32)
+    for r in range(out.shape[0]):   # (as in _region_crop)
+        for c in range(out.shape[1]):
+            out[r, c] = 0.0
     for r in range(max(y0 - pad, 0), min(y0 + hh + pad, h)):
         for c in range(max(x0 - pad, 0), min(x0 + ww + pad, w)):
             if labels[r, c] == lab or labels[r, c] == 0:
