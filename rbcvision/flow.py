@@ -157,10 +157,12 @@ def _accumulate(flat, pixel, bins, weight, n_bins):
     # A scatter-add per frame: scipy's sparse product is ~10x slower here
     # because it walks the dense operand column by column.
     n = flat.shape[0]
-    out = np.zeros((n, n_bins))
+    out = np.empty((n, n_bins))   # (zeroed row by row: np.zeros is one more compilation)
     for i in range(n):
         row = flat[i]
         acc = out[i]
+        for b in range(n_bins):
+            acc[b] = 0.0
         for k in range(pixel.shape[0]):
             acc[bins[k]] += row[pixel[k]] * weight[k]
     return out

@@ -65,6 +65,8 @@ def _outline_stats(x, y, ox, oy, dx, dy, fracs):
     NaN if missed.
     """
     k = len(x)
+    if k == 0:   # (as numpy's min of no values did here)
+        raise ValueError("an outline without vertices has no extent")
     a2 = 0.0
     sx = 0.0
     sy = 0.0
@@ -74,17 +76,26 @@ def _outline_stats(x, y, ox, oy, dx, dy, fracs):
         a2 += cr
         sx += (x[i] + x[j]) * cr
         sy += (y[i] + y[j]) * cr
+    # (element loops, not array methods and expressions: numba compiles each of
+    # those array functions as a kernel of its own on a fresh install's first run)
     if a2 != 0.0:
         cx, cy = sx / (3.0 * a2), sy / (3.0 * a2)
-    else:
-        cx, cy = x.mean(), y.mean()
+    else:   # the vertex mean, summed in order as numba's ``mean``
+        mx, my = 0.0, 0.0
+        for i in range(k):
+            mx += x[i]
+            my += y[i]
+        cx, cy = mx / k, my / k
     nx, ny = dy, -dx
-    su = (x - ox) * dx + (y - oy) * dy
-    ou = (x - ox) * nx + (y - oy) * ny
+    su = np.empty(k)
+    ou = np.empty(k)
+    for i in range(k):
+        su[i] = (x[i] - ox) * dx + (y[i] - oy) * dy
+        ou[i] = (x[i] - ox) * nx + (y[i] - oy) * ny
     s = (cx - ox) * dx + (cy - oy) * dy
     off = (cx - ox) * nx + (cy - oy) * ny
-    smin, smax = su.min(), su.max()
-    omin, omax = ou.min(), ou.max()
+    smin, smax = _extent(su)
+    omin, omax = _extent(ou)
     width = omax - omin
     depth = _TIP_DEPTH * (smax - smin)
     tip_lo, tip_hi, tail_lo, tail_hi = np.inf, -np.inf, np.inf, -np.inf
@@ -123,8 +134,28 @@ def _outline_stats(x, y, ox, oy, dx, dy, fracs):
         if lo[m] == np.inf:
             lo[m] = np.nan
             hi[m] = np.nan
+    rears = np.empty(n_lv - 1)
+    fronts = np.empty(n_lv - 1)
+    for m in range(1, n_lv):
+        rears[m - 1] = lo[m] - s
+        fronts[m - 1] = hi[m] - s
     return (cx, cy, abs(a2) * 0.5, s, off, smax - smin, width, hi[0], lo[0], (tip_off, tail_off),
-            lo[1:] - s, hi[1:] - s)
+            rears, fronts)
+
+
+@njit(cache=True, nogil=True)
+def _extent(v):
+    """Smallest and largest of a non-empty 1-D array, NaN if it holds one (as numpy's
+    ``min`` and ``max``)."""
+    lo, hi = v[0], v[0]
+    for i in range(v.shape[0]):
+        if v[i] != v[i]:
+            return v[i], v[i]
+        if v[i] < lo:
+            lo = v[i]
+        if v[i] > hi:
+            hi = v[i]
+    return lo, hi
 
 
 def _frame(xy, channel):

@@ -199,9 +199,10 @@ def _label_boxes(labels, n_lab):
     y0 = np.empty(n_lab, np.int32)
     x1 = np.empty(n_lab, np.int32)
     y1 = np.empty(n_lab, np.int32)
+    area = np.empty(n_lab, np.int32)   # (zeroed here: np.zeros is one more compilation)
     for lab in range(n_lab):
         x0[lab], y0[lab], x1[lab], y1[lab] = w, h, -1, -1
-    area = np.zeros(n_lab, np.int32)
+        area[lab] = 0
     for r in range(h):
         for c in range(w):
             lab = labels[r, c]
@@ -211,7 +212,9 @@ def _label_boxes(labels, n_lab):
                 y0[lab] = min(y0[lab], r)
                 y1[lab] = max(y1[lab], r)
                 area[lab] += 1
-    out = np.zeros((n_lab, 5), np.int32)
+    out = np.empty((n_lab, 5), np.int32)
+    for j in range(5):   # (the background's row, unused)
+        out[0, j] = 0
     for i in range(1, n_lab):
         out[i, 0], out[i, 1] = x0[i], y0[i]
         out[i, 2], out[i, 3] = x1[i] - x0[i] + 1, y1[i] - y0[i] + 1

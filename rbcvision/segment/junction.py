@@ -7,6 +7,8 @@ All in channel coordinates ``su, ou`` (px) of one outline's vertices.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numba import njit
 
@@ -23,7 +25,8 @@ def width_profile(su, ou):
     s0, s1 = su[0], su[0]
     for i in range(1, k):
         s0, s1 = min(s0, su[i]), max(s1, su[i])
-    n = int(s1 - s0) + 1
+    # (math.floor and math.ceil: ints in numba; int() of a float is one more compilation)
+    n = math.floor(s1 - s0) + 1
     hi = np.empty(n)
     lo = np.empty(n)
     for m in range(n):
@@ -33,17 +36,16 @@ def width_profile(su, ou):
         a, b = su[i], su[j]
         if a == b:
             continue
-        first = int(np.ceil(min(a, b) - s0 - 0.5))
-        last = int(np.floor(max(a, b) - s0 - 0.5))
+        first = math.ceil(min(a, b) - s0 - 0.5)
+        last = math.floor(max(a, b) - s0 - 0.5)
         for m in range(max(first, 0), min(last, n - 1) + 1):
             t = (s0 + 0.5 + m - a) / (b - a)
             o = ou[i] + t * (ou[j] - ou[i])
             hi[m] = max(hi[m], o)
             lo[m] = min(lo[m], o)
-    wid = np.zeros(n)
+    wid = np.empty(n)   # (every element set: np.zeros is one more compilation)
     for m in range(n):
-        if hi[m] >= lo[m]:
-            wid[m] = hi[m] - lo[m]
+        wid[m] = hi[m] - lo[m] if hi[m] >= lo[m] else 0.0
     centres = np.empty(n)
     for m in range(n):
         centres[m] = s0 + 0.5 + m
@@ -89,9 +91,9 @@ def _find_cuts(su, ou, depth, min_piece_widths, min_end_lo, min_end_hi):
     wmax = wid[0]
     for i in range(1, n):
         wmax = max(wmax, wid[i])
-    min_piece = int(np.ceil(min_piece_widths * wmax))
-    end_lo = int(np.ceil(min_end_lo * wmax))
-    end_hi = int(np.ceil(min_end_hi * wmax))
+    min_piece = math.ceil(min_piece_widths * wmax)
+    end_lo = math.ceil(min_end_lo * wmax)
+    end_hi = math.ceil(min_end_hi * wmax)
     # (arrays, not lists, and no sort here: numba's list and sort code cost more to
     # compile than the rest of the segmentation's kernels; every cut is strictly
     # inside its piece, so there are fewer than n, each splitting one piece in two)
@@ -197,7 +199,7 @@ def _rear_votes(s_v, o_v, off, dep, shifts, lo_c, step, n_bins, kern):
     within the template's span (moved across by a shift) votes for the bin of the
     ``c`` that puts the curve through it; votes smoothed by ``kern``."""
     best, best_i, best_j = 0.0, -1, -1
-    votes = np.zeros(n_bins)
+    votes = np.empty(n_bins)   # (zeroed for each shift below)
     half = len(kern) // 2
     for j in range(len(shifts)):
         votes[:] = 0.0
@@ -209,7 +211,7 @@ def _rear_votes(s_v, o_v, off, dep, shifts, lo_c, step, n_bins, kern):
             m = np.searchsorted(off, o)
             m = min(max(m, 1), len(off) - 1)
             f = (o - off[m - 1]) / (off[m] - off[m - 1])
-            b = int(np.floor((s_v[v] - (dep[m - 1] + f * (dep[m] - dep[m - 1])) - lo_c) / step))
+            b = math.floor((s_v[v] - (dep[m - 1] + f * (dep[m] - dep[m - 1])) - lo_c) / step)
             if 0 <= b < n_bins:
                 votes[b] += 1.0
                 n += 1
@@ -318,7 +320,13 @@ def end_profile(su, ou, first_cut):
 @njit(cache=True, nogil=True)
 def _end_profile_kernel(su, ou, first_cut):
     """:func:`end_profile` compiled (13 lines across the end, as ``np.linspace``)."""
-    flat = (np.array([-1e9, 1e9]), np.zeros(2), 0.0, np.nan, np.nan)
+    # (np.empty and element assignments: np.array of a list and np.zeros are
+    # compilations of their own)
+    far = np.empty(2)
+    far[0], far[1] = -1e9, 1e9
+    none = np.empty(2)
+    none[0], none[1] = 0.0, 0.0
+    flat = (far, none, 0.0, np.nan, np.nan)
     n_end = 0
     lo, hi = np.inf, -np.inf
     for i in range(len(su)):
@@ -346,8 +354,9 @@ def _end_profile_kernel(su, ou, first_cut):
             middle = r[i]
     bulge = corners - (middle if middle < np.inf else np.nan)
     offs = np.empty(n_good + 2)
-    depth = np.zeros(n_good + 2)
+    depth = np.empty(n_good + 2)
     offs[0], offs[-1] = lo - 1e3, hi + 1e3
+    depth[0], depth[-1] = 0.0, 0.0
     k = 1
     for i in range(13):
         if np.isfinite(r[i]):
