@@ -72,8 +72,6 @@ def note_if_cold(command: str) -> bool:
 #: only costs the helper a useless compile (the run compiles what it needs itself).
 PLAN: tuple[tuple[str, str, tuple[str, ...]], ...] = (
     ('rbcvision.background', '_contrast', (
-        'float32[:, ::1], float32[:, ::1], int64[::1], int64[::1], float32[::1], '
-        'int64[::1], bool, int64, int64',
         'uint8[:, ::1], float32[:, ::1], int64[::1], int64[::1], float32[::1], '
         'int64[::1], bool, int64, int64',
     )),
@@ -146,7 +144,7 @@ PLAN: tuple[tuple[str, str, tuple[str, ...]], ...] = (
     )),
     ('rbcvision.link.predict', '_line_predict', (
         'float64[:, ::1], float64[:, :, ::1], int64[::1], float64[:, ::1], '
-        'float64[::1], float64, float64, bool',
+        'float64[::1], float64, float64, bool, float64[::1]',
     )),
 )
 
