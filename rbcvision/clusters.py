@@ -270,7 +270,7 @@ def _gap_on_line(sa, oa, sb, ob, at):
         return _range(sb)[0] - _range(sa)[1], np.nan
     margin = 1e-6 * (hi - lo)
     at = min(max(at, lo + margin), hi - margin)
-    return _first_crossing(sb, ob, at) - _last_crossing(sa, oa, at), at
+    return _crossing_span(sb, ob, at)[0] - _crossing_span(sa, oa, at)[1], at
 
 
 @njit(cache=True, nogil=True)
@@ -283,30 +283,23 @@ def _range(v):
 
 
 @njit(cache=True, nogil=True)
-def _crossings(su, off, at):
+def _crossing_span(su, off, at):
+    """Smallest and largest ``s`` where the outline crosses the line ``offset = at``
+    (NaN, NaN if it does not). (One kernel, no array of the crossings: each
+    kernel more is a compilation more on a first run.)"""
     m = su.shape[0]
-    out = np.empty(m)
-    c = 0
+    lo, hi, found = np.nan, np.nan, False
     for i in range(m):
         j = (i + 1) % m
         o0, o1 = off[i] - at, off[j] - at
         if (o0 <= 0) != (o1 <= 0):
             t = o0 / (o0 - o1)
-            out[c] = su[i] + t * (su[j] - su[i])
-            c += 1
-    return out[:c]
-
-
-@njit(cache=True, nogil=True)
-def _first_crossing(su, off, at):
-    c = _crossings(su, off, at)
-    return _range(c)[0] if c.shape[0] else np.nan
-
-
-@njit(cache=True, nogil=True)
-def _last_crossing(su, off, at):
-    c = _crossings(su, off, at)
-    return _range(c)[1] if c.shape[0] else np.nan
+            c = su[i] + t * (su[j] - su[i])
+            if found:
+                lo, hi = min(lo, c), max(hi, c)
+            else:
+                lo, hi, found = c, c, True
+    return lo, hi
 
 
 def axial_gap(channel, back_xy: np.ndarray, front_xy: np.ndarray, at: float):
