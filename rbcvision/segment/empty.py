@@ -97,12 +97,7 @@ def _block_means(fg, y0, y1, x0, x1, b):
             for y in range(y0 + by * b, min(y0 + (by + 1) * b, y1)):
                 rows += fg[i, y, x0:xe]      # contiguous: vectorised
             for bx in range(nx):
-                # summed in order in float32, as numba's ``sum`` of the slice (a loop:
-                # that is a compilation of its own)
-                acc = np.float32(0.0)
-                for x in range(bx * b, min((bx + 1) * b, len(rows))):
-                    acc += rows[x]
-                v = acc * scale
+                v = rows[bx * b:(bx + 1) * b].sum() * scale
                 means[i, by * nx + bx] = v
                 best = max(best, v)
         peak[i] = best
