@@ -102,7 +102,7 @@ def _weighted_median(pairs) -> float:
     return float(value[order][np.searchsorted(cum, 0.5 * cum[-1])])
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _line_predict(old_t, old_p, row, pos, t, t1, near2, pool, prior):
     """Histories joined by the new detections, and each row's position at ``t1``.
 
@@ -199,7 +199,7 @@ def _line_predict(old_t, old_p, row, pos, t, t1, near2, pool, prior):
     return hist_t, hist_p, out, vel, count
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _hold_behind_leaders(out, pos, t, near2):
     """A follower touching its leader is predicted no nearer to it than it is now.
 
@@ -213,7 +213,15 @@ def _hold_behind_leaders(out, pos, t, near2):
     """
     n = out.shape[0]
     near = np.sqrt(near2)
-    order = np.argsort(-pos[:, 0])
+    # downstream first (ties in any order: a leader lies strictly ahead); an insertion
+    # sort, as np.argsort's numba overload alone costs ~4 s of a first run's compile
+    order = np.empty(n, np.int64)
+    for a in range(n):
+        b = a
+        while b > 0 and pos[order[b - 1], 0] < pos[a, 0]:
+            order[b] = order[b - 1]
+            b -= 1
+        order[b] = a
     for a in range(n):
         i = order[a]
         best, lead = np.inf, -1
