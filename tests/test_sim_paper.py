@@ -38,9 +38,12 @@ def test_continued_case_starts_from_the_previous_final_pair(tmp_path):
 
 def test_bs_cases_start_at_the_stable_gap_of_their_own_flow(tmp_path):
     # relaxed copies at the pair law's zero (N = 64: 13.40-13.46 um at 0.5-3.5 mm/s), the
-    # second velocity's vesicle relaxed from the first's
+    # second velocity's vesicle relaxed from the first's. Rates held 1.5 tau: the zeros
+    # at N = 32 are 13.71 and 13.85 um (13.63 and 13.82 held 3 tau, in 1.6x the CPU; the
+    # 16 held runs are 2/3 of this test); a case started from ellipses or continued
+    # from the previous pair fails the gap or the start column
     table = run_paper(tmp_path, quick=True, solutions=("BS",), velocities=(1.0, 2.5),
-                      workers=1, hold_tau=3.0)
+                      workers=1, hold_tau=1.5)
     assert table["start"].tolist() == ["stable gap", "stable gap"]
     assert table["gap_um"].between(12.8, 14.2).all()
     start = pd.read_parquet(tmp_path / "BS_2.5mm_s" / "outlines.parquet")

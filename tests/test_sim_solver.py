@@ -148,7 +148,7 @@ def test_many_vesicles_no_nan_no_crossing():
     assert max(sim.drift()) < 1e-2
 
 
-@pytest.mark.slow  # 24 s CPU: 2374 steps at 4 / rate (4367 and 35 s at 2)
+@pytest.mark.slow  # 1371 steps at the default 8 / rate (2374 at 4, 4367 at 2); 22 s CPU at load 8
 def test_dex150_pair_at_contact_stays_adhered_for_two_tau():
     # issue 4 / brief sim2: the Dex150 pair at 1 mm/s (Ca = 40.5, lambda = 5 / 1.8) used to
     # stop with "time step fell below 1e-9" after < 1 tau. Cause: the adhesion force

@@ -152,19 +152,28 @@ def test_cached_condition_is_reused_and_a_new_input_is_not(monkeypatch, tmp_path
 
 def test_from_simulator_runs_to_the_end_through_the_high_flow_path(monkeypatch, tmp_path):
     # the cheapest settings that still take every step of the recipe: 32 nodes, one
-    # pair-law run, and the relax-then-continue start (used above 2.5 mm/s) at 1 mm/s
+    # pair-law run, four held gaps, and the relax-then-continue start (used above
+    # 2.5 mm/s) at 1 mm/s
+    import functools
+
     from rbcvision.synth import library
 
+    held = (9.0, 11.0, 12.5, 14.0)
     monkeypatch.setenv("RBCVISION_CACHE", str(tmp_path))
     monkeypatch.setattr(library, "RELAX_VMAX_MM_S", 1.0)
     monkeypatch.setattr(library, "PAIR_START_GAPS_UM", (1.5,))
-    monkeypatch.setattr(library, "HELD_GAPS_UM", (9.0, 11.0, 12.5, 14.0))
+    monkeypatch.setattr(library, "HELD_GAPS_UM", held)  # the cache key
+    # simulated_pair_law's default held gaps were bound when it was defined, so the
+    # line above alone left the run at all eight (8-18 um: 12 of its 20 s CPU)
+    monkeypatch.setattr(library, "simulated_pair_law", functools.partial(
+        library.simulated_pair_law, held_gaps_um=held))
     cond = library.from_simulator("BS", 1390.0, points=32)
     assert cond.source == "simulator" and cond.points == 32 and cond.cost_cpu_s > 0
     assert cond.shape in {"parachute", "bullet"}
     assert cond.offset_um < 0.3  # a BS cell centres on the axis at this flow
     assert 6.0 < cond.length_um < 8.5
     assert not cond.law.adhesive
+    assert cond.law.gap_um[-len(held):] == held  # the far side: the held gaps asked for
     assert max(cond.law.rate_um_s) > 0  # 2D BS pairs separate (docs/virtual_experiment.md)
     # ... up to their stable gap, 13.4 um along the axis, ~11.9 um axial clearance at
     # N = 64 (docs/simulator.md); at 32 nodes it lies ~0.2 um further out
