@@ -14,16 +14,23 @@ Parts (each appends to ``--out``/PART/, runs one trial at a time):
 - ``conv``: adhered start, N = 96, 128, 160 (``--points`` to choose);
   with ``--guess-from DIR/base/critical_scan.csv`` the first brackets come from the
   N = 64 result (two trials per setting when it holds);
+- ``trial``: single trials at ``--velocities`` (no bisection), e.g. an adhered verdict
+  checked with a longer ``--steady-min``; each trial's outputs go to
+  ``--out``/trial/LABEL/ (series.csv, summary.json, outlines.parquet) and its row is
+  appended to ``--out``/trial/critical_trials.csv; progress every ``--every`` tau;
 - ``plot``: the figure of every trial found under ``--out`` (``critical_scan.png``) and
   one table of them.
 
     nice -n 10 python benchmarks/sim_critical.py --part base --from SWEEP --out DIR
+    nice -n 5 python benchmarks/sim_critical.py --part trial --solutions BS+Dex70 --n 96 \
+        --velocities 5.886 --steady-min 10 --from SWEEP --out DIR
 """
 
 from __future__ import annotations
 
 import argparse
 import logging
+import math
 import time
 from pathlib import Path
 
@@ -35,7 +42,10 @@ from rbcvision.sim.critical import (
     ScanSetting,
     plot_scan,
     run_scan,
+    separated_start,
     sweep_pair,
+    trial_config,
+    trial_row,
 )
 
 SOLS = ("BS+Dex70", "BS+Dex150")
@@ -72,9 +82,58 @@ def guesses_from(base: pd.DataFrame, settings) -> dict:
     return out
 
 
+def _progress(name: str, tau_s: float, every: float):
+    """A ``run_case`` progress callback printing the time (tau) and CPU every ``every`` tau."""
+    c0, last = time.process_time(), [-math.inf]
+
+    def report(t_s, t_end_s):
+        t = t_s / tau_s
+        if t - last[0] >= every - 1e-9:
+            last[0] = t
+            print(f"  {name}: {t:6.2f} tau, CPU {time.process_time() - c0:.0f} s", flush=True)
+    return report
+
+
+def single_trials(args) -> None:
+    """``--part trial``: one run per velocity and solution, outputs kept, no bisection."""
+    from rbcvision.files import write_table
+    from rbcvision.sim.critical import SEPARATED_GAP
+    from rbcvision.sim.run import build_case, run_case, write_outputs
+
+    out = args.out / "trial"
+    out.mkdir(parents=True, exist_ok=True)
+    table = out / "critical_trials.csv"
+    rows = pd.read_csv(table).to_dict("records") if table.is_file() else []
+    for sol in args.solutions:
+        setting = ScanSetting(sol, args.n, eps_scale=args.eps_scale, sig_scale=args.sig_scale,
+                              start=args.start or "adhered")
+        start = sweep_pair(args.sweep, sol, args.start_v)
+        if setting.start == "separated":
+            start = separated_start(start, SEPARATED_GAP * 2 * 0.48 * args.sig_scale)
+        for v in args.velocities:
+            label = (f"{sol.replace('+', '_')}_N{args.n}_{v:g}mm_s_from{args.start_v:g}"
+                     f"_min{args.steady_min:g}tau_eps{args.eps_scale:g}_sig{args.sig_scale:g}"
+                     f"_{setting.start}")
+            case = build_case(trial_config(setting, v, start, t_end_tau=args.cap,
+                                           steady_min_tau=args.steady_min))
+            tau = case.scales.tau_s
+            res = run_case(case, progress=_progress(label, tau, args.every))
+            row = trial_row(setting, v, res)
+            write_outputs(res, out / label, plot=False)
+            rows.append(row)
+            write_table(pd.DataFrame(rows, columns=list(TRIAL_COLUMNS)), table)
+            s = res.summary
+            print(f"{label}: gap {row['gap_um']:.4f} um, {row['state']} at "
+                  f"{s['t_end_s'] / tau:.2f} tau, rate over the last fifth "
+                  f"{row['gap_rate_um_s']:.2e} um/s, {s['steps']} steps "
+                  f"({s['rejected_steps']} rejected), CPU {s['cpu_s']:.0f} s, area drift "
+                  f"{s['area_drift']:.1e}, perimeter drift {s['perimeter_drift']:.1e}"
+                  + (f", stopped: {s['stopped']}" if s["stopped"] else ""), flush=True)
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--part", default="base", choices=("base", "sens", "conv", "plot"))
+    ap.add_argument("--part", default="base", choices=("base", "sens", "conv", "trial", "plot"))
     ap.add_argument("--from", dest="sweep", type=Path, help="a --paper output folder")
     ap.add_argument("--out", type=Path, required=True)
     ap.add_argument("--points", type=int, nargs="*", default=[96, 128, 160])
@@ -83,6 +142,15 @@ def main():
     ap.add_argument("--start", choices=("adhered", "separated"), help="only this start")
     ap.add_argument("--eps-only", action="store_true", help="sens: epsilon only")
     ap.add_argument("--cap", type=float, default=20.0, help="trial cap in tau")
+    ap.add_argument("--steady-min", type=float, default=2.0,
+                    help="shortest trial that may be called steady or separating, tau")
+    ap.add_argument("--velocities", type=float, nargs="*", default=[],
+                    help="trial: the velocities (mm/s)")
+    ap.add_argument("--start-v", type=float, default=1.0,
+                    help="trial: start from the sweep's final pair at this velocity")
+    ap.add_argument("--eps-scale", type=float, default=1.0, help="trial")
+    ap.add_argument("--sig-scale", type=float, default=1.0, help="trial")
+    ap.add_argument("--every", type=float, default=0.5, help="trial: progress every tau")
     ap.add_argument("--lo", type=float, nargs=2, metavar=("DEX70", "DEX150"),
                     help="first adhering guesses (mm/s), default the paper's")
     ap.add_argument("--hi", type=float, nargs=2, metavar=("DEX70", "DEX150"))
@@ -99,6 +167,9 @@ def main():
         scans[list(SCAN_COLUMNS)].to_csv(args.out / "critical_scan.csv", index=False)
         trials[list(TRIAL_COLUMNS)].to_csv(args.out / "critical_trials.csv", index=False)
         print(scans[list(SCAN_COLUMNS)].to_string(index=False))
+        return
+    if args.part == "trial":
+        single_trials(args)
         return
     guesses = {}
     if args.lo and args.hi:
@@ -120,7 +191,7 @@ def main():
     starts = {s: sweep_pair(args.sweep, s) for s in args.solutions}
     c0 = time.process_time()
     table = run_scan(args.out / args.part, settings, starts, guesses=guesses,
-                     t_end_tau=args.cap, v_min=0.25)
+                     t_end_tau=args.cap, v_min=0.25, steady_min_tau=args.steady_min)
     print(table.to_string(index=False))
     print(f"CPU {time.process_time() - c0:.0f} s")
 

@@ -8,10 +8,14 @@ line equilibrium of the adhesion, as the virtual experiment's adhering pair), le
 contact settle for ``--settle`` tau, then times ``--tau`` of it, for each step setting
 given, ``--repeat`` times in one process (medians; CPU = process time, so the ratios
 hold on a shared machine). ``--profile`` prints a pyinstrument profile of the
-first setting. ``--sweep`` times the whole sweep once (wall and CPU) instead.
+first setting. ``--sweep`` times the whole sweep once (wall and CPU) instead; with
+``--serial`` its three chains run one after the other in this process, each timed on
+its own (CPU seconds, the BS chain's stable-gap starts included), and the wall on two
+idle cores is estimated as ``run_paper``'s two workers would share them (the chains in
+its order, each to the first free worker).
 
     python benchmarks/sim_sweep_time.py [--v 1] [--tau 0.2] [--settle 0.2] [--repeat 3]
-        [--factor 4 8 16] [--profile] [--shape-cache NPY] [--sweep DIR]
+        [--factor 4 8 16] [--profile] [--shape-cache NPY] [--sweep DIR [--serial]]
 """
 
 from __future__ import annotations
@@ -72,6 +76,41 @@ def timed_run(case, start, tau: float, factor: float | None):
             "gap_h0": gap / h0, "area_drift": da, "perimeter_drift": dl}
 
 
+def two_worker_wall(cpu_s: list[float]) -> float:
+    """Wall of jobs taken in order by the first free of two workers (idle cores)."""
+    free = [0.0, 0.0]
+    for c in cpu_s:
+        k = free.index(min(free))
+        free[k] += c
+    return max(free)
+
+
+def serial_sweep(out: str) -> None:
+    """The sweep's chains one at a time in this process, each chain's CPU on its own."""
+    from rbcvision.sim.paper import run_paper
+
+    chains = []
+
+    def mapper(fn, jobs):
+        values = []
+        for job in jobs:
+            c0, w0 = time.process_time(), time.perf_counter()
+            values.append(fn(job))
+            chains.append((job[0], time.process_time() - c0, time.perf_counter() - w0))
+            print(f"chain {job[0]}: CPU {chains[-1][1]:.0f} s, wall {chains[-1][2]:.0f} s",
+                  flush=True)
+        return values
+
+    c0, w0 = time.process_time(), time.perf_counter()
+    table = run_paper(out, mapper=mapper)
+    print(table.to_string())
+    cpu = [c for _, c, _ in chains]
+    print(f"sweep, chains one after the other: wall {time.perf_counter() - w0:.0f} s, CPU "
+          f"{time.process_time() - c0:.0f} s (chains {sum(cpu):.0f} s: "
+          + ", ".join(f"{n} {c:.0f}" for n, c, _ in chains)
+          + f"); estimated wall on two idle cores {two_worker_wall(cpu):.0f} s")
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--v", type=float, default=1.0, help="centreline velocity, mm/s")
@@ -83,7 +122,12 @@ def main():
     ap.add_argument("--profile", action="store_true")
     ap.add_argument("--shape-cache", metavar="NPY", help="keep the relaxed outline here")
     ap.add_argument("--sweep", metavar="DIR", help="time the whole sweep into DIR instead")
+    ap.add_argument("--serial", action="store_true",
+                    help="--sweep: the chains one after the other, each timed")
     a = ap.parse_args()
+    if a.sweep and a.serial:
+        serial_sweep(a.sweep)
+        return
     if a.sweep:
         from rbcvision.sim.paper import run_paper
 

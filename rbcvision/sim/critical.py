@@ -98,7 +98,12 @@ def run_trial(setting: ScanSetting, vmax_mm_s: float, start_um, **kw) -> tuple[d
 
     cfg = trial_config(setting, vmax_mm_s, start_um, **kw)
     res = run_case(cfg)
-    s = res.summary
+    return trial_row(setting, vmax_mm_s, res), final_outlines(res)
+
+
+def trial_row(setting: ScanSetting, vmax_mm_s: float, res) -> dict:
+    """The row of ``critical_trials.csv`` of a finished trial's :class:`SimResult`."""
+    cfg, s = res.config, res.summary
     gap = s["gaps_um"][0] if s["gaps_um"] else math.nan
     row = {**dataclasses.asdict(setting), "vmax_mm_s": vmax_mm_s, "gap_um": gap,
            "adhering": bool(gap < 2 * cfg.adhesion.zero_force_nm * 1e-3),
@@ -107,7 +112,7 @@ def run_trial(setting: ScanSetting, vmax_mm_s: float, start_um, **kw) -> tuple[d
            "t_end_s": s["t_end_s"], "steps": s["steps"], "cpu_s": s.get("cpu_s", math.nan),
            "stopped": s["stopped"] or ""}
     log.info("%s %g mm/s: gap %.3f um, %s", setting, vmax_mm_s, gap, s["state"])
-    return row, final_outlines(res)
+    return row
 
 
 def bisect_break_up(setting: ScanSetting, start_um, lo: float, hi: float, *, rel: float = 0.1,
