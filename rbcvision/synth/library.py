@@ -332,7 +332,8 @@ def _simulate_condition(solution: str, v_mean_um_s: float, points: int) -> Condi
     shape = _label(xy)
     # 2. pair law from several starting gaps
     law = simulated_pair_law(solution, vmax, outline_um=xy, t_end_s=60 * tau_flow,
-                             points=points, start_gaps_um=PAIR_START_GAPS_UM)
+                             points=points, start_gaps_um=PAIR_START_GAPS_UM,
+                             held_gaps_um=HELD_GAPS_UM)   # (as the cache key reads them)
     # 3. adhesion
     clearance = math.nan
     if solution != "BS":
