@@ -99,6 +99,17 @@ def segment_only(preset: str, um: float, n_frames: int, mix: str = "pairs") -> d
     fg = bg.foreground(frames.astype(np.float32), 0)
     optics = recognise_optics(fg[::2])
     det = detect_cells(fg, 0, channels, optics=optics, noise=bg.noise, um_per_px=um)
+    cells, once, dc, dl = found_once(det, truth, um)
+    return {"optics": optics.kind, "found_once": once / max(len(cells), 1),
+            "extra": len(det) - once, "centroid_err_um": float(np.median(dc)) if dc else np.nan,
+            "length_err_um": float(np.median(np.abs(dl))) if dl else np.nan,
+            "n_truth": len(cells)}
+
+
+def found_once(det, truth, um: float):
+    """The truth's whole cells, how many have exactly one detection within a quarter
+    of their length, and those detections' centroid errors and signed length errors
+    (um; lists)."""
     cells = truth["cells"][~truth["cells"]["edge"]]
     once, dc, dl = 0, [], []
     for f, t in cells.groupby("frame"):
@@ -108,11 +119,10 @@ def segment_only(preset: str, um: float, n_frames: int, mix: str = "pairs") -> d
             near = dist < 0.25 * row["length_px"]
             if near.sum() == 1:
                 once += 1
-                dc.append(dist[near][0] * um)
-                dl.append(abs(d["length"].to_numpy()[near][0] * um - row["length_um"]))
-    return {"optics": optics.kind, "found_once": once / max(len(cells), 1),
-            "extra": len(det) - once, "centroid_err_um": float(np.median(dc)) if dc else np.nan,
-            "length_err_um": float(np.median(dl)) if dl else np.nan, "n_truth": len(cells)}
+                j = np.flatnonzero(near)[0]
+                dc.append(dist[j] * um)
+                dl.append(d["length"].to_numpy()[j] * um - row["length_um"])
+    return cells, once, dc, dl
 
 
 def main(argv=None) -> None:

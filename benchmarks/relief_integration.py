@@ -35,7 +35,7 @@ from rbcvision.segment import SegmentParams, detect_cells
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from fourslits_score import load_annotation, score
-from optics_accuracy import _rendered
+from optics_accuracy import _rendered, found_once
 
 REAL = Path(__file__).resolve().parents[2] / "shared" / "real" / "rbcdataset_fourslits"
 
@@ -86,18 +86,7 @@ def _median(v) -> float:
 def rendered_row(det, truth, um) -> dict:
     """Found-once share, extra detections, median centroid, |length| and signed
     length errors (um) of the detections against the renderer's truth."""
-    cells = truth["cells"][~truth["cells"]["edge"]]
-    once, dc, dl = 0, [], []
-    for f, t in cells.groupby("frame"):
-        d = det[det["frame"] == f]
-        for _, row in t.iterrows():
-            dist = np.hypot(d["x"] - row["x_px"], d["y"] - row["y_px"]).to_numpy()
-            near = dist < 0.25 * row["length_px"]
-            if near.sum() == 1:
-                once += 1
-                j = np.flatnonzero(near)[0]
-                dc.append(dist[j] * um)
-                dl.append(d["length"].to_numpy()[j] * um - row["length_um"])
+    cells, once, dc, dl = found_once(det, truth, um)
     return {"once": once / max(len(cells), 1), "extra": len(det) - once,
             "centroid_um": _median(dc), "length_um": _median(np.abs(dl)),
             "length_signed_um": _median(dl)}
