@@ -42,10 +42,10 @@ from rbcvision.sim.critical import (
     ScanSetting,
     plot_scan,
     run_scan,
-    separated_start,
     sweep_pair,
     trial_config,
     trial_row,
+    trial_start,
 )
 
 SOLS = ("BS+Dex70", "BS+Dex150")
@@ -97,7 +97,6 @@ def _progress(name: str, tau_s: float, every: float):
 def single_trials(args) -> None:
     """``--part trial``: one run per velocity and solution, outputs kept, no bisection."""
     from rbcvision.files import write_table
-    from rbcvision.sim.critical import SEPARATED_GAP
     from rbcvision.sim.run import build_case, run_case, write_outputs
 
     out = args.out / "trial"
@@ -107,9 +106,7 @@ def single_trials(args) -> None:
     for sol in args.solutions:
         setting = ScanSetting(sol, args.n, eps_scale=args.eps_scale, sig_scale=args.sig_scale,
                               start=args.start or "adhered")
-        start = sweep_pair(args.sweep, sol, args.start_v)
-        if setting.start == "separated":
-            start = separated_start(start, SEPARATED_GAP * 2 * 0.48 * args.sig_scale)
+        start = trial_start(setting, sweep_pair(args.sweep, sol, args.start_v))
         for v in args.velocities:
             label = (f"{sol.replace('+', '_')}_N{args.n}_{v:g}mm_s_from{args.start_v:g}"
                      f"_min{args.steady_min:g}tau_eps{args.eps_scale:g}_sig{args.sig_scale:g}"

@@ -14,6 +14,7 @@ from rbcvision.sim.critical import (
     run_scan,
     separated_start,
     trial_config,
+    trial_start,
 )
 
 
@@ -56,6 +57,21 @@ def test_separated_start_moves_the_front_vesicle_to_the_gap():
     back, front = separated_start(_pair(), 1.008)
     assert min_distance(back, front) == pytest.approx(1.008, abs=1e-6)
     assert np.allclose(back, _pair()[0])
+
+
+@pytest.mark.parametrize("sig", [0.8, 1.25])
+def test_trials_with_a_scaled_sigma_start_at_the_scaled_distance(sig):
+    # the adhered start at the same place in the scaled well (the unscaled distance
+    # put sigma x 1.25 inside the repulsive wall: every trial stopped at once)
+    pair = _pair()
+    d0 = min_distance(*pair)
+    back, front = trial_start(ScanSetting("BS+Dex70", sig_scale=sig), pair)
+    assert min_distance(back, front) == pytest.approx(sig * d0, abs=1e-6)
+    assert np.allclose(back, pair[0])
+    same = trial_start(ScanSetting("BS+Dex70"), pair)
+    assert all(np.array_equal(a, b) for a, b in zip(same, pair, strict=True))
+    back, front = trial_start(ScanSetting("BS+Dex70", sig_scale=sig, start="separated"), pair)
+    assert min_distance(back, front) == pytest.approx(1.05 * 2 * 0.48 * sig, abs=1e-6)
 
 
 def test_trial_config_scales_the_adhesion_and_rejects_bs():

@@ -91,6 +91,27 @@ def separated_start(pair_um, gap_um: float) -> list[np.ndarray]:
     return [back, front]
 
 
+def trial_start(setting: ScanSetting, pair_um) -> list[np.ndarray]:
+    """The start of ``setting``'s trials from an adhered pair ``pair_um`` (um) of the
+    unscaled potential.
+
+    Separated start: the front vesicle moved to :data:`SEPARATED_GAP` times the
+    adhering threshold (which scales with ``sig_scale``). Adhered start: the pair as
+    it is, or with ``sig_scale`` its closest distance scaled alike, so that it starts
+    at the same place in the scaled well (left at the unscaled distance, a pair at
+    ``sig_scale`` 1.25 starts inside the repulsive wall and one at 0.8 away from the
+    well's bottom: every such trial stopped at once).
+    """
+    from ..geometry import min_distance
+
+    if setting.start == "separated":
+        return separated_start(pair_um, SEPARATED_GAP * 2 * 0.48 * setting.sig_scale)
+    if setting.sig_scale == 1:
+        return list(pair_um)
+    back, front = sorted(pair_um, key=lambda xy: float(np.mean(xy[:, 0])))
+    return separated_start(pair_um, min_distance(back, front) * setting.sig_scale)
+
+
 def run_trial(setting: ScanSetting, vmax_mm_s: float, start_um, **kw) -> tuple[dict, list]:
     """Run one trial; returns its row of ``critical_trials.csv`` and the final outlines (um)."""
     from .paper import final_outlines
@@ -124,8 +145,8 @@ def bisect_break_up(setting: ScanSetting, start_um, lo: float, hi: float, *, rel
     ----------
     setting : ScanSetting
     start_um : sequence of (N, 2) ndarray
-        The start of every trial (um; re-sampled to ``setting.points``); for
-        ``setting.start == 'separated'`` it is moved apart first (:func:`separated_start`).
+        The adhered pair every trial starts from (um; re-sampled to ``setting.points``),
+        moved for ``setting``'s start and sigma first (:func:`trial_start`).
     lo, hi : float
         First guesses (mm/s) of an adhering and a separating velocity; widened by 2x
         (within ``v_min``..``v_max``) if they do not bracket.
@@ -143,9 +164,7 @@ def bisect_break_up(setting: ScanSetting, start_um, lo: float, hi: float, *, rel
     trials : list of dict
         Every trial's row, in the order run.
     """
-    if setting.start == "separated":
-        threshold_um = 2 * 0.48 * setting.sig_scale
-        start_um = separated_start(start_um, SEPARATED_GAP * threshold_um)
+    start_um = trial_start(setting, start_um)
     trials, note = [], ""
 
     def adheres(v):
