@@ -521,6 +521,7 @@ def split_outline(xy: np.ndarray, *, depth: float, apart: float) -> list:
     from skimage.segmentation import watershed
 
     from ..edges import outer_contours
+    from .split import spaced_markers
 
     xy = np.asarray(xy, np.float64)
     if len(xy) < 8:
@@ -540,17 +541,12 @@ def split_outline(xy: np.ndarray, *, depth: float, apart: float) -> list:
     peaks, n = ndi.label(h_maxima(dist, depth * dmax))
     if n < 2:
         return [xy]
-    at = np.array(ndi.maximum_position(dist, peaks, np.arange(1, n + 1)))
-    keep = []
-    for i in np.argsort(-dist[at[:, 0], at[:, 1]], kind="stable"):
-        if all(np.hypot(*(at[i] - at[j])) >= far for j in keep):
-            keep.append(i)
-    if len(keep) < 2:
+    spaced = spaced_markers(dist, peaks, n, far)
+    if spaced is None:
         return [xy]
-    basins = watershed(-dist, np.where(np.isin(peaks, np.array(keep) + 1), peaks, 0),
-                       mask=mask > 0)
+    basins = watershed(-dist, spaced[0], mask=mask > 0)
     pieces = []
-    for k in np.array(keep) + 1:
+    for k in spaced[1]:
         soft = cv2.GaussianBlur((basins == k).astype(np.float32), (0, 0), 0.5 * ss)
         loops = outer_contours(soft, 0.5, 1.0)
         if loops:

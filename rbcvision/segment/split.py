@@ -166,21 +166,32 @@ def watershed_pieces(around, xy, level, origin, p: SegmentParams, *,
         return [xy]
     # markers closer than a piece's shortest length (min_piece_widths x the widest
     # width) are one cell's: the highest of them stands for it
+    spaced = spaced_markers(dist, peaks, n, apart)
+    if spaced is None:
+        return [xy]
+    basins = watershed(-dist, spaced[0], mask=inside)
+    pieces = []
+    for k in spaced[1]:
+        outs = outer_contours(around * (basins == k), level, p.min_area_px, subpixel=p.subpixel)
+        if outs:
+            pieces.append(max(outs, key=len) + origin)
+    return pieces if len(pieces) > 1 else [xy]
+
+
+def spaced_markers(dist, peaks, n: int, apart: float):
+    """The labelled maxima ``peaks`` (1..n) of the distance map ``dist`` at least
+    ``apart`` px from every higher one kept (the highest of a close group stands for
+    it): the markers with the others set to 0, and the kept labels, highest first;
+    None if fewer than two are kept."""
     at = np.array(maximum_position(dist, peaks, np.arange(1, n + 1)))
     keep = []
     for i in np.argsort(-dist[at[:, 0], at[:, 1]], kind="stable"):
         if all(np.hypot(*(at[i] - at[j])) >= apart for j in keep):
             keep.append(i)
     if len(keep) < 2:
-        return [xy]
-    peaks = np.where(np.isin(peaks, np.array(keep) + 1), peaks, 0)
-    basins = watershed(-dist, peaks, mask=inside)
-    pieces = []
-    for k in np.array(keep) + 1:
-        outs = outer_contours(around * (basins == k), level, p.min_area_px, subpixel=p.subpixel)
-        if outs:
-            pieces.append(max(outs, key=len) + origin)
-    return pieces if len(pieces) > 1 else [xy]
+        return None
+    labels = np.array(keep) + 1
+    return np.where(np.isin(peaks, labels), peaks, 0), labels
 
 
 def _ramp(dist_s, po, offs, depth):
