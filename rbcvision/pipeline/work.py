@@ -130,7 +130,16 @@ def chunk_work(ctx: ChunkContext, frames: np.ndarray, index: np.ndarray,
                        {"foreground": t1 - t0, "empty_test": t2 - t1, "detect": t3 - t2})
 
 
-def touches_border(det: pd.DataFrame, shape, margin_px: float = 1.0) -> np.ndarray:
+#: How close (px) to the image's extent an outline may come and still be a whole cell.
+#: A cell cut by the border is traced to within 0.1 px of the extent (the frame ends
+#: where its image goes on); a whole cell whose outline ends 0.7 px or more inside it is
+#: traced 0.3 px or more inside (rendered parachutes, blur 0.9-3 px, with and without
+#: the halo: tests/test_pipeline_border.py). The old margin of 1 px called cells cut
+#: whose outline ended up to 1.2 px inside, and their clusters got no n.
+BORDER_MARGIN_PX = 0.2
+
+
+def touches_border(det: pd.DataFrame, shape, margin_px: float = BORDER_MARGIN_PX) -> np.ndarray:
     """True for detections whose outline reaches the image border (cut by it).
 
     Parameters
@@ -140,7 +149,8 @@ def touches_border(det: pd.DataFrame, shape, margin_px: float = 1.0) -> np.ndarr
     shape : tuple of int
         ``(H, W)`` of the frames.
     margin_px : float
-        Distance from the border (px) that counts as touching.
+        Distance from the image's extent (px; the outer edge of the outermost
+        pixels) that counts as touching.
 
     Returns
     -------
