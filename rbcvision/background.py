@@ -53,8 +53,13 @@ class BackgroundParams:
     """Samples deviating by more than this many noise sigmas are left out of the
     second median pass (cells over that pixel)."""
     reference_quantile: float = 0.8
-    """Quantile of each pixel's samples that the first pass compares against (cells
-    darken: a high quantile is empty channel while cells cover the pixel < 80 %)."""
+    """Quantile of each pixel's samples that the first pass compares against where no
+    group of a quarter of them agrees within the noise (cells darken: a high quantile
+    is empty channel while cells cover the pixel < 80 %)."""
+    crowded_share: float = 0.5
+    """A group of a pixel's samples brighter than its largest one is the empty channel
+    when it holds at least this share of the largest's count (0-1; dark cells covering
+    the pixel most of the time); bright halos are rarer and spread over more levels."""
     max_sample_mb: float = 512.0
     """Memory bound of the sampled frames (float32)."""
 
@@ -62,6 +67,9 @@ class BackgroundParams:
         if self.n_samples < 1 or self.n_windows < 1:
             raise RbcVisionError("background.n_samples and n_windows must be >= 1, got "
                                  f"{self.n_samples} and {self.n_windows}")
+        if not 0.0 < self.crowded_share <= 1.0:
+            raise RbcVisionError("background.crowded_share must be in (0, 1], got "
+                                 f"{self.crowded_share}")
 
 
 class Background:
@@ -331,7 +339,7 @@ def background_from_samples(samples: np.ndarray, indices, *,
                         grey_step / np.maximum(b0[::7], floor))
     # Contrast noise grows where the light is dim (walls).
     dim = np.sqrt(np.clip(np.median(b0) / np.maximum(b0, floor), 1.0, 100.0))
-    ref = _reference(rows, b0, max(noise, 1e-6) * dim, params)
+    ref = _reference(rows, b0, max(noise, 1e-6) * dim, params, s.shape[1:])
     tol = params.mask_sigma * max(noise, 1e-6) * dim * ref
     band = (ref - tol, ref + tol)
     whole = _band_median(rows, *band, min_count=1, fallback=b0)
@@ -475,18 +483,60 @@ def _nearest_window(indices, centres):
     return np.abs(np.asarray(indices)[:, None] - centres[None]).argmin(axis=1)
 
 
-def _reference(rows, b0, rel_sigma, params):
+def _reference(rows, b0, rel_sigma, params, shape):
     """Per-pixel level of the empty channel, for judging which samples moved.
 
-    Cells absorb, so the empty channel is a pixel's brightest *tight* group of
-    samples: the highest run of a quarter of the sorted samples spanning less than
-    ``2 mask_sigma`` noise sigmas. Noise makes the empty level such a run; a cell's
-    interior may too, but darker; bright halos are thin rings, seldom a quarter of
-    the samples. Pixels without such a run use the ``reference_quantile``.
+    Absorbing cells only darken, so where nothing is brighter than the empty
+    channel its level is a pixel's brightest tight group of samples, even when cells
+    cover the pixel most of the time (:func:`_brightest_group`). Bright halos and
+    defocus rings (phase optics) break that: where they pass over a pixel in a
+    quarter of the samples, their group is the brightest. So wherever samples
+    stand out *above* that level near a pixel (within ``_HALO_REACH_PX``: halos are
+    rings, and the pixels beside a halo's own group see it as outliers), the level
+    is the pixel's most populated group instead (:func:`_mode_group`), robust to
+    outliers of either sign.
+
+    Parameters
+    ----------
+    rows : (P, n) float32
+        Each pixel's gain-normalised samples, sorted.
+    b0 : (P,) float32
+        Their medians.
+    rel_sigma : (P,) float
+        Noise per pixel in contrast units (relative to ``b0``).
+    params : BackgroundParams
+    shape : (int, int)
+        The image's ``(H, W)``, ``H * W = P``.
+
+    Returns
+    -------
+    (P,) float32
     """
     n = rows.shape[1]
     if n < 4:
         return b0
+    ref = _brightest_group(rows, b0, rel_sigma, params)
+    above = rows[:, -_HALO_SAMPLES] > ref * (1 + params.mask_sigma * rel_sigma)
+    near = ndi.maximum_filter(above.reshape(shape), size=2 * _HALO_REACH_PX + 1).ravel()
+    if near.any():
+        ref = ref.copy()
+        ref[near] = _mode_group(rows[near], b0[near], rel_sigma[near], params)
+    return ref
+
+
+#: samples above a pixel's brightest group (by ``mask_sigma`` noise sigmas) that
+#: show bright halos there (noise alone: ~3e-5 per sample; where it flags a pixel,
+#: the mode finds the same level)
+_HALO_SAMPLES = 1
+#: how far a pixel's halo outliers reach its neighbours (px)
+_HALO_REACH_PX = 5
+
+
+def _brightest_group(rows, b0, rel_sigma, params):
+    """The brightest run of a quarter of each pixel's sorted samples that spans
+    less than ``2 mask_sigma`` noise sigmas (its middle sample); the
+    ``reference_quantile`` where no run is that tight."""
+    n = rows.shape[1]
     m = max(2, int(np.ceil(0.25 * n)))
     spans = rows[:, m - 1:] - rows[:, : n - m + 1]  # (P, n - m + 1), run j = rows[j:j+m]
     tight = spans <= 2 * params.mask_sigma * rel_sigma[:, None] * b0[:, None]
@@ -496,6 +546,51 @@ def _reference(rows, b0, rel_sigma, params):
     mode = rows[r, np.clip(last + m // 2, 0, n - 1)]
     fallback = rows[:, int(round(params.reference_quantile * (n - 1)))]
     return np.where(has, mode, fallback)
+
+
+def _mode_group(rows, b0, rel_sigma, params):
+    """The level of each pixel's most populated group of samples (within
+    ``_GROUP_SIGMAS`` noise sigmas of a sample), or of a brighter group holding
+    ``crowded_share`` of its count; every group needs a quarter of the samples.
+    The location is a median over the group's window, moved until it settles, so
+    neither tail pulls it; the ``reference_quantile`` where no group is that large.
+    """
+    n = rows.shape[1]
+    half = (_GROUP_SIGMAS * rel_sigma * b0).astype(np.float32)  # the window's half-width
+    count = _window_counts(rows, half)
+    top = count.max(axis=1)
+    need = np.maximum(max(2, int(np.ceil(0.25 * n))), np.ceil(params.crowded_share * top))
+    ok = count >= need[:, None]
+    last = n - 1 - np.argmax(ok[:, ::-1], axis=1)  # the brightest sample of a large group
+    level = rows[np.arange(len(rows)), last]
+    for _ in range(_SETTLE_STEPS):  # (a sample at the group's edge: to its middle)
+        level = _band_median(rows, level - half, level + half, min_count=1, fallback=level)
+    fallback = rows[:, int(round(params.reference_quantile * (n - 1)))]
+    return np.where(ok.any(axis=1), level, fallback)
+
+
+#: half-width of a pixel's group of empty samples, in noise sigmas (95 % of them)
+_GROUP_SIGMAS = 2.0
+#: median steps from a group's edge to its middle (each halves the offset or better)
+_SETTLE_STEPS = 3
+
+
+def _window_counts(rows: np.ndarray, half: np.ndarray) -> np.ndarray:
+    """For each sample of each sorted row, how many of the row's samples lie within
+    ``half`` (per row) of it, itself included: (P, n) int32.
+
+    One pass per distance in rank: ``rows[:, j + d] - rows[:, j]`` grows with ``d``,
+    so counting the pairs within ``half`` at every ``d`` counts each window.
+    """
+    n = rows.shape[1]
+    count = np.ones(rows.shape, np.int32)
+    for d in range(1, n):
+        near = (rows[:, d:] - rows[:, : n - d]) <= half[:, None]
+        if not near.any():
+            break
+        count[:, : n - d] += near
+        count[:, d:] += near
+    return count
 
 
 def _row_median(rows: np.ndarray) -> np.ndarray:
