@@ -557,16 +557,9 @@ def _mode_group(rows, b0, rel_sigma, params):
     """
     n = rows.shape[1]
     half = (_GROUP_SIGMAS * rel_sigma * b0).astype(np.float32)  # the window's half-width
-    count = _window_counts(rows, half)
-    top = count.max(axis=1)
-    need = np.maximum(max(2, int(np.ceil(0.25 * n))), np.ceil(params.crowded_share * top))
-    ok = count >= need[:, None]
-    last = n - 1 - np.argmax(ok[:, ::-1], axis=1)  # the brightest sample of a large group
-    level = rows[np.arange(len(rows)), last]
-    for _ in range(_SETTLE_STEPS):  # (a sample at the group's edge: to its middle)
-        level = _band_median(rows, level - half, level + half, min_count=1, fallback=level)
-    fallback = rows[:, int(round(params.reference_quantile * (n - 1)))]
-    return np.where(ok.any(axis=1), level, fallback)
+    return _mode_kernel(np.ascontiguousarray(rows, np.float32), half,
+                        float(params.crowded_share), max(2, int(np.ceil(0.25 * n))),
+                        _SETTLE_STEPS, int(round(params.reference_quantile * (n - 1))))
 
 
 #: half-width of a pixel's group of empty samples, in noise sigmas (95 % of them)
@@ -575,22 +568,55 @@ _GROUP_SIGMAS = 2.0
 _SETTLE_STEPS = 3
 
 
-def _window_counts(rows: np.ndarray, half: np.ndarray) -> np.ndarray:
-    """For each sample of each sorted row, how many of the row's samples lie within
-    ``half`` (per row) of it, itself included: (P, n) int32.
+@njit(cache=True, nogil=True)
+def _mode_kernel(rows, half, share, min_count, steps, fallback_rank):
+    """:func:`_mode_group` on sorted rows (P, n) float32, ``half`` (P,) float32.
 
-    One pass per distance in rank: ``rows[:, j + d] - rows[:, j]`` grows with ``d``,
-    so counting the pairs within ``half`` at every ``d`` counts each window.
+    Each sample's window ``[x - half, x + half]`` is counted with two pointers
+    (the rows are sorted: O(n) per pixel); the brightest sample whose count reaches
+    ``max(min_count, ceil(share * largest count))`` starts the location, which then
+    takes ``steps`` times the median of the samples in its own window.
     """
-    n = rows.shape[1]
-    count = np.ones(rows.shape, np.int32)
-    for d in range(1, n):
-        near = (rows[:, d:] - rows[:, : n - d]) <= half[:, None]
-        if not near.any():
-            break
-        count[:, : n - d] += near
-        count[:, d:] += near
-    return count
+    p_count, n = rows.shape
+    out = np.empty(p_count, np.float32)
+    count = np.empty(n, np.int64)
+    for p in range(p_count):
+        r = rows[p]
+        h = half[p]
+        lo = 0
+        hi = 0
+        top = 0
+        for j in range(n):
+            while r[j] - r[lo] > h:
+                lo += 1
+            if hi < j:
+                hi = j
+            while hi + 1 < n and r[hi + 1] - r[j] <= h:
+                hi += 1
+            count[j] = hi - lo + 1
+            top = max(top, count[j])
+        need = max(min_count, int(np.ceil(share * top)))
+        last = -1
+        for j in range(n - 1, -1, -1):
+            if count[j] >= need:
+                last = j
+                break
+        if last < 0:  # no group of a quarter of the samples
+            out[p] = r[fallback_rank]
+            continue
+        level = r[last]
+        for _ in range(steps):
+            a = 0
+            while a < n and r[a] < level - h:
+                a += 1
+            b = a - 1
+            while b + 1 < n and r[b + 1] <= level + h:
+                b += 1
+            k = b - a + 1
+            if k > 0:
+                level = np.float32(0.5) * (r[a + (k - 1) // 2] + r[a + k // 2])
+        out[p] = level
+    return out
 
 
 def _row_median(rows: np.ndarray) -> np.ndarray:

@@ -111,3 +111,35 @@ def test_rendered_background_is_the_empty_view(preset, um):
     rel = rel / np.median(rel) - 1  # (the light level's drift: the gain follows it)
     off = np.abs(rel) > 3 * bg.noise
     assert off.mean() < 5e-4, off.mean()  # was 3 % of the pixels under defocus_below
+
+
+@pytest.mark.parametrize("n", [4, 5, 16, 17])
+def test_mode_group_against_brute_force(n):
+    # the compiled two-pointer counts and the settling medians, against all pairs
+    from rbcvision.background import _GROUP_SIGMAS, _SETTLE_STEPS, _mode_group
+
+    rng = np.random.default_rng(n)
+    p = 2000
+    empty = rng.random((p, 1)) < 0.7
+    x = np.where(empty, 1.0, rng.choice([0.75, 1.15], (p, 1))) + rng.normal(0, 0.01, (p, n))
+    x[:, : n // 3] = np.where(rng.random((p, 1)) < 0.5, x[:, : n // 3],
+                              rng.uniform(0.6, 1.4, (p, n // 3)))  # outliers of either sign
+    rows = np.sort(x, axis=1).astype(np.float32)
+    b0 = np.median(rows, axis=1).astype(np.float32)
+    rel = np.full(p, 0.01)
+    params = BackgroundParams()
+    got = _mode_group(rows, b0, rel, params)
+    half = (_GROUP_SIGMAS * rel * b0).astype(np.float32)
+    count = (np.abs(rows[:, :, None] - rows[:, None, :]) <= half[:, None, None]).sum(axis=2)
+    need = np.maximum(max(2, int(np.ceil(n / 4))),
+                      np.ceil(params.crowded_share * count.max(axis=1)))
+    for i in range(p):
+        ok = np.flatnonzero(count[i] >= need[i])
+        if not len(ok):
+            assert got[i] == rows[i, int(round(params.reference_quantile * (n - 1)))]
+            continue
+        level = rows[i, ok[-1]]
+        for _ in range(_SETTLE_STEPS):
+            inside = rows[i][(rows[i] >= level - half[i]) & (rows[i] <= level + half[i])]
+            level = np.float32(np.median(inside)) if len(inside) else level
+        assert got[i] == pytest.approx(level, abs=1e-6)
