@@ -4,6 +4,8 @@ The background is a robust temporal median of frames sampled across the
 recording, computed twice: the second pass leaves out, pixel by pixel, the
 samples where a cell covered that pixel in the first pass, so a crowded scene
 (cells over a pixel in up to ~2/3 of the samples) still gives the empty channel.
+What counts as empty is judged against a per-pixel level robust to bright halos
+as well as dark cells (:func:`_reference`).
 Illumination drift is followed two ways: a scalar gain per frame (median ratio
 of the frame to the background, cheap and exact for lamp flicker and global
 drift) and, for slow spatial changes, medians over consecutive time windows

@@ -64,13 +64,7 @@ def _found_once(det, truth) -> tuple[int, int]:
     return found, len(cells)
 
 
-@pytest.mark.parametrize("where", [
-    "outside channels",
-    pytest.param("in the channel", marks=pytest.mark.xfail(
-        strict=True, reason="issue 20, open: in a channel (parachutes may be concave, so "
-        "crescents are not completed) 3 of 47 relief outlines reach 7-10 px along the "
-        "axis past their cell, beyond a quarter of its length")),
-])
+@pytest.mark.parametrize("where", ["outside channels", "in the channel"])
 def test_relief_cells_one_detection_each(rendered, where):
     # isolated cells (singles only): every true cell found once, no extra pieces; the
     # channel is found under relief since the background measures whole cells'
