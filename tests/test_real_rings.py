@@ -24,8 +24,12 @@ pytestmark = pytest.mark.real
 
 @pytest.fixture(scope="module")
 def frames(fourslits):
-    with open_recording(fourslits, params=ReadParams(last_frame=12)) as rec:
+    # the background from the whole recording, as the pipeline takes it: from its
+    # first 12 frames alone the cell at (266, 422) sits in most of the samples
+    # (the chamber's cells barely move), and its outline depends on which
+    with open_recording(fourslits) as rec:
         bg = estimate_background(rec)
+    with open_recording(fourslits, params=ReadParams(last_frame=12)) as rec:
         start, chunk = next(rec.iter_chunks(12))
         return detect_cells(bg.foreground(chunk, start), start, [], noise=bg.noise)
 

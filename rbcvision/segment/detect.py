@@ -114,7 +114,7 @@ def detect_cells(foreground: np.ndarray, start_index: int, channels, *,
         # closed, filled and saturated: the tracer's interior contrast is then the
         # saturation and the outline lies at the threshold, around the whole cell,
         # however strong its darkest part (a dark crescent beside a faint bright side)
-        optics.saturate(work, thr)
+        optics.saturate(work, thr, in_channels=bool(channels))
     peak = work.reshape(n, -1).max(axis=1) if work.size else np.zeros(n)
     active = np.flatnonzero(peak > thr)
     counts["empty_frames"] = int(n - active.size)

@@ -120,6 +120,13 @@ class CellOptics:
     level_sigmas: float = 2.0
     #: radius of the closing that bridges a ring's faint side, px
     close_px: float = 3.0
+    #: ... in a channel, where the notch split reads the outline's width profile: a
+    #: relief cell's pale middle, pinched to 2-4 px of ~22 at 3 px, reads there as the
+    #: junction of two cells (rendered relief pairs in a channel, 0.2-0.35 um/px, seeds
+    #: 2-6: found once 312 -> 322 of 330 at 0.25 um/px, 151 -> 156 of 156 at 0.2, 179 ->
+    #: 208 of 284 at 0.35; defocus unchanged). Not outside channels: neighbours in a
+    #: chamber merge at 4 px (four-slits frames: false detections 0.52 -> 0.74 per frame)
+    channel_close_px: float = 4.0
 
     @property
     def inset_px(self) -> float:
@@ -148,16 +155,16 @@ class CellOptics:
         return inset_outline(xy, self.inset_px, along=direction, dark_px=dark,
                              bright_px=bright, close_px=self.close_px)
 
-    def saturate(self, work: np.ndarray, thr: float) -> None:
+    def saturate(self, work: np.ndarray, thr: float, *, in_channels: bool = False) -> None:
         """Make each cell of the traced image ``work`` (n, H, W; in place) one solid
-        blob: its mask above ``thr`` closed (a disc of radius ``close_px``: the gaps
-        of a ring's faint side) and filled, set to at least, and everything capped
-        at, ``level_sigmas * thr`` (the outline then lies at ``thr`` with
-        ``edge_level`` 0.5)."""
+        blob: its mask above ``thr`` closed (a disc of radius ``close_px``, or
+        ``channel_close_px`` where ``in_channels``: the gaps of a ring's faint side)
+        and filled, set to at least, and everything capped at, ``level_sigmas * thr``
+        (the outline then lies at ``thr`` with ``edge_level`` 0.5)."""
         import cv2
 
         cap = np.float32(self.level_sigmas * thr)
-        r = int(round(self.close_px))
+        r = int(round(self.channel_close_px if in_channels else self.close_px))
         disc = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
         for f in work:
             mask = (f > thr).astype(np.uint8)
