@@ -72,6 +72,43 @@ def test_gap_rate_is_the_local_slope_of_a_pair_of_tracks_gap():
     assert np.isnan(rate[6:]).all()                  # seen once; unlinked
 
 
+
+@pytest.mark.parametrize("stop", [3, 6, 11])
+def test_a_follower_stopped_at_its_leader_keeps_its_velocity_up_to_the_stop(stop):
+    # 60 tracks closing at 12 px/frame, then held (the leader's pace, 10 px/frame)
+    # from frame ``stop`` on, 0.05 px of scatter: a window across the stop would give
+    # the rows beside it velocities between the two
+    rng = np.random.default_rng(1)
+    n_tracks, n = 60, 16
+    t = np.tile(np.arange(n, dtype=float), n_tracks)
+    p = np.repeat(np.arange(n_tracks), n)
+    v_true = np.where(t < stop, 12.0, 10.0)
+    s = np.where(t < stop, 12.0 * t, 12.0 * stop + 10.0 * (t - stop)) \
+        + rng.normal(0, 0.05, len(t))
+    det = pd.DataFrame({"particle": p, "frame": t, "s": s})
+    v, _ = cell_velocities(det, 7)
+    off = np.abs(v - v_true)
+    beside = np.abs(t - stop + 0.5) < 1            # the rows on either side of it
+    assert np.median(off[beside]) < 0.05 and np.quantile(off, 0.95) < 0.1
+    # without the cut (the same fit, one segment per track) the rows beside it are
+    # off by a large part of the 2 px/frame change
+    from rbcvision.link.velocity import _window_fits
+    whole, _, _ = _window_fits(p, t, s, np.full(len(t), 7))
+    assert np.median(np.abs(whole - v_true)[beside]) > 0.3
+
+
+def test_smooth_noisy_tracks_are_not_cut():
+    from rbcvision.link.velocity import kink_segments
+    rng = np.random.default_rng(2)
+    n_tracks, n = 300, 20
+    t = np.tile(np.arange(n, dtype=float), n_tracks)
+    p = np.repeat(np.arange(n_tracks), n)
+    s = 10.0 * t + 0.02 * t**2 + rng.normal(0, 0.2, len(t))
+    seg = kink_segments(p, t, s, np.full(len(t), 5))
+    # 5-point fits (2 degrees of freedom) pass the kink ratio in ~1e-3 of rows
+    assert len(np.unique(seg)) <= n_tracks + 3
+
+
 UM, V = 0.3, 920.0
 
 

@@ -62,8 +62,9 @@ def cell_velocities(linked: pd.DataFrame, window: int = 5) -> tuple[np.ndarray, 
         ``edge`` (outline cut by the image border).
     window : int
         Detections of the track in each fit (>= 2): centred on the row, shifted
-        to lie inside the track at its ends (one-sided there); the whole track if
-        it is shorter. 0: chosen per track by :func:`adaptive_windows` from its
+        to lie inside the track at its ends (one-sided there) and on either side
+        of an abrupt change of velocity (:func:`kink_segments`); the whole track
+        (segment) if it is shorter. 0: chosen per track by :func:`adaptive_windows` from its
         displacement per frame.
 
     Returns
@@ -104,7 +105,8 @@ def cell_velocities(linked: pd.DataFrame, window: int = 5) -> tuple[np.ndarray, 
         win = adaptive_windows(p[rows], t[rows], s[rows])
     else:
         win = np.full(len(rows), int(window))
-    fv, fe = _window_fits(p[rows], t[rows], s[rows], win)
+    seg = kink_segments(p[rows], t[rows], s[rows], win)
+    fv, fe, _ = _window_fits(seg, t[rows], s[rows], win)
     vel[rows], err[rows] = fv, fe
     rest = np.flatnonzero(ok & ~fit)
     if len(rest):
@@ -156,6 +158,94 @@ def adaptive_windows(p, t, s) -> np.ndarray:
     return np.minimum(k, hi)[track]
 
 
+#: A track's local fit crosses a kink where its residual variance is more than this many
+#: times the typical one (the median over all rows of all tracks, or over the track's
+#: own rows where that is larger and it has three windows of them). With the detections'
+#: scatter alone a fit of 2 degrees of freedom (5 points, a parabola) exceeds it in ~1e-3
+#: of rows, 3 or more in fewer (a cut there only makes the fits beside it one-sided:
+#: noisier, not biased); a follower stopped at its leader's gap within the window puts
+#: it at 30-1000 times (0.6 um/frame of velocity change against ~0.05 um of scatter at
+#: 300 fps).
+KINK_RATIO = 10.0
+#: ... and the typical variance is at least this scatter squared (px): residuals of
+#: exact data (rounding only) are not kinks
+MIN_SCATTER_PX = 0.01
+#: rows a cut leaves on either side at least: a line through two rows fits any outlier
+#: exactly, so a cut beside one would be "the best fit" of a track without a kink
+MIN_SIDE = 3
+
+
+def kink_segments(p, t, s, window: np.ndarray) -> np.ndarray:
+    """Tracks cut where their velocity changes abruptly: a segment id per row.
+
+    Rows sorted by track ``p``, then frame ``t``; ``window`` as for
+    :func:`_window_fits`. A local fit across an abrupt change (a follower held at
+    its leader's gap, a pair's gap that stops closing) averages the velocities
+    before and after it over the window, so the rows next to it get velocities
+    between the two. Where consecutive rows' centred fits have ``KINK_RATIO``
+    times the typical residual variance (the median over all rows, or over the
+    track's own where larger and it has three windows of rows), the track is cut
+    between the two rows of that stretch where two lines, over up to a window of
+    rows on either side, fit best; the fits then stay on their side, one-sided at
+    the cut as at a track's end (the essentially non-oscillatory choice of
+    numerical schemes for piecewise smooth data). Each side keeps at least
+    ``MIN_SIDE`` rows.
+    """
+    n = len(p)
+    if n == 0:
+        return np.zeros(0, np.int64)
+    var = _window_fits(p, t, s, window)[2]
+    if not np.isfinite(var).any():
+        return np.cumsum(np.r_[True, p[1:] != p[:-1]]) - 1
+    # the scatter: the recording's, pooled over all tracks, or a track's own (the
+    # median over its rows) where that is larger and the track has rows enough for a
+    # kink's few to be outvoted (the scatter differs between tracks: cells entering
+    # the view, shapes); a short track's own median would hold its kink
+    pooled = max(float(np.nanmedian(var)), MIN_SCATTER_PX ** 2)
+    rows = pd.Series(var).groupby(p)
+    own = rows.transform("median").to_numpy()
+    long = rows.transform("size").to_numpy() >= 3 * window
+    typical = np.where(long & (own > pooled), own, pooled)
+    with np.errstate(invalid="ignore"):
+        high = var > KINK_RATIO * typical
+    new_track = np.r_[True, p[1:] != p[:-1]]
+    cut = new_track.copy()
+    if high.any():
+        track_of = np.cumsum(new_track) - 1
+        starts = np.flatnonzero(new_track)
+        ends = np.r_[starts[1:], n]
+        run_start = np.flatnonzero(high & ~np.r_[False, high[:-1] & ~new_track[1:]])
+        for r0 in run_start:      # per stretch of kinked fits: rare, a loop is fine
+            r1 = r0
+            while r1 + 1 < n and high[r1 + 1] and not new_track[r1 + 1]:
+                r1 += 1
+            k = track_of[r0]
+            b = _best_cut(t, s, starts[k], ends[k], r0, r1 + 1, int(window[r0]))
+            if b is not None:
+                cut[b] = True
+    return np.cumsum(cut) - 1
+
+
+def _best_cut(t, s, lo, hi, r0, r1, m):
+    """The row ``b`` in ``r0..r1`` (of a track's rows ``lo..hi-1``) before which two
+    lines over up to ``m`` rows on either side fit with the least summed residuals;
+    None where a side would keep fewer than ``MIN_SIDE`` rows."""
+    best, best_rss = None, np.inf
+    for b in range(max(r0, lo + MIN_SIDE), min(r1, hi - MIN_SIDE) + 1):
+        rss = _line_rss(t[max(lo, b - m):b], s[max(lo, b - m):b]) \
+            + _line_rss(t[b:min(hi, b + m)], s[b:min(hi, b + m)])
+        if rss < best_rss:
+            best, best_rss = b, rss
+    return best
+
+
+def _line_rss(t, s) -> float:
+    """Residual sum of squares of the least-squares line through ``(t, s)``."""
+    dt, ds = t - t.mean(), s - s.mean()
+    ctt = float(dt @ dt)
+    return float(ds @ ds - (dt @ ds) ** 2 / ctt) if ctt > 0 else 0.0
+
+
 def _window_fits(p, t, s, window: np.ndarray):
     """Local fits over each row's window of its track (rows sorted by track, frame).
 
@@ -164,7 +254,8 @@ def _window_fits(p, t, s, window: np.ndarray):
     window is one-sided, a velocity that changes along the track does not bias it
     as a line's slope would. Where the curvature ``b2`` is not measured (within two
     standard errors of zero, or fewer than four points) the line's slope is
-    taken: it is the less noisy.
+    taken: it is the less noisy. Returns the velocity, its standard error and the
+    fit's residual variance (NaN without residual degrees of freedom).
     """
     n = len(p)
     start = np.flatnonzero(np.r_[True, p[1:] != p[:-1]])
@@ -211,4 +302,7 @@ def _window_fits(p, t, s, window: np.ndarray):
         line_se = np.where(m > 2, np.sqrt(line_rss / np.maximum(m - 2, 1) / ctt), np.nan)
         se = np.where(curved, np.sqrt(var * inv11), line_se)
         slope = np.where(curved, coef[:, 1], line)
-    return np.where(ok, slope, np.nan), np.where(ok, se, np.nan)
+        fit_var = np.where(curved, var, line_rss / np.maximum(m - 2, 1))
+        fit_var = np.where(np.where(curved, dof, m - 2) > 0, fit_var, np.nan)
+    return (np.where(ok, slope, np.nan), np.where(ok, se, np.nan),
+            np.where(ok, fit_var, np.nan))
