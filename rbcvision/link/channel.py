@@ -10,7 +10,7 @@ import pandas as pd
 
 from ..errors import RbcVisionError
 from .params import LinkParams
-from .predict import _TrackVelocityPredictor
+from .predict import _TrackVelocityPredictor, spread_between
 from .relink import ESTABLISHED, relink_end, splice, track_pace
 from .single_file import single_file_linker
 from .velocity import track_velocity
@@ -188,7 +188,8 @@ class _ChannelLinker:
                                v=self.v, stitch=self.stitch, length_px=self.length_px,
                                width_px=self.width_px, pace=_pace_schedule(priors, pace_at, end))
         # a new track may move at any of the channel's paces: its tracks' spread
-        again.spread_prior = max(again.spread_prior, _spread_between(particle, slope))
+        again.spread_prior = max(again.spread_prior,
+                                 spread_between(_established_slopes(particle, slope)))
         again.max_axial = max(again.max_axial, RELINK_SEARCH_FRACTION * self.length_px)
         early = np.flatnonzero(frame <= end)
         order = early[np.argsort(frame[early], kind="stable")]
@@ -212,15 +213,11 @@ def _pace_schedule(priors, pace_at, end: int):
     return lambda t1: pace.get(int(t1), 0.0)
 
 
-def _spread_between(particle: np.ndarray, slope: np.ndarray) -> float:
-    """Robust spread (px per frame, 1.4826 MAD) of the slopes of the established tracks
-    (NaN with fewer than three)."""
+def _established_slopes(particle: np.ndarray, slope: np.ndarray) -> np.ndarray:
+    """One slope per established track (at least ``ESTABLISHED`` detections), in id order."""
     ok = (particle >= 0) & np.isfinite(slope)
     by = pd.Series(slope[ok]).groupby(particle[ok])
-    slopes = by.first().to_numpy()[by.size().to_numpy() >= ESTABLISHED]
-    if slopes.size < 3:
-        return math.nan
-    return 1.4826 * float(np.median(np.abs(slopes - np.median(slopes))))
+    return by.first().to_numpy()[by.size().to_numpy() >= ESTABLISHED]
 
 
 class _CutEnds:

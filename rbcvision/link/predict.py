@@ -84,13 +84,26 @@ class _TrackVelocityPredictor:
         """Add this call's spread of established slopes to :attr:`spread`."""
         slopes = slopes[np.isfinite(slopes)]
         if slopes.size >= 3:
-            mad = float(np.median(np.abs(slopes - np.median(slopes))))
-            self._spreads = (self._spreads + [(1.4826 * mad, slopes.size)])[-self.HISTORY:]
+            spread = (spread_between(slopes), slopes.size)
+            self._spreads = (self._spreads + [spread])[-self.HISTORY:]
             self.spread = _weighted_median(self._spreads)
             if self.pool and self.pace is None:
                 self._medians = (self._medians
                                  + [(float(np.median(slopes)), slopes.size)])[-self.HISTORY:]
                 self.prior[0] = _weighted_median(self._medians)
+
+
+#: MAD to standard deviation for Gaussian scatter
+_MAD = 1.4826
+
+
+def spread_between(slopes: np.ndarray) -> float:
+    """Robust spread of velocities between tracks: 1.4826 times the median absolute
+    deviation of ``slopes`` ((n,) float, px per frame, all finite); NaN with fewer than
+    three (no spread to measure)."""
+    if slopes.size < 3:
+        return np.nan
+    return _MAD * float(np.median(np.abs(slopes - np.median(slopes))))
 
 
 def _weighted_median(pairs) -> float:
