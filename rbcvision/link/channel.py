@@ -98,11 +98,16 @@ class _ChannelLinker:
             pos = np.c_[sub["x"].to_numpy(float), sub["y"].to_numpy(float)]
         else:
             s = self.cut.axial(sub) if self.cut is not None else sub["s"].to_numpy(float)
-            pos = np.c_[s - self.v * frame, sub["offset"].to_numpy(float)]
+            pos = self._deflowed(frame, s, sub["offset"].to_numpy(float))
         part = {"frame": frame, "particle": self._link(frame, pos)}
         if self.v is not None:
             part.update(s=s, offset=sub["offset"].to_numpy(float))
         self.parts.append(part)
+
+    def _deflowed(self, frame: np.ndarray, s: np.ndarray, offset: np.ndarray) -> np.ndarray:
+        """(n, 2) positions trackpy links in a channel: ``s - v * frame`` (px, the axial
+        position a cell moving at the flow keeps) and ``offset`` (px)."""
+        return np.c_[s - self.v * frame, offset]
 
     def _link(self, frame: np.ndarray, pos: np.ndarray) -> np.ndarray:
         """Track ids of rows of whole frames (in frame order) at ``pos``; -1 where not finite."""
@@ -193,7 +198,7 @@ class _ChannelLinker:
         again.max_axial = max(again.max_axial, RELINK_SEARCH_FRACTION * self.length_px)
         early = np.flatnonzero(frame <= end)
         order = early[np.argsort(frame[early], kind="stable")]
-        pos = np.c_[f["s"].to_numpy(float) - self.v * frame, f["offset"].to_numpy(float)]
+        pos = self._deflowed(frame, f["s"].to_numpy(float), f["offset"].to_numpy(float))
         second = np.full(len(f), -1, np.int64)
         tracks = self.linker.track_cls
         after = next(tracks.counter) if hasattr(tracks, "counter") else 0
