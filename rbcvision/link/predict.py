@@ -194,6 +194,8 @@ def _line_predict(old_t, old_p, row, pos, t, t1, near2, pool, prior):
                 for j in range(n):
                     if vel[j, 0] != vel[j, 0]:
                         continue
+                    if pool and _closing_in(i, j, vel, pos, t, near2):
+                        continue
                     r2 = 0.0
                     for e in range(d):
                         r2 += (pos[j, e] - pos[i, e]) ** 2
@@ -213,16 +215,40 @@ def _line_predict(old_t, old_p, row, pos, t, t1, near2, pool, prior):
 
 
 @njit(cache=True, nogil=True)
+def _closing_in(i, j, vel, pos, t, near2):
+    """Track ``j`` is a follower closing in on track ``i``, its leader: seen with it,
+    in its file, behind it within ``sqrt(near2)``, and faster along the axis by more
+    than half that distance per frame (it will touch the leader within a frame).
+
+    Such a follower does not move with its leader: pooled into the leader's slope it
+    would throw the leader's prediction ahead by a fraction of their difference, times
+    the frames since the middle of the fit (a follower 40 px per frame faster that
+    stops behind its leader: 50 px, beyond the search), while the follower itself is
+    held behind the leader (:func:`_hold_behind_leaders`). Slopes that differ by a
+    misplaced split's few px per frame stay pooled."""
+    if j == i or vel[i, 0] != vel[i, 0] or t[j] != t[i]:
+        return False
+    near = np.sqrt(near2)
+    gap = pos[i, 0] - pos[j, 0]
+    return (0 < gap < near and abs(pos[j, 1] - pos[i, 1]) < 0.4 * near
+            and vel[j, 0] - vel[i, 0] > 0.5 * near)
+
+
+@njit(cache=True, nogil=True)
 def _hold_behind_leaders(out, pos, t, near2):
-    """A follower touching its leader is predicted no nearer to it than it is now.
+    """A follower touching its leader is predicted no nearer to it than it is now,
+    one further back no nearer than a cell length behind the leader's prediction.
 
     In single file a cell cannot pass through the one ahead: a follower that
     caught up is held at its leader's pace, and its own line fit, still carrying
     the faster steps before the contact, would throw its prediction a spacing
     or more ahead. ``out`` (n, d) predictions are capped in place, downstream
     first (a held cell holds the one behind it), for pairs seen in the same
-    frame less than ``sqrt(near2)`` apart along the axis and less than 0.4 of
-    it across.
+    frame less than 0.4 ``sqrt(near2)`` apart across the axis: by the gap between
+    them where it is less than ``sqrt(near2)``, else by ``0.8 sqrt(near2)`` (a
+    cell length at the default pool reach) behind the leader's prediction: a
+    follower closing in from further back (a pair at 100 px per frame reaching a
+    train at 69) stops there, and its fit alone would throw it onto the leader.
     """
     n = out.shape[0]
     near = np.sqrt(near2)
@@ -241,8 +267,12 @@ def _hold_behind_leaders(out, pos, t, near2):
         for b in range(a):
             j = order[b]
             gap = pos[j, 0] - pos[i, 0]
-            if (t[j] == t[i] and 0 < gap < near and gap < best
+            if (t[j] == t[i] and 0 < gap < best
                     and abs(pos[j, 1] - pos[i, 1]) < 0.4 * near):
                 best, lead = gap, j
-        if lead >= 0:
+        if lead >= 0 and best < near:
             out[i, 0] = min(out[i, 0], out[lead, 0] - best)
+        elif lead >= 0:
+            # further back: it may close in, but not pass into its leader (one cell
+            # length, near / 1.25 at the default pool reach, behind its prediction)
+            out[i, 0] = min(out[i, 0], out[lead, 0] - 0.8 * near)
