@@ -29,7 +29,8 @@ from rbcvision.validate import score_tables
 #: neither the search widened by the spread of velocities, pooling limited to
 #: touching cells, a dearer unlinked track nor links kept in order, which came later)
 BEFORE = LinkParams(velocity_window=2, pool_velocities=False, uncut_ends=False,
-                    spread_search=False, pool_reach=2.0, unlinked_cost=1.0, keep_order=False)
+                    spread_search=False, pool_reach=2.0, unlinked_cost=1.0, keep_order=False,
+                    chain_starts=False)
 LENGTH, VIEW, V = 28.0, 1000.0, 101.3
 
 
@@ -137,7 +138,7 @@ def test_cells_cut_by_the_view_ends_keep_their_ids():
     assert kept(after) >= 0.995 and pure(after) >= 0.995, (kept(after), pure(after))
     cut_cells = det["true_id"].isin(det.loc[det["edge"], "true_id"])
     earlier = {"spread_search": False, "pool_reach": 2.0, "unlinked_cost": 1.0,
-               "keep_order": False}
+               "keep_order": False, "chain_starts": False}
     for params in (BEFORE, LinkParams(uncut_ends=False, **earlier)):
         got = kept(link_tracks(det, channels, flow, params=params), cut_cells)
         assert got < 0.99, f"not reproduced: {got:.4f}"

@@ -135,7 +135,8 @@ def test_links_hold_when_the_flow_misses_the_pace_of_the_first_frames(seed, flow
     det, channels = spread_detections(0.2, 30.0, 90, seed=seed)
     kept, med, p90 = link_scores(det, channels, 30.0, v=flow)
     assert kept >= 0.995 and med <= 0.01 and p90 <= 0.03, (kept, med, p90)
-    once, _, _ = link_scores(det, channels, 30.0, v=flow, params=LinkParams(relink=False))
+    once, _, _ = link_scores(det, channels, 30.0, v=flow,
+                             params=LinkParams(relink=False, chain_starts=False))
     assert once < 0.99, once                # linked once: 0.983, 0.976, 0.978
 
 

@@ -9,6 +9,7 @@ import numpy as np
 import pandas as pd
 
 from ..errors import RbcVisionError
+from .chains import chain_steps, continued_from_before, unexplained_ends
 from .params import LinkParams
 from .predict import _TrackVelocityPredictor, spread_between
 from .relink import ESTABLISHED, relink_end, splice, track_pace
@@ -49,6 +50,14 @@ RELINK_TOL = 0.25
 #: spread is ~1.7 lengths from its prediction (1.6: the first pass's default cap)
 RELINK_SEARCH_FRACTION = 2.0
 
+#: a chain of detections may step this many median cell lengths per frame off the pace
+#: of the channel's tracks (:mod:`rbcvision.link.chains`): twice the widest search of a
+#: second look, so that it reaches the cells no search reached
+CHAIN_DEPARTURE = 2 * RELINK_SEARCH_FRACTION
+
+#: most second looks with chains' hints
+CHAIN_ROUNDS = 3
+
 #: a track seen once may depart from the median track velocity by this many spreads
 SPREAD_SIGMAS = 4.0
 
@@ -59,17 +68,18 @@ class _ChannelLinker:
 
     def __init__(self, trackpy, search_range, params: LinkParams, neighbour_px: float, *,
                  v: float | None = None, stitch=None, cut: _CutEnds | None = None,
-                 length_px: float = math.inf, width_px: float = 0.0, pace=None):
+                 length_px: float = math.inf, width_px: float = 0.0, pace=None,
+                 view_px: float = math.inf, hints=None):
         ndim = 2
         self.trackpy, self.params, self.neighbour_px = trackpy, params, neighbour_px
-        self.length_px, self.width_px = length_px, width_px
+        self.length_px, self.width_px, self.view_px = length_px, width_px, view_px
         self.oversize = trackpy.linking.utils.SubnetOversizeException
         self.dense_frames = 0
         # pooling over a rouleau is for channels (single file); a chamber's
         # neighbours may move apart
         self.predictor = _TrackVelocityPredictor(ndim, neighbour_px, params.velocity_window,
                                                  params.pool_velocities and v is not None,
-                                                 pace=pace)
+                                                 pace=pace, hints=hints)
         # trackpy measures distances in units of the search range (so that it is 1):
         # ``scale`` (px per unit along s, offset) is read at every frame, and the
         # axial range widens with the measured spread of the tracks' velocities
@@ -173,7 +183,17 @@ class _ChannelLinker:
         if self.v is None:
             return f["particle"].to_numpy(np.int64).copy()
         particle = _stitch(f, self.v, *self.stitch, self.memory)
-        return self._relinked(f, particle) if self.params.relink else particle
+        if self.params.relink:
+            particle = self._relinked(f, particle)
+        # a chain mended may show the next (a train's cells, one after the other);
+        # each look keeps the hints of the looks before
+        hints: dict = {}
+        for _ in range(CHAIN_ROUNDS if self.params.chain_starts else 0):
+            mended, hints = self._chained(f, particle, hints)
+            if mended is particle:
+                break
+            particle = mended
+        return particle
 
     def _relinked(self, f: pd.DataFrame, particle: np.ndarray) -> np.ndarray:
         """The channel's ids, linked again where the prior missed the tracks' pace
@@ -189,12 +209,23 @@ class _ChannelLinker:
         end = relink_end(priors, pace_at, RELINK_TOL * self.length_px, reach)
         if end is None:
             return particle
+        # (after ``end`` the first pass's ids as linked, stitched again with the new ones)
+        return self._look_again(f, f["particle"].to_numpy(np.int64), end,
+                                _pace_schedule(priors, pace_at, end),
+                                spread_between(_established_slopes(particle, slope)))
+
+    def _look_again(self, f: pd.DataFrame, particle: np.ndarray, end: int, pace, spread: float,
+                    hints=None) -> np.ndarray:
+        """The channel's ids linked again from its start to frame ``end`` with the prior
+        ``pace`` (frame -> de-flowed slope), the search widened to ``spread`` (px per
+        frame, the spread between its tracks) and velocity ``hints`` for tracks seen
+        once, joined to the ids ``particle`` after ``end`` and stitched."""
+        frame = f["frame"].to_numpy(np.int64)
         again = _ChannelLinker(self.trackpy, self.base, self.params, self.neighbour_px,
                                v=self.v, stitch=self.stitch, length_px=self.length_px,
-                               width_px=self.width_px, pace=_pace_schedule(priors, pace_at, end))
+                               width_px=self.width_px, pace=pace, hints=hints)
         # a new track may move at any of the channel's paces: its tracks' spread
-        again.spread_prior = max(again.spread_prior,
-                                 spread_between(_established_slopes(particle, slope)))
+        again.spread_prior = max(again.spread_prior, spread)
         again.max_axial = max(again.max_axial, RELINK_SEARCH_FRACTION * self.length_px)
         early = np.flatnonzero(frame <= end)
         order = early[np.argsort(frame[early], kind="stable")]
@@ -206,8 +237,48 @@ class _ChannelLinker:
             second[order] = again._link(frame[order], pos[order])
         finally:
             tracks.reset_counter(after)    # trackpy's counter is shared by the channels
-        joined = splice(f["particle"].to_numpy(np.int64), second, frame, end, self.memory)
+        joined = splice(particle, second, frame, end, self.memory)
         return _stitch(f.assign(particle=joined), self.v, *self.stitch, self.memory)
+
+    def _chained(self, f: pd.DataFrame, particle: np.ndarray, hints: dict):
+        """Another look with the velocity hints of the chains of detections the ids
+        ``particle`` did not continue (:mod:`rbcvision.link.chains`), added to ``hints``.
+
+        Returns the new ids and hints where they leave fewer tracks starting or
+        ending in the middle of the view, else ``particle`` and ``hints`` themselves.
+        """
+        frame = f["frame"].to_numpy(np.int64)
+        s, offset = f["s"].to_numpy(float), f["offset"].to_numpy(float)
+        slope = track_velocity(f.assign(particle=particle))
+        established = _established_slopes(particle, slope)
+        pace = float(np.median(established)) if len(established) else self.v
+        step = chain_steps(frame, s, offset, continued_from_before(frame, particle),
+                           step_tol_px=self.stitch[0], offset_tol_px=self.stitch[1],
+                           max_departure_px=CHAIN_DEPARTURE * self.length_px, pace_px=pace,
+                           margin_px=self.length_px, max_gap=self.memory)
+        hinted = np.flatnonzero(np.isfinite(step))
+        if not len(hinted):
+            return particle, hints
+        pos = self._deflowed(frame, s, offset)       # the keys trackpy's points carry
+        more = hints | {(int(frame[i]), *map(float, pos[i])): float(step[i] - self.v)
+                        for i in hinted}
+        reach = self.params.velocity_window
+        end = max(k[0] for k in more) + reach
+
+        def pace_at(t):
+            return track_pace(frame, particle, slope - self.v, t, reach)
+
+        every = [(t, 0.0) for t in np.unique(frame).tolist()]
+        joined = self._look_again(f, particle, end, _pace_schedule(every, pace_at, end),
+                                  spread_between(established), hints=more)
+        span = (int(frame.min()), int(frame.max()))
+
+        def broken(p):
+            return unexplained_ends(frame, s, p, track_velocity(f.assign(particle=p)),
+                                    pace_px=pace, view_px=self.view_px,
+                                    margin_px=self.length_px, frames=span)
+
+        return (joined, more) if broken(joined) < broken(particle) else (particle, hints)
 
 
 def _pace_schedule(priors, pace_at, end: int):

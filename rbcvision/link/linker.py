@@ -199,7 +199,7 @@ class TrackLinker:
             length, width = _median_size(sub)
             return _ChannelLinker(self.trackpy, (r_s, r_o), p, p.pool_reach * length, v=v,
                                   stitch=(p.stitch_fraction * length, r_o), length_px=length,
-                                  width_px=width,
+                                  width_px=width, view_px=self.view_px[ch_id],
                                   cut=(_CutEnds(self.view_px[ch_id], length)
                                        if p.uncut_ends else None))
         size = _free_size(sub)

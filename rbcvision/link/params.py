@@ -51,6 +51,13 @@ class LinkParams:
     own was predicted at a pace the tracks did not move at (its first frames: the
     flow; a train entering at its own pace), now at the pace the tracks measured
     around each frame (:mod:`rbcvision.link.relink`). Channels only."""
+    chain_starts: bool = True
+    """Once a channel is linked, find chains of detections it did not continue (three
+    or more in consecutive frames, stepping downstream by a nearly constant distance
+    at one offset: a cell far off the pace whose every detection started a new track)
+    and link the channel again with each chain's step as the velocity of a track
+    seen once there, keeping the result where fewer tracks start or end in the
+    middle of the view (:mod:`rbcvision.link.chains`). Channels only."""
     max_search_fraction: float = 1.6
     """Largest axial search range the spread may ask for, as a fraction of the
     median cell length, > 0."""

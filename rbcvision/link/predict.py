@@ -50,9 +50,12 @@ class _TrackVelocityPredictor:
     HISTORY = 50
 
     def __init__(self, ndim: int, neighbour_px: float, window: int, pool: bool, *,
-                 pace=None):
+                 pace=None, hints=None):
         self.ndim, self.neighbour_px, self.window, self.pool = ndim, neighbour_px, window, pool
         self.pace = pace
+        #: (frame, *position) of a detection -> the axial slope a track seen only there
+        #: takes (:mod:`rbcvision.link.chains`)
+        self.hints = hints or {}
         #: per call: the frame predicted and the prior's axial slope (px per frame)
         self.priors: list[tuple[int, float]] = []
         self.index: dict[int, int] = {}                 # track id -> row of the arrays
@@ -78,7 +81,33 @@ class _TrackVelocityPredictor:
                                                         self.pool, self.prior)
         self.index = dict(zip(tid, range(n), strict=True))
         self._observe(vel[cnt >= 3, 0])
+        if self.hints:
+            self._hinted(out, pos, t, float(t1), vel[:, 0], cnt)
         return out
+
+    def _hinted(self, out, pos, t, t1, vel, cnt) -> None:
+        """Predictions of tracks seen once moved to their chain's slope (in place).
+
+        A track seen once at a hinted detection takes its hint; one seen once
+        elsewhere, with no fitted track but hinted ones within ``neighbour_px``,
+        takes their median (a rouleau moves together)."""
+        hint = np.array([self.hints.get((int(tt), *map(float, p)), np.nan)
+                         for tt, p in zip(t, pos, strict=True)])
+        once = cnt == 1
+        hinted = once & np.isfinite(hint)
+        if not hinted.any():
+            return
+        near = ((pos[:, None, :] - pos[None, :, :]) ** 2).sum(-1) <= self.neighbour_px**2
+        same = t[:, None] == t[None, :]
+        for i in np.flatnonzero(once):
+            if hinted[i]:
+                v = hint[i]
+            else:
+                reach = near[i] & same[i]
+                if (reach & np.isfinite(vel)).any() or not (reach & hinted).any():
+                    continue
+                v = float(np.median(hint[reach & hinted]))
+            out[i, 0] = pos[i, 0] + v * (t1 - t[i])
 
     def _observe(self, slopes: np.ndarray) -> None:
         """Add this call's spread of established slopes to :attr:`spread`."""
