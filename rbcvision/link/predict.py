@@ -118,8 +118,18 @@ class _TrackVelocityPredictor:
             self.spread = _weighted_median(self._spreads)
             if self.pool and self.pace is None:
                 self._medians = (self._medians
-                                 + [(float(np.median(slopes)), slopes.size)])[-self.HISTORY:]
+                                 + [(small_median(slopes), slopes.size)])[-self.HISTORY:]
                 self.prior[0] = _weighted_median(self._medians)
+
+
+def small_median(x: np.ndarray) -> float:
+    """Median of a few finite values ((n,) float, n >= 1), equal to ``np.median``'s.
+
+    A sort and the mean of the middle two: ``np.median``'s generic path costs
+    ten times as much on the ~10 slopes the predictor sees at every frame."""
+    x = np.sort(x)
+    h = x.size // 2
+    return float(x[h]) if x.size % 2 else float((x[h - 1] + x[h]) / 2)
 
 
 #: MAD to standard deviation for Gaussian scatter
@@ -132,7 +142,7 @@ def spread_between(slopes: np.ndarray) -> float:
     three (no spread to measure)."""
     if slopes.size < 3:
         return np.nan
-    return _MAD * float(np.median(np.abs(slopes - np.median(slopes))))
+    return _MAD * small_median(np.abs(slopes - small_median(slopes)))
 
 
 def _weighted_median(pairs) -> float:

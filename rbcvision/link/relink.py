@@ -17,6 +17,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .predict import small_median
+
 #: detections a track needs before its slope counts for the pace (the predictor
 #: calls a fit of three detections established)
 ESTABLISHED = 3
@@ -56,7 +58,7 @@ def track_pace(frame: np.ndarray, particle: np.ndarray, slope: np.ndarray,
     f, v, p = f[order], v[order], p[order]
     lo = np.searchsorted(f, frames - reach, side="left")
     hi = np.searchsorted(f, frames + reach, side="right")
-    return np.array([np.median(v[a:b]) if len(np.unique(p[a:b])) >= MIN_TRACKS else np.nan
+    return np.array([small_median(v[a:b]) if len(set(p[a:b].tolist())) >= MIN_TRACKS else np.nan
                      for a, b in zip(lo, hi, strict=True)])
 
 
