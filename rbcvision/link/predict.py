@@ -50,9 +50,12 @@ class _TrackVelocityPredictor:
     HISTORY = 50
 
     def __init__(self, ndim: int, neighbour_px: float, window: int, pool: bool, *,
-                 pace=None):
+                 pace=None, hints=None):
         self.ndim, self.neighbour_px, self.window, self.pool = ndim, neighbour_px, window, pool
         self.pace = pace
+        #: (frame, *position) of a detection -> the axial slope a track seen only there
+        #: takes (:mod:`rbcvision.link.chains`)
+        self.hints = hints or {}
         #: per call: the frame predicted and the prior's axial slope (px per frame)
         self.priors: list[tuple[int, float]] = []
         self.index: dict[int, int] = {}                 # track id -> row of the arrays
@@ -78,19 +81,68 @@ class _TrackVelocityPredictor:
                                                         self.pool, self.prior)
         self.index = dict(zip(tid, range(n), strict=True))
         self._observe(vel[cnt >= 3, 0])
+        if self.hints:
+            self._hinted(out, pos, t, float(t1), vel[:, 0], cnt)
         return out
+
+    def _hinted(self, out, pos, t, t1, vel, cnt) -> None:
+        """Predictions of tracks seen once moved to their chain's slope (in place).
+
+        A track seen once at a hinted detection takes its hint; one seen once
+        elsewhere, with no fitted track but hinted ones within ``neighbour_px``,
+        takes their median (a rouleau moves together)."""
+        hint = np.array([self.hints.get((int(tt), *map(float, p)), np.nan)
+                         for tt, p in zip(t, pos, strict=True)])
+        once = cnt == 1
+        hinted = once & np.isfinite(hint)
+        if not hinted.any():
+            return
+        near = ((pos[:, None, :] - pos[None, :, :]) ** 2).sum(-1) <= self.neighbour_px**2
+        same = t[:, None] == t[None, :]
+        for i in np.flatnonzero(once):
+            if hinted[i]:
+                v = hint[i]
+            else:
+                reach = near[i] & same[i]
+                if (reach & np.isfinite(vel)).any() or not (reach & hinted).any():
+                    continue
+                v = float(np.median(hint[reach & hinted]))
+            out[i, 0] = pos[i, 0] + v * (t1 - t[i])
 
     def _observe(self, slopes: np.ndarray) -> None:
         """Add this call's spread of established slopes to :attr:`spread`."""
         slopes = slopes[np.isfinite(slopes)]
         if slopes.size >= 3:
-            mad = float(np.median(np.abs(slopes - np.median(slopes))))
-            self._spreads = (self._spreads + [(1.4826 * mad, slopes.size)])[-self.HISTORY:]
+            spread = (spread_between(slopes), slopes.size)
+            self._spreads = (self._spreads + [spread])[-self.HISTORY:]
             self.spread = _weighted_median(self._spreads)
             if self.pool and self.pace is None:
                 self._medians = (self._medians
-                                 + [(float(np.median(slopes)), slopes.size)])[-self.HISTORY:]
+                                 + [(small_median(slopes), slopes.size)])[-self.HISTORY:]
                 self.prior[0] = _weighted_median(self._medians)
+
+
+def small_median(x: np.ndarray) -> float:
+    """Median of a few finite values ((n,) float, n >= 1), equal to ``np.median``'s.
+
+    A sort and the mean of the middle two: ``np.median``'s generic path costs
+    ten times as much on the ~10 slopes the predictor sees at every frame."""
+    x = np.sort(x)
+    h = x.size // 2
+    return float(x[h]) if x.size % 2 else float((x[h - 1] + x[h]) / 2)
+
+
+#: MAD to standard deviation for Gaussian scatter
+_MAD = 1.4826
+
+
+def spread_between(slopes: np.ndarray) -> float:
+    """Robust spread of velocities between tracks: 1.4826 times the median absolute
+    deviation of ``slopes`` ((n,) float, px per frame, all finite); NaN with fewer than
+    three (no spread to measure)."""
+    if slopes.size < 3:
+        return np.nan
+    return _MAD * small_median(np.abs(slopes - small_median(slopes)))
 
 
 def _weighted_median(pairs) -> float:
@@ -181,6 +233,8 @@ def _line_predict(old_t, old_p, row, pos, t, t1, near2, pool, prior):
                 for j in range(n):
                     if vel[j, 0] != vel[j, 0]:
                         continue
+                    if pool and _closing_in(i, j, vel, pos, t, near2):
+                        continue
                     r2 = 0.0
                     for e in range(d):
                         r2 += (pos[j, e] - pos[i, e]) ** 2
@@ -200,16 +254,40 @@ def _line_predict(old_t, old_p, row, pos, t, t1, near2, pool, prior):
 
 
 @njit(cache=True, nogil=True)
+def _closing_in(i, j, vel, pos, t, near2):
+    """Track ``j`` is a follower closing in on track ``i``, its leader: seen with it,
+    in its file, behind it within ``sqrt(near2)``, and faster along the axis by more
+    than half that distance per frame (it will touch the leader within a frame).
+
+    Such a follower does not move with its leader: pooled into the leader's slope it
+    would throw the leader's prediction ahead by a fraction of their difference, times
+    the frames since the middle of the fit (a follower 40 px per frame faster that
+    stops behind its leader: 50 px, beyond the search), while the follower itself is
+    held behind the leader (:func:`_hold_behind_leaders`). Slopes that differ by a
+    misplaced split's few px per frame stay pooled."""
+    if j == i or vel[i, 0] != vel[i, 0] or t[j] != t[i]:
+        return False
+    near = np.sqrt(near2)
+    gap = pos[i, 0] - pos[j, 0]
+    return (0 < gap < near and abs(pos[j, 1] - pos[i, 1]) < 0.4 * near
+            and vel[j, 0] - vel[i, 0] > 0.5 * near)
+
+
+@njit(cache=True, nogil=True)
 def _hold_behind_leaders(out, pos, t, near2):
-    """A follower touching its leader is predicted no nearer to it than it is now.
+    """A follower touching its leader is predicted no nearer to it than it is now,
+    one further back no nearer than a cell length behind the leader's prediction.
 
     In single file a cell cannot pass through the one ahead: a follower that
     caught up is held at its leader's pace, and its own line fit, still carrying
     the faster steps before the contact, would throw its prediction a spacing
     or more ahead. ``out`` (n, d) predictions are capped in place, downstream
     first (a held cell holds the one behind it), for pairs seen in the same
-    frame less than ``sqrt(near2)`` apart along the axis and less than 0.4 of
-    it across.
+    frame less than 0.4 ``sqrt(near2)`` apart across the axis: by the gap between
+    them where it is less than ``sqrt(near2)``, else by ``0.8 sqrt(near2)`` (a
+    cell length at the default pool reach) behind the leader's prediction: a
+    follower closing in from further back (a pair at 100 px per frame reaching a
+    train at 69) stops there, and its fit alone would throw it onto the leader.
     """
     n = out.shape[0]
     near = np.sqrt(near2)
@@ -228,8 +306,12 @@ def _hold_behind_leaders(out, pos, t, near2):
         for b in range(a):
             j = order[b]
             gap = pos[j, 0] - pos[i, 0]
-            if (t[j] == t[i] and 0 < gap < near and gap < best
+            if (t[j] == t[i] and 0 < gap < best
                     and abs(pos[j, 1] - pos[i, 1]) < 0.4 * near):
                 best, lead = gap, j
-        if lead >= 0:
+        if lead >= 0 and best < near:
             out[i, 0] = min(out[i, 0], out[lead, 0] - best)
+        elif lead >= 0:
+            # further back: it may close in, but not pass into its leader (one cell
+            # length, near / 1.25 at the default pool reach, behind its prediction)
+            out[i, 0] = min(out[i, 0], out[lead, 0] - 0.8 * near)
