@@ -64,17 +64,27 @@ def gap_rate_scores(truth: dict, cells: pd.DataFrame, pairs: pd.DataFrame) -> di
                     on=["frame", f"{end}_particle"])
     j = p.merge(truth["pairs"], left_on=["frame", "front_true", "back_true"],
                 right_on=["frame", "front_particle", "back_particle"], suffixes=("", "_t"))
-    rows = []
+    rows, resolved = [], []
     for _, g in j.groupby(["front_particle", "back_particle", "front_true", "back_true"]):
-        closing = g[g["gap_rate_um_s_t"] != 0]          # before the follower is held
+        g = g.sort_values("frame")
+        moving = (g["gap_rate_um_s_t"] != 0).to_numpy()
+        closing = g[moving]                             # before the follower is held
         if len(closing) < 2 or np.ptp(closing["gap_um_t"]) <= 0.5:
             continue
         truth_rate = float(closing["gap_rate_um_s_t"].mean())
         rows.append(abs(float(closing["gap_rate_um_s"].mean()) / truth_rate - 1))
+        # the last closing frame holds the stop within its next interval (its true
+        # rate is the one just before the stop, which no sampled series resolves):
+        # also scored without it
+        still = g[moving & np.r_[moving[1:], False]]
+        if len(still):
+            resolved.append(abs(float(still["gap_rate_um_s"].mean())
+                                / float(still["gap_rate_um_s_t"].mean()) - 1))
     rel = np.array(rows)
     return {"gap_rate_pairs": len(rel),
             "gap_rate_within_10pct": float((rel <= 0.1).mean()) if len(rel) else np.nan,
-            "gap_rate_rel_err": float(np.median(rel)) if len(rel) else np.nan}
+            "gap_rate_rel_err": float(np.median(rel)) if len(rel) else np.nan,
+            "gap_rate_errors": rel, "gap_rate_errors_resolved": np.array(resolved)}
 
 
 def run_pipeline(spec, seed: int, tmp: Path) -> dict:
@@ -127,6 +137,20 @@ COLUMNS = ("link_acc", "velocity_rel_err", "velocity_rel_err_p90", "cluster_n_ac
            "link_ms_frame")
 
 
+def print_pooled_gap_rates(pooled: dict) -> None:
+    """Per spread, over all its scenes: pairs whose mean gap rate is within 10 % of
+    the truth's, on all closing frames and on those whose next interval still closes."""
+    for spread in sorted({k[0] for k in pooled}):
+        err = np.asarray(pooled[(spread, "gap_rate_errors")], float)
+        res = np.asarray(pooled[(spread, "gap_rate_errors_resolved")], float)
+        if not len(err):
+            continue
+        print(f"  spread {spread:.2f}, all scenes: {len(err)} pairs, gap rate within 10 %: "
+              f"{(err <= 0.1).mean():.2f} (median error {np.median(err):.3f}); frames still "
+              f"closing to the next: {(res <= 0.1).mean() if len(res) else np.nan:.2f} "
+              f"of {len(res)}")
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--spreads", default="0.05,0.12,0.2")
@@ -144,6 +168,7 @@ def main():
                   f"({V / UM / fps:.0f} px per frame){' (linker only)' if args.link_only else ''}")
             cols = [c for c in COLUMNS if not args.link_only or not c.startswith(("gap", "cl"))]
             print(f"{'spread':>7s} {'seed':>4s} " + " ".join(f"{c[:14]:>14s}" for c in cols))
+            pooled = {}
             for spread in (float(x) for x in args.spreads.split(",")):
                 for seed in (int(x) for x in args.seed.split(",")):
                     spec = scene(spread, fps, n, args.fluctuation, seed)
@@ -151,6 +176,9 @@ def main():
                          else run_pipeline(spec, seed, Path(tmp)))
                     print(f"{spread:7.2f} {seed:4d} "
                           + " ".join(f"{s.get(c, np.nan):14.4g}" for c in cols), flush=True)
+                    for key in ("gap_rate_errors", "gap_rate_errors_resolved"):
+                        pooled.setdefault((spread, key), []).extend(s.get(key, []))
+            print_pooled_gap_rates(pooled)
 
 
 if __name__ == "__main__":
