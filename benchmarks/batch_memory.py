@@ -6,7 +6,7 @@ that of one recording. The baseline is the same worker with the pipeline
 imported and nothing processed, and a recording ten times shorter: if frames
 stream in chunks, the 10,000-frame peak is close to the 1,000-frame one.
 
-    /work/venv/bin/python benchmarks/batch_memory.py [--frames 10000] [--body pipeline]
+    python benchmarks/batch_memory.py [--frames 10000] [--body pipeline]
 """
 
 from __future__ import annotations

@@ -6,7 +6,7 @@ once per worker count (its start-up is reported apart). Prints the median
 throughput in frames/s, the speed-up against 1 worker measured in the same
 process, and an estimate for a 1,000-recording study on a cluster.
 
-    /work/venv/bin/python benchmarks/batch_scaling.py [--body pipeline] [--recordings 8]
+    python benchmarks/batch_scaling.py [--body pipeline] [--recordings 8]
 """
 
 from __future__ import annotations

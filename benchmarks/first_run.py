@@ -1,6 +1,6 @@
 """The first ``rbcvision process`` after a fresh install: compiling the numba kernels.
 
-    /work/venv/bin/python benchmarks/first_run.py [--runs 3] [--video PATH] [--top 30]
+    python benchmarks/first_run.py [--runs 3] [--video PATH] [--top 30]
         [--jobs N] [--no-kernels | --kernels-only] [--signatures] [--plan]
 
 A fresh install has no numba caches: the first run compiles every kernel it

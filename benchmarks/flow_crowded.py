@@ -1,6 +1,6 @@
 """The flow in crowded views: the estimator before and after the crowded signal test.
 
-    nice -n 10 /work/venv/bin/python benchmarks/flow_crowded.py [--seeds 0 1 2] \
+    nice -n 10 python benchmarks/flow_crowded.py [--seeds 0 1 2] \
         [--frames 120] [--groups crowded,sparse,link,speed] [--video PATH] [--repeat 7]
 
 "before" is ``FlowEstimator(crowded_sigma=inf)``: the sparse-cell signal test

@@ -1,6 +1,6 @@
 """Linking accuracy in crowded scenes: the linker before and after the crowded-rouleaux fixes.
 
-    nice -n 10 /work/venv/bin/python benchmarks/link_accuracy.py [--seeds 0 1 2] \
+    nice -n 10 python benchmarks/link_accuracy.py [--seeds 0 1 2] \
         [--crowded-frames 80] [--preset-frames 300] [--groups crowded,presets,rouleaux]
         [--speed] [--speed-frames 2000] [--repeat 7]
 

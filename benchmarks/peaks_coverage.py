@@ -7,7 +7,7 @@ standard errors, and count per parameter the fraction of draws with
 estimates beside the median bootstrap SE, the median and largest |error| / SE, and the
 CPU time per fit. Each bootstrap variant listed in ``--variants`` runs on the same draws.
 
-    /work/venv/bin/python benchmarks/peaks_coverage.py --draws 40 --n 2000 --bootstrap 100
+    python benchmarks/peaks_coverage.py --draws 40 --n 2000 --bootstrap 100
 """
 
 from __future__ import annotations

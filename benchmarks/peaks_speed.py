@@ -2,7 +2,7 @@
 bootstrap resamples), CPU and wall seconds, median of ``--repeat`` runs, beside the
 bootstrap variants of benchmarks/peaks_coverage.py run in the same process.
 
-    /work/venv/bin/python benchmarks/peaks_speed.py --repeat 3
+    python benchmarks/peaks_speed.py --repeat 3
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """End-to-end speed of ``rbcvision process`` against trackpy, each run as a user runs it.
 
-    /work/venv/bin/python benchmarks/process_speed.py [--frames 2400] [--repeat 3]
+    python benchmarks/process_speed.py [--frames 2400] [--repeat 3]
         [--formats ffv1,raw,tiff] [--jobs N] [--growth] [--profile] [--quick]
 
 Main measurement (the speed issue's targets: >= 500 frames/s end to end and >= 10x

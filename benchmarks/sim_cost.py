@@ -7,7 +7,7 @@ the exponent of a log-log fit (same process, so ratios are meaningful on a
 shared machine). Then a profile of one configuration per table says what
 dominates (cumulative CPU of the solver's building blocks).
 
-    /work/venv/bin/python benchmarks/sim_cost.py [--quick]
+    python benchmarks/sim_cost.py [--quick]
 """
 
 from __future__ import annotations

@@ -13,7 +13,7 @@
 
 Prints tables; docs/simulator_benchmarks.md records them with the citations.
 
-    /work/venv/bin/python benchmarks/sim_literature.py [--quick] [--part shear|trends|channel|pair]
+    python benchmarks/sim_literature.py [--quick] [--part shear|trends|channel|pair]
 """
 
 from __future__ import annotations

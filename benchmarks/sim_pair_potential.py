@@ -19,7 +19,7 @@ travel) until
 they are within 0.05 um of g* (or still, or a cap), against the time the measured law predicts
 (``dg/dt = rate(g)`` integrated); and the sweep's start, two ellipses 0.6 um apart.
 
-    nice -n 10 /work/venv/bin/python benchmarks/sim_pair_potential.py [--part P] [--quick]
+    nice -n 10 python benchmarks/sim_pair_potential.py [--part P] [--quick]
 
 (P: rates, conv, far or runs; default: all four.)
 

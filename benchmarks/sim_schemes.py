@@ -22,7 +22,7 @@ Veerapaneni et al. 2009) at the semi-implicit steps.
 The issue's relaxation bound (area and perimeter within 1e-5 over 2 tau) is
 checked at the end (skipped with ``--quick``).
 
-    /work/venv/bin/python benchmarks/sim_schemes.py [--quick]
+    python benchmarks/sim_schemes.py [--quick]
 
 ``--adaptive``: the error-controlled steps instead (adaptive SBDF2 at four
 tolerances and the adaptive first-order step at two) against the same fixed
@@ -36,7 +36,7 @@ outline (a reparametrisation); rigid motion is not removed in either, so a
 vesicle in the wrong place is an error. The speed-up at equal error is given
 for both.
 
-    /work/venv/bin/python benchmarks/sim_schemes.py --adaptive [--repeat 3]
+    python benchmarks/sim_schemes.py --adaptive [--repeat 3]
 
 CPU times of the adaptive comparison are medians of ``--repeat`` runs (3).
 """

@@ -25,7 +25,7 @@ by < 2e-3 R0 over the last fifth and, at their drift rates, would not move by mo
 Flow strengths: Ca = eta vmax R0^2 / kappa (centreline), Ca_w = 2 (2 R0 / W) Ca (wall
 shear rate), Ca_c = (2 R0 / W)^2 Ca (curvature vmax / (W/2)^2 times R0^4).
 
-    /work/venv/bin/python benchmarks/sim_slipper.py [--quick] [--part NAME] [--cap TAU]
+    python benchmarks/sim_slipper.py [--quick] [--part NAME] [--cap TAU]
 """
 
 from __future__ import annotations

@@ -14,7 +14,7 @@ pairs of an earlier sweep (``--from DIR`` = the ``--out`` of ``rbcvision simulat
 --paper``), exactly as the sweep chains them (the 20 mm/s adhesive cases start
 from 3.5 mm/s because their 10 mm/s case stopped). Prints tau reached, steps, CPU.
 
-    /work/venv/bin/python benchmarks/sim_stability.py [--part single|paper] [--from DIR]
+    python benchmarks/sim_stability.py [--part single|paper] [--from DIR]
 """
 
 from __future__ import annotations

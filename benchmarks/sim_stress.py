@@ -15,7 +15,7 @@ Bounds (stated here, checked per row): area drift <= 1e-2 and perimeter drift
 <= 1e-3 over the run. The adaptive step holds the time error of the area to
 ``tol`` (1e-3) per tau; the rest is the spatial error of the velocity at this N.
 
-    /work/venv/bin/python benchmarks/sim_stress.py [--quick] [--only TEXT] [--points N ...]
+    python benchmarks/sim_stress.py [--quick] [--only TEXT] [--points N ...]
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """CPU time per frame of the image stages (foreground, detect_cells) on rendered scenes.
 
-    /work/venv/bin/python benchmarks/stages_speed.py [--preset dex_30fps] [--frames 200]
+    python benchmarks/stages_speed.py [--preset dex_30fps] [--frames 200]
         [--um-per-px 0.25] [--repeat 5] [--chunk 100] [--profile] [--threads]
 
 Renders one of the accuracy presets (960x88, 8-bit), estimates the background and

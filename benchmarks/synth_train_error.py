@@ -25,7 +25,7 @@ Identical vesicles have identical free velocities, so this measures the pair
 law and its nearest-neighbour assumption, not the velocity spread of real
 cells. Simulator outputs are cached in ``--out`` (rerun with ``--fresh``).
 
-    nice -n 10 /work/venv/bin/python benchmarks/synth_train_error.py \
+    nice -n 10 python benchmarks/synth_train_error.py \
         [--vesicles 8] [--points 32] [--vmax 0.5] [--t-end 1.0] [--seed 0]
 """
 

@@ -1,6 +1,6 @@
 """Tracks and each cell's own velocity when cells move at different paces (issue 24).
 
-    nice -n 10 /work/venv/bin/python benchmarks/velocity_spread.py [--spreads 0.05,0.12,0.2]
+    nice -n 10 python benchmarks/velocity_spread.py [--spreads 0.05,0.12,0.2]
         [--fps 30,300] [--frames 90,300] [--fluctuation 0.03] [--seed 3[,4,...]] [--link-only]
 
 Scenes like the issue's Dex70 recording (0.3 um/px, 800 px view, ~920 um/s,

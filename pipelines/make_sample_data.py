@@ -1,6 +1,6 @@
 """Regenerate sample_data/: a short synthetic clip like the paper's, with its truth.
 
-    /work/venv/bin/python pipelines/make_sample_data.py [--out sample_data]
+    python pipelines/make_sample_data.py [--out sample_data]
 
 0.25 um/px, 30 fps, cells at 1.39 mm/s (the paper's base solution at 100 mbar)
 in one 11.9 um channel tilted by 0.3 deg across a 960x88 view (0.24 mm, about
