@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+from test_link_predict import _Point
 
 from rbcvision.link import LinkParams
 from rbcvision.link.chains import (
@@ -72,16 +73,6 @@ def test_unexplained_ends_count_tracks_broken_in_the_middle_of_the_view():
     # track 1: start and end; track 2: its end (at 170 px, frame 4); track 3: its end;
     # the unlinked row: start and end
     assert n == 2 + 1 + 1 + 2
-
-
-class _Track:
-    def __init__(self, i):
-        self.id = i
-
-
-class _Point:
-    def __init__(self, i, t, pos):
-        self.track, self.t, self.pos = _Track(i), t, np.asarray(pos, float)
 
 
 def test_a_track_seen_once_at_a_hinted_detection_is_predicted_at_its_hint():
