@@ -10,7 +10,9 @@ separated``, from the same shapes moved just beyond the adhering distance. The s
 Parts (each appends to ``--out``/PART/, runs one trial at a time):
 
 - ``base``: N = 64 (``--n``), both solutions, adhered and separated starts;
-- ``sens``: N = 64 (``--n``), adhered start, epsilon x 0.5, 2 and sigma x 0.8, 1.25;
+- ``sens``: N = 64 (``--n``), adhered start, epsilon x 0.5, 2 and sigma x 0.8, 1.25
+  (``--eps-only``, ``--sig-only``, or one factor with ``--eps-scale`` / ``--sig-scale``:
+  two factors can then run as two processes, each with its own ``--out``);
 - ``conv``: adhered start, N = 96, 128, 160 (``--points`` to choose);
   with ``--guess-from DIR/base/critical_scan.csv`` the first brackets come from the
   N = 64 result (two trials per setting when it holds);
@@ -138,6 +140,7 @@ def main():
     ap.add_argument("--solutions", nargs="*", default=list(SOLS))
     ap.add_argument("--start", choices=("adhered", "separated"), help="only this start")
     ap.add_argument("--eps-only", action="store_true", help="sens: epsilon only")
+    ap.add_argument("--sig-only", action="store_true", help="sens: sigma only")
     ap.add_argument("--cap", type=float, default=20.0, help="trial cap in tau")
     ap.add_argument("--steady-min", type=float, default=2.0,
                     help="shortest trial that may be called steady or separating, tau")
@@ -145,8 +148,10 @@ def main():
                     help="trial: the velocities (mm/s)")
     ap.add_argument("--start-v", type=float, default=1.0,
                     help="trial: start from the sweep's final pair at this velocity")
-    ap.add_argument("--eps-scale", type=float, default=1.0, help="trial")
-    ap.add_argument("--sig-scale", type=float, default=1.0, help="trial")
+    ap.add_argument("--eps-scale", type=float, default=1.0,
+                    help="trial: the factor on epsilon; sens: only this factor")
+    ap.add_argument("--sig-scale", type=float, default=1.0,
+                    help="trial: the factor on sigma; sens: only this factor")
     ap.add_argument("--every", type=float, default=0.5, help="trial: progress every tau")
     ap.add_argument("--lo", type=float, nargs=2, metavar=("DEX70", "DEX150"),
                     help="first adhering guesses (mm/s), default the paper's")
@@ -177,6 +182,12 @@ def main():
         settings = [s for s in settings if s.start == args.start]
     if args.eps_only:
         settings = [s for s in settings if s.sig_scale == 1]
+    if args.sig_only:
+        settings = [s for s in settings if s.eps_scale == 1]
+    if args.part == "sens" and args.eps_scale != 1:
+        settings = [s for s in settings if s.eps_scale == args.eps_scale]
+    if args.part == "sens" and args.sig_scale != 1:
+        settings = [s for s in settings if s.sig_scale == args.sig_scale]
     if args.guess_from:
         base = pd.concat([pd.read_csv(p) for p in args.guess_from])
         guesses.update(guesses_from(base, settings))
