@@ -113,3 +113,44 @@ def test_scan_figure_marks_stopped_trials(tmp_path):
     rows[1]["stopped"] = "time step fell below 1e-09"
     plot_scan(pd.DataFrame(rows), pd.DataFrame(), tmp_path / "f.png")
     assert (tmp_path / "f.png").stat().st_size > 1000
+
+
+def _result(pair, gap_um):
+    """A finished trial's :class:`SimResult` with ``pair`` (um) as its final outlines."""
+    import pandas as pd
+
+    from rbcvision.sim.run import SimResult
+
+    rows = [{"t_s": t, "vesicle": k, "node": i, "x_um": x, "y_um": y}
+            for t in (0.0, 0.3) for k, xy in enumerate(pair) for i, (x, y) in enumerate(xy)]
+    summary = {"gaps_um": [gap_um], "state": "steady", "gap_rate_um_s": [0.0], "t_end_s": 0.3,
+               "steps": 10, "cpu_s": 1.0, "stopped": None}
+    return SimResult(trial_config(ScanSetting(points=32), 5.0, pair), pd.DataFrame(rows), summary)
+
+
+def test_a_cup_shaped_contact_off_the_axis_counts_as_adhering():
+    # two equal ellipses 0.4 um apart, the front one's rear dimpled by 1.2 um on the
+    # axis: the gap on the axis is 1.6 um (above the 0.96 um threshold) while the
+    # dimple's rim, ~0.8 um off the axis, is ~0.55 um from the back one
+    from rbcvision.sim.critical import trial_row
+
+    t = np.linspace(0, 2 * np.pi, 256, endpoint=False)
+    back = np.column_stack([2.0 * np.cos(t), 4.0 * np.sin(t)])
+    dimple = 1.2 * np.exp(-((4.0 * np.sin(t)) / 0.5) ** 2) * (np.cos(t) < 0)
+    front = np.column_stack([4.4 + 2.0 * np.cos(t) + dimple, 4.0 * np.sin(t)])
+    closest = min_distance(back, front)
+    # truth of the constructed pair: its horizontal gap 0.4 + ~y^2/8 + 1.2 exp(-4 y^2),
+    # least near |y| = 0.8 (the closest distance is a little less)
+    y = np.linspace(0.0, 3.0, 30001)
+    exact = np.min(4.4 - 4.0 * np.sqrt(1 - y**2 / 16) + 1.2 * np.exp(-4 * y**2))
+    assert exact == pytest.approx(0.55, abs=0.01)
+    assert closest == pytest.approx(exact, abs=0.02)
+    row = trial_row(ScanSetting(), 5.0, _result([back, front], 1.6))
+    assert row["gap_um"] == pytest.approx(1.6)
+    assert row["closest_um"] == pytest.approx(closest, abs=1e-9)
+    assert row["adhering"]
+    # moved apart by 1 um more: no longer adhering, whatever the axis says
+    far = front + np.array([1.0, 0.0])
+    row = trial_row(ScanSetting(), 5.0, _result([back, far], 2.6))
+    assert row["closest_um"] == pytest.approx(min_distance(back, far), abs=1e-9)
+    assert row["closest_um"] > 0.96 and not row["adhering"]

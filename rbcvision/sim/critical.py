@@ -2,7 +2,9 @@
 
 A trial runs one pair of the paper's sweep (:func:`rbcvision.sim.paper.paper_case`) at
 one velocity from a given start until it is steady or separating, and asks whether it
-ends adhering (gap below twice the zero-force distance). The bisection is geometric:
+ends adhering (the membranes' closest distance below twice the zero-force distance:
+not the gap on the axis, which a cup-shaped rear in contact off the axis leaves wide).
+The bisection is geometric:
 ``lo`` adheres, ``hi`` does not, until ``hi / lo <= (1 + rel)^2``; the break-up
 velocity is then ``sqrt(lo hi)`` to within ``rel``. Starting from an adhered pair
 gives the velocity at which a contact is torn apart; starting from a pair just
@@ -32,8 +34,8 @@ log = logging.getLogger(__name__)
 PAPER_THRESHOLDS = {"BS+Dex70": (2.5, 3.5), "BS+Dex150": (10.0, 20.0)}
 
 TRIAL_COLUMNS = ("solution", "points", "eps_scale", "sig_scale", "start", "vmax_mm_s",
-                 "gap_um", "adhering", "state", "gap_rate_um_s", "t_end_s", "steps", "cpu_s",
-                 "stopped")
+                 "gap_um", "closest_um", "adhering", "state", "gap_rate_um_s", "t_end_s",
+                 "steps", "cpu_s", "stopped")
 SCAN_COLUMNS = ("solution", "points", "eps_scale", "sig_scale", "start", "adhered_mm_s",
                 "separated_mm_s", "critical_mm_s", "half_width_rel", "trials", "cpu_s", "note")
 
@@ -123,16 +125,27 @@ def run_trial(setting: ScanSetting, vmax_mm_s: float, start_um, **kw) -> tuple[d
 
 
 def trial_row(setting: ScanSetting, vmax_mm_s: float, res) -> dict:
-    """The row of ``critical_trials.csv`` of a finished trial's :class:`SimResult`."""
+    """The row of ``critical_trials.csv`` of a finished trial's :class:`SimResult`.
+
+    ``gap_um`` is the gap on the axis (the sweep's, the paper's I); ``closest_um`` the
+    closest distance of the two final outlines, which decides ``adhering``.
+    """
+    from ..geometry import min_distance
+    from .paper import final_outlines
+
     cfg, s = res.config, res.summary
     gap = s["gaps_um"][0] if s["gaps_um"] else math.nan
+    pair = final_outlines(res)
+    closest = float(min_distance(*pair)) if len(pair) == 2 else math.nan
     row = {**dataclasses.asdict(setting), "vmax_mm_s": vmax_mm_s, "gap_um": gap,
-           "adhering": bool(gap < 2 * cfg.adhesion.zero_force_nm * 1e-3),
+           "closest_um": closest,
+           "adhering": bool(closest < 2 * cfg.adhesion.zero_force_nm * 1e-3),
            "state": s["state"],
            "gap_rate_um_s": s["gap_rate_um_s"][0] if s["gap_rate_um_s"] else math.nan,
            "t_end_s": s["t_end_s"], "steps": s["steps"], "cpu_s": s.get("cpu_s", math.nan),
            "stopped": s["stopped"] or ""}
-    log.info("%s %g mm/s: gap %.3f um, %s", setting, vmax_mm_s, gap, s["state"])
+    log.info("%s %g mm/s: gap %.3f um (closest %.3f), %s", setting, vmax_mm_s, gap, closest,
+             s["state"])
     return row
 
 
