@@ -439,6 +439,11 @@ def report(per_seed: pd.DataFrame, out: Path, png=None) -> int:
     print()
     print(table.to_string(index=False, float_format=lambda v: f"{v:.4g}"))
     table.to_csv(out / "tradeoffs.csv", index=False)
+    if not np.isfinite(df["frames_per_s"].to_numpy(float)).any():
+        # an errors-only run (--repeat 0): no speeds, so no fronts or plot yet
+        print(f"\ntable: {out / 'tradeoffs.csv'} (errors only; fronts and plot from "
+              "--from-scenes with --speeds-from a serial run's tradeoffs_per_scene.csv)")
+        return 0
     plot(df, out / "tradeoffs.png")
     if png:
         Path(png).parent.mkdir(parents=True, exist_ok=True)
