@@ -64,8 +64,8 @@ def cell_velocities(linked: pd.DataFrame, window: int = 5) -> tuple[np.ndarray, 
         Detections of the track in each fit (>= 2): centred on the row, shifted
         to lie inside the track at its ends (one-sided there) and on either side
         of an abrupt change of velocity (:func:`kink_segments`); the whole track
-        (segment) if it is shorter. 0: chosen per track by :func:`adaptive_windows` from its
-        displacement per frame.
+        (segment) if it is shorter. 0: chosen per track by
+        :func:`adaptive_windows` from its displacement per frame.
 
     Returns
     -------
@@ -105,8 +105,10 @@ def cell_velocities(linked: pd.DataFrame, window: int = 5) -> tuple[np.ndarray, 
         win = adaptive_windows(p[rows], t[rows], s[rows])
     else:
         win = np.full(len(rows), int(window))
-    seg = kink_segments(p[rows], t[rows], s[rows], win)
-    fv, fe, _ = _window_fits(seg, t[rows], s[rows], win)
+    fv, fe, var = _window_fits(p[rows], t[rows], s[rows], win)
+    seg = kink_segments(p[rows], t[rows], s[rows], win, var=var)
+    if seg[-1] + 1 > len(np.unique(p[rows])):     # cut somewhere: fit the segments
+        fv, fe, _ = _window_fits(seg, t[rows], s[rows], win)
     vel[rows], err[rows] = fv, fe
     rest = np.flatnonzero(ok & ~fit)
     if len(rest):
@@ -175,7 +177,7 @@ MIN_SCATTER_PX = 0.01
 MIN_SIDE = 3
 
 
-def kink_segments(p, t, s, window: np.ndarray) -> np.ndarray:
+def kink_segments(p, t, s, window: np.ndarray, *, var=None) -> np.ndarray:
     """Tracks cut where their velocity changes abruptly: a segment id per row.
 
     Rows sorted by track ``p``, then frame ``t``; ``window`` as for
@@ -189,14 +191,17 @@ def kink_segments(p, t, s, window: np.ndarray) -> np.ndarray:
     rows on either side, fit best; the fits then stay on their side, one-sided at
     the cut as at a track's end (the essentially non-oscillatory choice of
     numerical schemes for piecewise smooth data). Each side keeps at least
-    ``MIN_SIDE`` rows.
+    ``MIN_SIDE`` rows. ``var``: the centred fits' residual variances, where the
+    caller has them (:func:`_window_fits`).
     """
     n = len(p)
     if n == 0:
         return np.zeros(0, np.int64)
-    var = _window_fits(p, t, s, window)[2]
+    if var is None:
+        var = _window_fits(p, t, s, window)[2]
+    new_track = np.r_[True, p[1:] != p[:-1]]
     if not np.isfinite(var).any():
-        return np.cumsum(np.r_[True, p[1:] != p[:-1]]) - 1
+        return np.cumsum(new_track) - 1
     # the scatter: the recording's, pooled over all tracks, or a track's own (the
     # median over its rows) where that is larger and the track has rows enough for a
     # kink's few to be outvoted (the scatter differs between tracks: cells entering
@@ -208,7 +213,6 @@ def kink_segments(p, t, s, window: np.ndarray) -> np.ndarray:
     typical = np.where(long & (own > pooled), own, pooled)
     with np.errstate(invalid="ignore"):
         high = var > KINK_RATIO * typical
-    new_track = np.r_[True, p[1:] != p[:-1]]
     cut = new_track.copy()
     if high.any():
         track_of = np.cumsum(new_track) - 1
