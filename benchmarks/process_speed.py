@@ -334,6 +334,10 @@ def main_benchmark(args, tmp: Path) -> None:
           "over decoding's; in-proc: frames/s over process_video's own time, "
           "summary.json timings_s['total'], labelled in-process; tp/fr, ours/fr: "
           "features and cells per frame)")
+    link = {key: statistics.median(r["summary"]["timings_s"].get("link", math.nan)
+                                   for r in runs[key, "ours"]) for key in keys}
+    print("  linker (timings_s['link'], median of the runs), ms/frame: "
+          + ", ".join(f"{key} {1e3 * v / n:.2f}" for key, v in link.items()))
     last = runs[keys[0], "ours"][-1]["summary"]
     print(f"  how the last {FORMATS[keys[0]][0]} run computed its chunks: "
           f"{last['parallel']}; its timings_s (main thread, ms/frame): " + ", ".join(

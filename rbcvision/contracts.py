@@ -70,9 +70,9 @@ PAIRS = {
     "adhering": ("bool", "gap_um below the adhesion threshold"),
     "center_distance_px": ("float64", "center_distance_um in pixels"),
     "gap_px": ("float64", "gap_um in pixels"),
-    "gap_rate_um_s": ("float64", "d gap_um/dt of the two tracks at this frame: local fit of "
-                      "their gaps, as a cell's velocity; + opening (NaN if unlinked or seen "
-                      "once)"),
+    "gap_rate_um_s": ("float64", "d gap_um/dt of the two tracks at this frame: the front "
+                      "cell's velocity_um_s minus the back cell's; + opening (NaN if either "
+                      "has none)"),
     "gap_rate_px_frame": ("float64", "gap_rate_um_s in pixels per frame"),
 }
 

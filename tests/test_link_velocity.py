@@ -60,17 +60,23 @@ def test_tracks_carry_their_mean_velocity_and_its_spread():
     assert np.isnan(tr["velocity_sd"].iloc[1])
 
 
-def test_gap_rate_is_the_local_slope_of_a_pair_of_tracks_gap():
-    frame = np.arange(6)
-    pairs = pd.DataFrame({"frame": np.r_[frame, frame[:1], frame[:3]],
-                          "channel": 0,
-                          "front_particle": np.r_[[3] * 6, [5], [-1] * 3],
-                          "back_particle": np.r_[[4] * 6, [6], [7] * 3],
-                          "gap_px": np.r_[10.0 - 1.5 * frame, 2.0, 1.0, 2.0, 3.0]})
-    rate = gap_rates(pairs)
-    np.testing.assert_allclose(rate[:6], -1.5)
-    assert np.isnan(rate[6:]).all()                  # seen once; unlinked
-
+def test_gap_rate_is_the_front_cells_velocity_minus_the_back_cells():
+    # a follower closing at 1.5 px/frame, then held at its leader's pace from
+    # frame 4 on: rows of the pair from frame 3 on (too few for a fit of the gap's
+    # own series to place the stop); a pair with an unlinked cell; a cell whose
+    # track has no velocity
+    frame = np.arange(8)
+    cells = pd.DataFrame({"frame": np.r_[frame, frame, 0],
+                          "particle": np.r_[[3] * 8, [4] * 8, 9],
+                          "velocity": np.r_[[10.0] * 8, np.where(frame < 4, 11.5, 10.0),
+                                            np.nan]})
+    pairs = pd.DataFrame({"frame": np.r_[frame[3:], 0, 0], "channel": 0,
+                          "front_particle": np.r_[[3] * 5, -1, 3],
+                          "back_particle": np.r_[[4] * 5, 4, 9],
+                          "gap_px": 1.0})
+    rate = gap_rates(pairs, cells)
+    np.testing.assert_allclose(rate[:5], [-1.5, 0.0, 0.0, 0.0, 0.0])
+    assert np.isnan(rate[5:]).all()                  # unlinked; no velocity
 
 
 @pytest.mark.parametrize("stop", [3, 6, 11])
@@ -141,6 +147,48 @@ def link_scores(det, channels, fps, *, v=None, params=LinkParams()):  # noqa: B0
     kept = float((d["rp"].diff().eq(0) & (d["rp"] >= 0))[step].mean())
     rel = np.abs(out["velocity"] / det["velocity"] - 1).to_numpy()
     return kept, float(np.nanmedian(rel)), float(np.nanpercentile(rel, 90))
+
+
+@pytest.mark.parametrize("seed", [5, 6, 7])
+def test_closing_pairs_gap_rates_from_linked_cells_match_the_truth(seed):
+    # 300 fps, 20 % spread: followers close on their leaders and are held; a pair's
+    # mean rate over the frames it closes (its gap changing by > 0.5 um) is within
+    # 10 % of the truth's, scored on the frames whose next interval still closes
+    # (the last one holds the stop within it: its true rate is the one just before)
+    rng = np.random.default_rng(seed)
+    groups = random_train(rng, view_length_um=800 * UM, duration_s=150 / 300.0,
+                          velocity_um_s=V, kinds=("parachute",),
+                          adhering_kinds=("parachute", "bullet"), velocity_sd=0.2,
+                          mix={"single": 0.5, "hydrodynamic": 0.2, "adhering": 0.2,
+                               "cluster3": 0.1})
+    spec = SceneSpec(width_px=800, height_px=73, um_per_px=UM, fps=300.0, n_frames=150,
+                     channels=(ChannelSpec(),), groups=groups,
+                     motion=MotionSpec(poiseuille=True, fluctuation=0.03, min_gap_um=1.0,
+                                       seed=1))
+    _, truth, channels = render_recording(spec, seed=seed + 1)
+    det = truth["detections"].reset_index(drop=True)
+    noisy = det.assign(s=det["s"] + np.random.default_rng(seed).normal(0, 0.05, len(det)))
+    flow = {0: ChannelFlow(0, V / UM / 300.0, 0.5, 50, 0.8)}
+    out = link_tracks(noisy.drop(columns=["particle", "velocity"]), channels, flow)
+    ids = pd.DataFrame({"frame": det["frame"], "true": det["particle"],
+                        "found": out["particle"].to_numpy()})
+    tp = truth["pairs"]
+    found = tp.copy()
+    for end in ("front", "back"):
+        key = tp[["frame", f"{end}_particle"]].set_axis(["frame", "true"], axis=1)
+        found[f"{end}_particle"] = key.merge(ids, how="left")["found"].to_numpy()
+    measured = gap_rates(found, out)
+    true = gap_rates(tp, det)
+    scored = 0
+    for pair, g in tp.assign(m=measured, t=true).groupby(["front_particle", "back_particle"]):
+        moving = g["t"].to_numpy() != 0
+        still = g[moving & np.r_[moving[1:], False]]
+        if len(still) < 2 or np.ptp(g["gap_um"][moving]) <= 0.5:
+            continue
+        scored += 1
+        got, want = still["m"].mean(), still["t"].mean()
+        assert got == pytest.approx(want, rel=0.1), (pair, got, want)
+    assert scored >= 1
 
 
 @pytest.mark.parametrize(("spread", "fps", "n_frames"), [

@@ -170,7 +170,7 @@ def _process(path: Path, calibration, config, viscosity_mPas, notes: list, *, th
         notes += motion_notes(col.field)
     diagnostics.warn_calibration(calibration)
     cells = public_cells(linked, calibration)
-    pairs = public_pairs(pairs_px, calibration)
+    pairs = public_pairs(pairs_px, calibration, linked)
     clusters = public_clusters(clusters_px, calibration)
     tracks = public_tracks(tracks_px, calibration)
     timer.lap("tables", t)

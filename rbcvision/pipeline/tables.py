@@ -68,7 +68,7 @@ def public_cells(linked: pd.DataFrame, cal: Calibration) -> pd.DataFrame:
     return contracts.conform(df.reset_index(drop=True), "cells")
 
 
-def public_pairs(p: pd.DataFrame, cal: Calibration) -> pd.DataFrame:
+def public_pairs(p: pd.DataFrame, cal: Calibration, cells: pd.DataFrame) -> pd.DataFrame:
     """The ``pairs`` table from the clusters stage's pairs (pixels, particles attached).
 
     Parameters
@@ -77,6 +77,9 @@ def public_pairs(p: pd.DataFrame, cal: Calibration) -> pd.DataFrame:
         From :func:`rbcvision.clusters.track_clusters`.
     cal : Calibration
         Pixel size for the ``_um`` twins.
+    cells : DataFrame
+        The linked cells (``frame``, ``particle``, ``velocity`` px/frame): the
+        gap rates come from their velocities (:func:`gap_rates`).
 
     Returns
     -------
@@ -97,7 +100,7 @@ def public_pairs(p: pd.DataFrame, cal: Calibration) -> pd.DataFrame:
         "center_distance_px": p["center_distance_px"].to_numpy(float),
         "gap_px": p["gap_px"].to_numpy(float), "min_gap_px": p["min_gap_px"].to_numpy(float),
     })
-    rate = gap_rates(p)
+    rate = gap_rates(p, cells)
     df["gap_rate_um_s"] = cal.um_per_s(rate)
     df["gap_rate_px_frame"] = rate
     return contracts.conform(df, "pairs")
@@ -181,26 +184,31 @@ def _column(df: pd.DataFrame, name: str) -> np.ndarray:
     return df[name].to_numpy(float) if name in df else np.full(len(df), np.nan)
 
 
-def gap_rates(p: pd.DataFrame, window: int = 5) -> np.ndarray:
+def gap_rates(p: pd.DataFrame, cells: pd.DataFrame) -> np.ndarray:
     """Per pairs row: d gap_px/dframe of its pair of tracks at that frame.
 
-    Rows of one ``channel``, ``front_particle`` and ``back_particle`` (both
-    linked) form a series of gaps, fitted as each cell's velocity is
-    (:func:`rbcvision.link.velocity.cell_velocities`, ``window`` rows around each):
-    a gap that closes and then holds has its rate where it closes and ~0 where
-    it holds. NaN for unlinked cells and pairs seen in one frame.
+    The front cell's velocity minus the back cell's, each from its own track
+    (:func:`rbcvision.link.velocity.cell_velocities`: a local fit over the whole
+    track, cut where it stops abruptly). A fit of the pair's own gap series
+    would see only the frames the pair is in the pairs table: a follower enters
+    it half a cell length or less behind its leader and closes the last micrometre in
+    a few frames, too few rows a side to place the stop (measured by
+    ``benchmarks/velocity_spread.py``). Equal to the gap's rate where the two
+    outlines keep their lengths. NaN where either cell has no velocity
+    (unlinked, or its track one frame long).
     """
-    from ..link.velocity import cell_velocities
-
     if not len(p):
         return np.full(0, np.nan)
-    key = p[["channel", "front_particle", "back_particle"]].to_numpy(np.int64)
-    linked = (key[:, 1] >= 0) & (key[:, 2] >= 0)
-    _, pair = np.unique(key, axis=0, return_inverse=True)
-    rows = pd.DataFrame({"particle": np.where(linked, pair.reshape(-1), -1),
-                         "frame": p["frame"].to_numpy(np.int64),
-                         "s": p["gap_px"].to_numpy(float)})
-    return cell_velocities(rows, window)[0]
+    v = cells.drop_duplicates(["frame", "particle"]).set_index(["frame", "particle"])
+    v = v["velocity"].astype(float)
+    frame = p["frame"].to_numpy(np.int64)
+
+    def at(end: str) -> np.ndarray:
+        key = pd.MultiIndex.from_arrays([frame, p[f"{end}_particle"].to_numpy(np.int64)])
+        return v.reindex(key).to_numpy()
+
+    linked = (p["front_particle"].to_numpy() >= 0) & (p["back_particle"].to_numpy() >= 0)
+    return np.where(linked, at("front") - at("back"), np.nan)
 
 
 def internal_cells(cells: pd.DataFrame) -> pd.DataFrame:
