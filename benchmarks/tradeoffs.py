@@ -235,16 +235,19 @@ def plot(df: pd.DataFrame, path: Path) -> None:
     from matplotlib.ticker import FixedLocator, NullFormatter, ScalarFormatter
 
     conds = list(dict.fromkeys(df["condition"]))
-    fig, axes = plt.subplots(1, 3, figsize=(13, 4.2), constrained_layout=True)
+    # (15 conditions: a colour and a marker each, so no two look alike)
+    colours = plt.cm.tab20(np.linspace(0, 1, 20))
+    fig, axes = plt.subplots(1, 3, figsize=(15, 4.6), constrained_layout=True)
     for ax, err in zip(axes, ("centroid_err_um", "length_err_um", "gap_err_um"), strict=True):
-        for c in conds:
+        for i, c in enumerate(conds):
             d = df[df["condition"] == c].sort_values("frames_per_s")
-            line, = ax.plot(d["frames_per_s"], d[err], "o", alpha=0.5, label=c)
+            style = {"color": colours[i % 20], "marker": "osD^v<>p"[i % 8]}
+            ax.plot(d["frames_per_s"], d[err], ls="none", alpha=0.5, ms=5, label=c, **style)
             f = d[d["pareto"]].sort_values("frames_per_s")
-            ax.plot(f["frames_per_s"], f[err], "-", color=line.get_color())
+            ax.plot(f["frames_per_s"], f[err], "-", lw=1, color=style["color"])
             dflt = d[d["setting"] == "default"]
-            ax.plot(dflt["frames_per_s"], dflt[err], "*", ms=12, color=line.get_color(),
-                    mec="k")
+            ax.plot(dflt["frames_per_s"], dflt[err], ls="none", ms=11, mec="k",
+                    **dict(style, marker="*"))
         ax.set_xscale("log")
         ax.set_yscale("log")  # (settings that lose cells are off by 10-100x)
         ax.xaxis.set_major_locator(FixedLocator([10, 20, 50, 100, 200, 500]))
@@ -252,7 +255,8 @@ def plot(df: pd.DataFrame, path: Path) -> None:
         ax.xaxis.set_minor_formatter(NullFormatter())
         ax.set_xlabel("frames per CPU second (serial, median)")
         ax.set_ylabel(err.replace("_err_um", " error (µm, median)"))
-    axes[0].legend(fontsize=7)
+    handles, labels = axes[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="outside right center", fontsize=8)
     fig.suptitle("rbcvision: run time against error per recording condition "
                  "(lines: Pareto fronts over all errors, stars: defaults)")
     fig.savefig(path, dpi=130)
