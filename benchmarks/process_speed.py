@@ -336,7 +336,8 @@ def main_benchmark(args, tmp: Path) -> None:
           "features and cells per frame)")
     link = {key: statistics.median(r["summary"]["timings_s"].get("link", math.nan)
                                    for r in runs[key, "ours"]) for key in keys}
-    print("  linker (timings_s['link'], median of the runs), ms/frame: "
+    print("  linker (timings_s['link']: each chunk as it comes and the pass after the "
+          "stream; median of the runs), ms/frame: "
           + ", ".join(f"{key} {1e3 * v / n:.2f}" for key, v in link.items()))
     last = runs[keys[0], "ours"][-1]["summary"]
     print(f"  how the last {FORMATS[keys[0]][0]} run computed its chunks: "

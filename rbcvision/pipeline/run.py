@@ -325,8 +325,8 @@ def _stream(path: Path, rec, background, found: list, calibration: Calibration, 
     if col.channels is None:
         col.finalise_flow()
         t = timer.lap("flow", t)
-    col.flush()
     timer.lap("clusters", t)
+    col.flush()
     if col.frames_read == 0:
         raise RbcVisionError(f"{path}: no frame could be read")
     # Frames without cells: dropped by the cheap test, or found empty by the segmenter.
@@ -400,8 +400,9 @@ class _Collector:
             self.finalise_flow()
             t = self.timer.lap("flow", t)
         if self.channels is not None:
+            self.timer.lap("clusters", t)
             self.flush()
-            t = self.timer.lap("clusters", t)
+            t = time.perf_counter()
         if bar is not None:
             bar.update(len(index))
         return t
@@ -442,12 +443,14 @@ class _Collector:
         self.flow_est = None
 
     def flush(self):
-        """Orient, cluster, link and shrink the buffered detections (drop outlines)."""
+        """Orient, cluster, link and shrink the buffered detections (drop outlines);
+        timed as ``clusters`` and ``link`` (the linker as each chunk comes)."""
         from ..clusters import find_clusters
         from ..flow import orient_detections
         from ..link import TrackLinker
         from ..link_chamber import ChamberLinker, cell_size
 
+        t = time.perf_counter()
         if self.linker is None and self.pending:
             # the search ranges come from the cells seen until the flow was final
             ref = _concat([d[["channel", "x", "y", "length", "width", "area"]]
@@ -471,8 +474,10 @@ class _Collector:
                 cells = det.assign(cluster=-1, cluster_n=-1)
                 pairs = clusters = None
             cells = cells.drop(columns=["outline"], errors="ignore")
+            t = self.timer.lap("clusters", t)
             # linked now, while the workers detect the next chunks (frames in order)
             self.linker.add(cells)
+            t = self.timer.lap("link", t)
             self.parts["cells"].append(cells)
             if pairs is not None:
                 self.parts["pairs"].append(pairs)
