@@ -54,6 +54,14 @@ class ClusterParams:
     adhering_gap_fraction: float = 0.0625
     """Without a spatial calibration the threshold is this fraction of the pair's
     mean cell length (0.5 um of an 8 um cell), since no pixel size may be assumed."""
+    edge_member_fraction: float = 0.8
+    """A cell cut by the image border joins its cluster when its axial length is at
+    least this fraction of the median length of the uncut cells of its channel (in
+    the same call, at least ``_MIN_REFERENCE`` of them): most of a cell shows, and
+    within ~0.7 px of the border a whole cell's blurred outline is traced to the
+    border like a cut one's (docs/pipeline.md, "Cluster n at a border"). Shorter
+    pieces stay out (at the border a parachute's rear can show as its two horns, an
+    "n = 2 cluster" 0.01 um long). Above 1: no cut cell joins."""
     adhesion_frames: int = 5
     """Once linked, a pair is called adhering on the median of its gap over this many
     of its consecutive observations (centred; 1: each frame alone). A pair's state
@@ -65,7 +73,8 @@ class ClusterParams:
     def __post_init__(self):
         from .errors import RbcVisionError
 
-        for name in ("length_factor", "adhering_gap_um", "adhering_gap_fraction"):
+        for name in ("length_factor", "adhering_gap_um", "adhering_gap_fraction",
+                     "edge_member_fraction"):
             value = getattr(self, name)
             if not np.isfinite(value) or value <= 0:
                 raise RbcVisionError(f"clusters.{name} must be a positive number, got {value!r}")
@@ -96,9 +105,8 @@ def find_clusters(detections: pd.DataFrame, channels, *, params: ClusterParams =
         repeated vertex). Optional: ``s``, ``offset`` (area centroid in the
         channel frame, px) and ``length`` (axial extent, px), computed from the
         outline when absent; ``particle`` (track id, -1 if unlinked); ``edge``
-        (bool, outline cut by the image border): such cells join no cluster, since
-        what shows of them is not a cell (at the border a parachute's rear can show
-        as its two horns, side by side: an "n = 2 cluster" 0.01 um long).
+        (bool, outline cut by the image border): such cells join a cluster only
+        where most of a cell shows (``params.edge_member_fraction``).
     channels : sequence of Channel
         The channels, oriented so that ``s`` increases downstream; looked up by ``id``.
     params : ClusterParams
@@ -112,8 +120,8 @@ def find_clusters(detections: pd.DataFrame, channels, *, params: ClusterParams =
     cells : DataFrame
         A copy of ``detections`` (same index) plus ``cluster`` (int64, id within
         the frame and channel, numbered upstream to downstream; -1 outside every
-        channel or cut by the border) and ``cluster_n`` (int64, cells in that
-        cluster; 1 = single, -1 outside every channel or cut by the border).
+        channel or cut by the border to less than most of a cell) and ``cluster_n``
+        (int64, cells in that cluster; 1 = single, -1 where ``cluster`` is).
     pairs : DataFrame
         One row per consecutive pair inside a cluster: ``frame``, ``channel``,
         ``cluster``, ``front_particle``, ``back_particle``, ``center_distance_px``
@@ -146,15 +154,19 @@ def find_clusters(detections: pd.DataFrame, channels, *, params: ClusterParams =
 
     channel = cells["channel"].to_numpy(np.int64)
     known = np.isin(channel, list(by_id))
+    if not known.any():
+        return cells, empty_pairs(), empty_clusters()
+    s, offset, length = _axial_geometry(cells, np.flatnonzero(known), channel, by_id)
     if "edge" in cells:
-        known &= ~cells["edge"].to_numpy(bool)
+        edge = cells["edge"].to_numpy(bool) & known
+        known &= ~edge | _mostly_shown(length, channel, known & ~edge, edge,
+                                       params.edge_member_fraction)
     inside = np.flatnonzero(known)
     if len(inside) == 0:
         return cells, empty_pairs(), empty_clusters()
     frame = cells["frame"].to_numpy(np.int64)
     particle = (cells["particle"].to_numpy(np.int64) if "particle" in cells
                 else np.full(n_rows, -1, np.int64))
-    s, offset, length = _axial_geometry(cells, inside, channel, by_id)
 
     # Sort the cells of each (frame, channel) upstream to downstream.
     order = inside[np.lexsort((s[inside], channel[inside], frame[inside]))]
@@ -183,6 +195,22 @@ def find_clusters(detections: pd.DataFrame, channels, *, params: ClusterParams =
     clusters = _cluster_table(order, run, run[:-1][joined], frame, channel, cluster, s, offset,
                               particle, pairs)
     return cells, pairs, clusters
+
+
+#: uncut cells of a channel needed for the reference length of its cut ones
+_MIN_REFERENCE = 5
+
+
+def _mostly_shown(length, channel, whole, edge, fraction):
+    """Which ``edge`` rows are at least ``fraction`` of the median length of the
+    ``whole`` rows of their channel (none where fewer than ``_MIN_REFERENCE``)."""
+    out = np.zeros(len(length), bool)
+    for c in np.unique(channel[edge]):
+        ref = length[whole & (channel == c)]
+        if len(ref) >= _MIN_REFERENCE:
+            mine = edge & (channel == c)
+            out[mine] = length[mine] >= fraction * np.median(ref)
+    return out
 
 
 def _axial_geometry(cells, rows, channel, by_id):

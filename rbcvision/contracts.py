@@ -35,7 +35,8 @@ CELLS = {
     "velocity_err_um_s": ("float64", "standard error of velocity_um_s from the fit's residuals "
                           "(NaN from two frames)"),
     "cluster": ("int64", "cluster id within the frame and channel, -1 if none (outside "
-                "every channel, or cut by the image border)"),
+                "every channel, or cut by the image border to under 0.8 of the median cell "
+                "length: clusters.edge_member_fraction)"),
     "cluster_n": ("int64", "cells in that cluster; 1 = single, -1 if in none"),
     "shape": ("string", _shapes.describe(SHAPES)),
     # pixel twins: usable without calibration

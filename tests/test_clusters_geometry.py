@@ -264,3 +264,28 @@ def test_cells_cut_by_the_image_border_join_no_cluster(channel):
     assert cells["cluster_n"].tolist() == [2, 2, -1, -1]
     assert cells["cluster"].tolist() == [0, 0, -1, -1]
     assert clusters["n"].tolist() == [2] and len(pairs) == 1
+
+
+def test_a_cut_cell_showing_most_of_a_cell_joins_its_cluster(channel):
+    # six whole cells 30 px long (three pairs), one at the upstream border showing
+    # 27 px of itself 6 px behind a whole one, and a parachute's two horns (6 px) at
+    # the downstream border: the long piece is a cell of its cluster (within ~0.7 px
+    # of the border a whole cell's outline is traced to it), the horns stay out
+    whole = [(100, 130), (136, 166), (200, 230), (236, 266), (300, 330), (40, 70)]
+    rows = [(5, 0, p, rect(channel, a, b, -8, 8)) for p, (a, b) in enumerate(whole)]
+    rows += [(5, 0, 6, rect(channel, 7, 34, -8, 8)), (5, 0, 7, rect(channel, 380, 386, -8, -3)),
+             (5, 0, 8, rect(channel, 380, 386, 3, 8))]
+    det = table(rows).assign(edge=[False] * 6 + [True] * 3)
+    cells, pairs, _ = find_clusters(det, [channel])
+    assert cells["cluster_n"].tolist() == [2, 2, 2, 2, 1, 2, 2, -1, -1]
+    assert len(pairs) == 3 and 6 in set(pairs["back_particle"])
+    # never (a fraction above 1), or too few uncut cells to tell what a cell's length is
+    never = find_clusters(det, [channel], params=ClusterParams(edge_member_fraction=1.01))[0]
+    assert never["cluster_n"].tolist()[5:7] == [1, -1]
+    few = find_clusters(det.iloc[[4, 5, 6]], [channel])[0]
+    assert few["cluster_n"].tolist() == [1, 1, -1]
+
+
+def test_edge_member_fraction_must_be_positive():
+    with pytest.raises(RbcVisionError, match="edge_member_fraction"):
+        ClusterParams(edge_member_fraction=0.0)
