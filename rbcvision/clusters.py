@@ -528,3 +528,44 @@ def _cluster_tracks(run, frame, particle, n_clusters):
             track[k] = next_id
             k = successor[k]
     return track
+
+
+def gap_rates(p: pd.DataFrame, cells: pd.DataFrame) -> np.ndarray:
+    """Per pairs row: d gap_px/dframe of its pair at that frame, the front cell's
+    velocity minus the back cell's.
+
+    Parameters
+    ----------
+    p : DataFrame
+        Pairs with ``frame``, ``front_particle`` and ``back_particle`` (-1: unlinked).
+    cells : DataFrame
+        Cells with ``frame``, ``particle`` and ``velocity`` (px/frame along the axis):
+        in the pipeline each from its whole track
+        (:func:`rbcvision.link.velocity.cell_velocities`, cut where it stops
+        abruptly), in the renderer's truth the instantaneous one.
+
+    Returns
+    -------
+    (len(p),) float ndarray
+        NaN where either cell has no velocity (unlinked, or a track of one frame).
+
+    Notes
+    -----
+    Equal to the gap's rate where the two outlines keep their lengths. A fit of the
+    pair's own gap series would see only the frames the pair is in the pairs table:
+    a follower enters it half a cell length or less behind its leader and closes the
+    last micrometre in a few frames, too few rows a side to place the stop (measured
+    by ``benchmarks/velocity_spread.py``, docs/pipeline.md).
+    """
+    if not len(p):
+        return np.full(0, np.nan)
+    v = cells.drop_duplicates(["frame", "particle"]).set_index(["frame", "particle"])
+    v = v["velocity"].astype(float)
+    frame = p["frame"].to_numpy(np.int64)
+
+    def at(end: str) -> np.ndarray:
+        key = pd.MultiIndex.from_arrays([frame, p[f"{end}_particle"].to_numpy(np.int64)])
+        return v.reindex(key).to_numpy()
+
+    linked = (p["front_particle"].to_numpy() >= 0) & (p["back_particle"].to_numpy() >= 0)
+    return np.where(linked, at("front") - at("back"), np.nan)

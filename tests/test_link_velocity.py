@@ -4,10 +4,10 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from rbcvision.clusters import gap_rates
 from rbcvision.flow import ChannelFlow
 from rbcvision.link import LinkParams, cell_velocities, link_tracks, summarize_tracks
 from rbcvision.link.velocity import adaptive_windows
-from rbcvision.pipeline.tables import gap_rates
 from rbcvision.render.motion import MotionSpec
 from rbcvision.render.scene import ChannelSpec, SceneSpec, random_train, render_recording
 

@@ -15,6 +15,7 @@ import pandas as pd
 
 from .. import contracts
 from ..calibration import Calibration
+from ..clusters import gap_rates
 
 #: public ``cells`` column (pixels, frames) -> the stages' name for it
 _INTERNAL_CELLS = {
@@ -79,7 +80,8 @@ def public_pairs(p: pd.DataFrame, cal: Calibration, cells: pd.DataFrame) -> pd.D
         Pixel size for the ``_um`` twins.
     cells : DataFrame
         The linked cells (``frame``, ``particle``, ``velocity`` px/frame): the
-        gap rates come from their velocities (:func:`gap_rates`).
+        gap rates come from their velocities
+        (:func:`rbcvision.clusters.gap_rates`).
 
     Returns
     -------
@@ -182,33 +184,6 @@ def _planar(t: pd.DataFrame, cal: Calibration) -> dict:
 def _column(df: pd.DataFrame, name: str) -> np.ndarray:
     """``df[name]`` as float64, NaN where the stage did not give it."""
     return df[name].to_numpy(float) if name in df else np.full(len(df), np.nan)
-
-
-def gap_rates(p: pd.DataFrame, cells: pd.DataFrame) -> np.ndarray:
-    """Per pairs row: d gap_px/dframe of its pair of tracks at that frame.
-
-    The front cell's velocity minus the back cell's, each from its own track
-    (:func:`rbcvision.link.velocity.cell_velocities`: a local fit over the whole
-    track, cut where it stops abruptly). A fit of the pair's own gap series
-    would see only the frames the pair is in the pairs table: a follower enters
-    it half a cell length or less behind its leader and closes the last micrometre in
-    a few frames, too few rows a side to place the stop (measured by
-    ``benchmarks/velocity_spread.py``). Equal to the gap's rate where the two
-    outlines keep their lengths. NaN where either cell has no velocity
-    (unlinked, or its track one frame long).
-    """
-    if not len(p):
-        return np.full(0, np.nan)
-    v = cells.drop_duplicates(["frame", "particle"]).set_index(["frame", "particle"])
-    v = v["velocity"].astype(float)
-    frame = p["frame"].to_numpy(np.int64)
-
-    def at(end: str) -> np.ndarray:
-        key = pd.MultiIndex.from_arrays([frame, p[f"{end}_particle"].to_numpy(np.int64)])
-        return v.reindex(key).to_numpy()
-
-    linked = (p["front_particle"].to_numpy() >= 0) & (p["back_particle"].to_numpy() >= 0)
-    return np.where(linked, at("front") - at("back"), np.nan)
 
 
 def internal_cells(cells: pd.DataFrame) -> pd.DataFrame:

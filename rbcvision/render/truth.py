@@ -184,10 +184,9 @@ def _to_um(df: pd.DataFrame, cal: Calibration, names) -> pd.DataFrame:
 def _with_gap_rates(p: pd.DataFrame, det: pd.DataFrame) -> pd.DataFrame:
     """``p`` with ``gap_rate_px_frame``: the instantaneous d gap/dt, the front cell's
     velocity minus the back cell's (true outlines move rigidly along the axis)."""
-    v = det.drop_duplicates(["frame", "particle"]).set_index(["frame", "particle"])["velocity"]
-    front = v.reindex(pd.MultiIndex.from_arrays([p["frame"], p["front_particle"]])).to_numpy()
-    back = v.reindex(pd.MultiIndex.from_arrays([p["frame"], p["back_particle"]])).to_numpy()
-    return p.assign(gap_rate_px_frame=front - back)
+    from ..clusters import gap_rates
+
+    return p.assign(gap_rate_px_frame=gap_rates(p, det))
 
 
 def _pairs(p: pd.DataFrame, cal: Calibration) -> pd.DataFrame:
