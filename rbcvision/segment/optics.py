@@ -30,6 +30,7 @@ import math
 from dataclasses import asdict, dataclass, replace
 
 import numpy as np
+from numba import njit
 from scipy import ndimage as ndi
 
 #: smoothing of the contrast energy the segmenter traces (px): wider joins a cell's
@@ -226,23 +227,137 @@ def contrast_energy(fg: np.ndarray, sigma_px: float) -> np.ndarray:
 def filled_energy(fg: np.ndarray, sigma_px: float) -> np.ndarray:
     """:func:`contrast_energy` with its enclosed basins filled, per frame.
 
-    Grey-level reconstruction by erosion from the image border (scikit-image's): a
+    Grey-level reconstruction by erosion from the image border (4-connected): a
     basin enclosed by higher values (the pale inside of a ring-shaped cell's energy)
-    rises to the lowest point of its rim; a valley open to the border (between two cells) keeps
-    its values, so touching cells still narrow where they meet.
+    rises to the lowest point of its rim; a valley open to the border (between two
+    cells) keeps its values, so touching cells still narrow where they meet.
     """
-    from skimage.morphology import reconstruction
-
     e = contrast_energy(fg, sigma_px)
     frames = e[None] if e.ndim == 2 else e
-    cross = np.array([[0, 1, 0], [1, 1, 1], [0, 1, 0]], bool)
-    for i, f in enumerate(frames):
-        if f.size == 0:
-            continue
-        seed = np.full_like(f, f.max())
-        seed[0], seed[-1], seed[:, 0], seed[:, -1] = f[0], f[-1], f[:, 0], f[:, -1]
-        frames[i] = reconstruction(seed, f, method="erosion", footprint=cross)
+    for i in range(len(frames)):
+        if frames[i].size:
+            frames[i] = fill_basins(frames[i])
     return e
+
+
+def fill_basins(img: np.ndarray) -> np.ndarray:
+    """Each pixel raised to the lowest level at which it drains to the image border.
+
+    The same result as scikit-image's ``reconstruction(seed, img, method="erosion")``
+    with the border's values as the seed, the maximum elsewhere and a 4-connected
+    footprint (the tests compare them), by priority flood from the border
+    (Barnes, Lehman & Mulla, Comput. Geosci. 62, 117 (2014)): compiled, and several
+    times faster than the sort of every pixel that reconstruction does, which was
+    half of the phase path's time (``benchmarks/tradeoffs.py``' relief scenes).
+
+    Parameters
+    ----------
+    img : (H, W) float ndarray
+
+    Returns
+    -------
+    (H, W) ndarray of ``img``'s dtype
+    """
+    img = np.ascontiguousarray(img)
+    if img.size == 0:
+        return img.copy()
+    return _priority_flood(img)
+
+
+@njit(cache=True, nogil=True)
+def _priority_flood(img):
+    """:func:`fill_basins` on a non-empty (H, W) array: a min-heap of the open front
+    (value, pixel) from the border inwards; a pixel at or below the level it is
+    reached from is a pit, filled to that level and taken next from a plain queue."""
+    h, w = img.shape
+    n = h * w
+    flat = img.ravel()
+    out = flat.copy()
+    closed = np.zeros(n, np.bool_)
+    heap_v = np.empty(n, img.dtype)
+    heap_i = np.empty(n, np.int64)
+    pit = np.empty(n, np.int64)
+    size = 0
+    for p in range(n):
+        r, c = p // w, p % w
+        if r == 0 or r == h - 1 or c == 0 or c == w - 1:
+            closed[p] = True
+            size = _heap_push(heap_v, heap_i, size, flat[p], p)
+    head = tail = 0
+    while size > 0 or head < tail:
+        if head < tail:
+            p = pit[head]
+            head += 1
+        else:
+            p = heap_i[0]
+            size = _heap_pop(heap_v, heap_i, size)
+        level = out[p]
+        r, c = p // w, p % w
+        for k in range(4):
+            if k == 0:
+                if r == 0:
+                    continue
+                q = p - w
+            elif k == 1:
+                if r == h - 1:
+                    continue
+                q = p + w
+            elif k == 2:
+                if c == 0:
+                    continue
+                q = p - 1
+            else:
+                if c == w - 1:
+                    continue
+                q = p + 1
+            if closed[q]:
+                continue
+            closed[q] = True
+            if flat[q] <= level:
+                out[q] = level
+                pit[tail] = q
+                tail += 1
+            else:
+                size = _heap_push(heap_v, heap_i, size, flat[q], q)
+    return out.reshape(h, w)
+
+
+@njit(cache=True, nogil=True)
+def _heap_push(heap_v, heap_i, size, v, i):
+    """Push (v, i) on the binary min-heap of the first ``size`` entries; new size."""
+    k = size
+    while k > 0:
+        parent = (k - 1) // 2
+        if heap_v[parent] <= v:
+            break
+        heap_v[k] = heap_v[parent]
+        heap_i[k] = heap_i[parent]
+        k = parent
+    heap_v[k] = v
+    heap_i[k] = i
+    return size + 1
+
+
+@njit(cache=True, nogil=True)
+def _heap_pop(heap_v, heap_i, size):
+    """Remove the smallest entry (at 0) of the heap of ``size`` entries; new size."""
+    size -= 1
+    v, i = heap_v[size], heap_i[size]
+    k = 0
+    while True:
+        child = 2 * k + 1
+        if child >= size:
+            break
+        if child + 1 < size and heap_v[child + 1] < heap_v[child]:
+            child += 1
+        if v <= heap_v[child]:
+            break
+        heap_v[k] = heap_v[child]
+        heap_i[k] = heap_i[child]
+        k = child
+    heap_v[k] = v
+    heap_i[k] = i
+    return size
 
 
 def recognise_optics(fg: np.ndarray, *, energy_sigma_px: float = _RECOGNITION_SIGMA_PX,
