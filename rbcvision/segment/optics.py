@@ -322,6 +322,93 @@ def _priority_flood(img):
     return out.reshape(h, w)
 
 
+def h_maxima(img: np.ndarray, h: float) -> np.ndarray:
+    """The regional maxima of ``img`` that stand at least ``h`` above their saddles.
+
+    scikit-image's ``h_maxima`` on a float image (8-connected), with its
+    reconstruction by dilation of ``img - h`` under ``img`` done by a compiled
+    priority flood: the same uint8 mask (the tests compare them), without its
+    ~1 ms of set-up per call, which the phase path pays per outline it splits
+    (a fifth of its time on the four-slits frames).
+
+    Parameters
+    ----------
+    img : (H, W) float ndarray
+    h : float
+        > 0.
+
+    Returns
+    -------
+    (H, W) uint8 ndarray
+    """
+    img = np.ascontiguousarray(img)
+    if img.size == 0 or h > np.ptp(img):
+        return np.zeros(img.shape, np.uint8)
+    # (as scikit-image: the shift is at least h despite rounding)
+    shifted = img - h - 2 * np.finfo(img.dtype).resolution * np.abs(img)
+    rec = _reconstruct_by_dilation(shifted.astype(img.dtype), img)
+    return ((img - rec) >= h).astype(np.uint8)
+
+
+@njit(cache=True, nogil=True)
+def _reconstruct_by_dilation(marker, mask):
+    """Grey-level reconstruction by dilation (8-connected) of ``marker`` under
+    ``mask``: Vincent's hybrid algorithm (IEEE Trans. Image Process. 2, 176 (1993)),
+    a raster and an anti-raster pass, then a queue of the pixels that can still
+    raise a neighbour."""
+    h, w = mask.shape
+    out = np.minimum(marker, mask)
+    for r in range(h):                      # raster: the neighbours before
+        for c in range(w):
+            v = out[r, c]
+            for dr, dc in ((-1, -1), (-1, 0), (-1, 1), (0, -1)):
+                rr, cc = r + dr, c + dc
+                if 0 <= rr < h and 0 <= cc < w and out[rr, cc] > v:
+                    v = out[rr, cc]
+            out[r, c] = min(v, mask[r, c])
+    n = h * w
+    queue = np.empty(n, np.int64)       # a ring: each pixel in it at most once
+    queued = np.zeros(n, np.bool_)
+    head = count = 0
+    for r in range(h - 1, -1, -1):          # anti-raster: the neighbours after
+        for c in range(w - 1, -1, -1):
+            v = out[r, c]
+            for dr, dc in ((1, 1), (1, 0), (1, -1), (0, 1)):
+                rr, cc = r + dr, c + dc
+                if 0 <= rr < h and 0 <= cc < w and out[rr, cc] > v:
+                    v = out[rr, cc]
+            v = min(v, mask[r, c])
+            out[r, c] = v
+            for dr, dc in ((1, 1), (1, 0), (1, -1), (0, 1)):
+                rr, cc = r + dr, c + dc
+                if (0 <= rr < h and 0 <= cc < w and out[rr, cc] < v
+                        and out[rr, cc] < mask[rr, cc]):
+                    queue[(head + count) % n] = r * w + c
+                    queued[r * w + c] = True
+                    count += 1
+                    break
+    while count > 0:                        # what the passes left: breadth first
+        p = queue[head]
+        head = (head + 1) % n
+        count -= 1
+        queued[p] = False
+        r, c = p // w, p % w
+        v = out[r, c]
+        for dr in range(-1, 2):
+            for dc in range(-1, 2):
+                rr, cc = r + dr, c + dc
+                if (dr == 0 and dc == 0) or not (0 <= rr < h and 0 <= cc < w):
+                    continue
+                if out[rr, cc] < v and mask[rr, cc] != out[rr, cc]:
+                    out[rr, cc] = min(v, mask[rr, cc])
+                    q = rr * w + cc
+                    if not queued[q]:
+                        queue[(head + count) % n] = q
+                        queued[q] = True
+                        count += 1
+    return out
+
+
 @njit(cache=True, nogil=True)
 def _heap_push(heap_v, heap_i, size, v, i):
     """Push (v, i) on the binary min-heap of the first ``size`` entries; new size."""
@@ -632,7 +719,6 @@ def split_outline(xy: np.ndarray, *, depth: float, apart: float) -> list:
     at half its level.
     """
     import cv2
-    from skimage.morphology import h_maxima
     from skimage.segmentation import watershed
 
     from ..edges import outer_contours
@@ -653,7 +739,7 @@ def split_outline(xy: np.ndarray, *, depth: float, apart: float) -> list:
     far = apart * 2 * dmax
     if not np.any(np.hypot(ys - y0, xs - x0) >= far):
         return [xy]   # one maximum region (most lone cells): no reconstruction
-    peaks, n = ndi.label(h_maxima(dist, depth * dmax))
+    peaks, n = ndi.label(h_maxima(dist, depth * dmax))  # (compiled: below)
     if n < 2:
         return [xy]
     spaced = spaced_markers(dist, peaks, n, far)

@@ -1,10 +1,12 @@
-"""fill_basins: grey-level reconstruction by erosion from the border, compiled."""
+"""The phase path's compiled grey-level morphology against scikit-image's:
+fill_basins (reconstruction by erosion from the border) and h_maxima."""
 
 import numpy as np
 import pytest
+from skimage.morphology import h_maxima as skimage_h_maxima
 from skimage.morphology import reconstruction
 
-from rbcvision.segment.optics import fill_basins
+from rbcvision.segment.optics import fill_basins, h_maxima
 
 CROSS = np.array([[0, 1, 0], [1, 1, 1], [0, 1, 0]], bool)
 
@@ -51,3 +53,37 @@ def test_a_ring_fills_to_its_lowest_rim_and_an_open_valley_keeps_its_values():
 
 def test_empty_image():
     assert fill_basins(np.zeros((0, 5), np.float32)).shape == (0, 5)
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+def test_h_maxima_same_as_scikit_image(dtype):
+    # random sizes, plateaus, smooth images and distance transforms of touching
+    # ellipses (what the split gives it), h from 1 % to 30 % of the range
+    import cv2
+
+    rng = np.random.default_rng(5)
+    for k in range(200):
+        h, w = rng.integers(1, 50, 2)
+        img = rng.random((h, w))
+        if k % 4 == 1:
+            img = cv2.GaussianBlur(img, (0, 0), 2.0)
+        elif k % 4 == 2:
+            img = np.round(img * 8) / 8
+        elif k % 4 == 3 and min(h, w) > 10:
+            mask = np.zeros((h, w), np.uint8)
+            for _ in range(2):
+                centre = (int(rng.integers(0, w)), int(rng.integers(0, h)))
+                axes = (int(rng.integers(2, w // 2 + 3)), int(rng.integers(2, h // 2 + 3)))
+                cv2.ellipse(mask, centre, axes, 0, 0, 360, 1, -1)
+            img = cv2.distanceTransform(mask, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+        img = img.astype(dtype)
+        depth = float(rng.uniform(0.01, 0.3)) * (float(np.ptp(img)) + 1e-9)
+        np.testing.assert_array_equal(h_maxima(img, depth), skimage_h_maxima(img, depth))
+
+
+def test_h_maxima_of_two_peaks_apart_and_one_too_shallow():
+    img = np.zeros((20, 40), np.float32)
+    img[10, 10], img[10, 30], img[10, 20] = 5.0, 4.0, 0.5
+    got = h_maxima(img, 1.0)
+    assert got.dtype == np.uint8 and got.sum() == 2 and got[10, 10] and got[10, 30]
+    assert not h_maxima(img, 6.0).any()
