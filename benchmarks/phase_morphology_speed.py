@@ -3,8 +3,8 @@
     python benchmarks/phase_morphology_speed.py ["optics: relief" ...] [--no-real]
 
 The phase path (relief and defocus optics) fills the enclosed basins of its contrast
-energy (``segment.optics.fill_basins``: a priority flood from the border) and marks
-the markers of the cells it splits (``segment.optics.h_maxima``: Vincent's hybrid
+energy (``segment.morphology.fill_basins``: a priority flood from the border) and marks
+the markers of the cells it splits (``segment.morphology.h_maxima``: Vincent's hybrid
 reconstruction by dilation); both give scikit-image's results pixel for pixel
 (``tests/test_phase_morphology.py``). For each trade-off condition named (default:
 the three phase-path presets of ``benchmarks/tradeoffs.py``; 200 frames, seed 1) and

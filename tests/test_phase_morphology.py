@@ -6,7 +6,7 @@ import pytest
 from skimage.morphology import h_maxima as skimage_h_maxima
 from skimage.morphology import reconstruction
 
-from rbcvision.segment.optics import fill_basins, h_maxima
+from rbcvision.segment.morphology import fill_basins, h_maxima
 
 CROSS = np.array([[0, 1, 0], [1, 1, 1], [0, 1, 0]], bool)
 
