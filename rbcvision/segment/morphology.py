@@ -19,9 +19,9 @@ def fill_basins(img: np.ndarray) -> np.ndarray:
     The same result as scikit-image's ``reconstruction(seed, img, method="erosion")``
     with the border's values as the seed, the maximum elsewhere and a 4-connected
     footprint (the tests compare them), by priority flood from the border
-    (Barnes, Lehman & Mulla, Comput. Geosci. 62, 117 (2014)), compiled: 8.8 ms
-    against 23.6 on a blurred 960x88 noise image, where reconstruction sorts every
-    pixel.
+    (Barnes, Lehman & Mulla, Comput. Geosci. 62, 117 (2014)), compiled, where
+    reconstruction sorts every pixel (with :func:`h_maxima` the phase path runs
+    1.4-1.5x faster: ``benchmarks/phase_morphology_speed.py``).
 
     Parameters
     ----------
