@@ -35,7 +35,8 @@ CELLS = {
     "velocity_err_um_s": ("float64", "standard error of velocity_um_s from the fit's residuals "
                           "(NaN from two frames)"),
     "cluster": ("int64", "cluster id within the frame and channel, -1 if none (outside "
-                "every channel, or cut by the image border)"),
+                "every channel, or cut by the image border to under 0.8 of the median cell "
+                "length: clusters.edge_member_fraction)"),
     "cluster_n": ("int64", "cells in that cluster; 1 = single, -1 if in none"),
     "shape": ("string", _shapes.describe(SHAPES)),
     # pixel twins: usable without calibration
@@ -70,9 +71,9 @@ PAIRS = {
     "adhering": ("bool", "gap_um below the adhesion threshold"),
     "center_distance_px": ("float64", "center_distance_um in pixels"),
     "gap_px": ("float64", "gap_um in pixels"),
-    "gap_rate_um_s": ("float64", "d gap_um/dt of the two tracks at this frame: local fit of "
-                      "their gaps, as a cell's velocity; + opening (NaN if unlinked or seen "
-                      "once)"),
+    "gap_rate_um_s": ("float64", "d gap_um/dt of the two tracks at this frame: the front "
+                      "cell's velocity_um_s minus the back cell's; + opening (NaN if either "
+                      "has none)"),
     "gap_rate_px_frame": ("float64", "gap_rate_um_s in pixels per frame"),
 }
 

@@ -15,6 +15,7 @@ import pandas as pd
 
 from .. import contracts
 from ..calibration import Calibration
+from ..clusters import gap_rates
 
 #: public ``cells`` column (pixels, frames) -> the stages' name for it
 _INTERNAL_CELLS = {
@@ -68,7 +69,7 @@ def public_cells(linked: pd.DataFrame, cal: Calibration) -> pd.DataFrame:
     return contracts.conform(df.reset_index(drop=True), "cells")
 
 
-def public_pairs(p: pd.DataFrame, cal: Calibration) -> pd.DataFrame:
+def public_pairs(p: pd.DataFrame, cal: Calibration, cells: pd.DataFrame) -> pd.DataFrame:
     """The ``pairs`` table from the clusters stage's pairs (pixels, particles attached).
 
     Parameters
@@ -77,6 +78,10 @@ def public_pairs(p: pd.DataFrame, cal: Calibration) -> pd.DataFrame:
         From :func:`rbcvision.clusters.track_clusters`.
     cal : Calibration
         Pixel size for the ``_um`` twins.
+    cells : DataFrame
+        The linked cells (``frame``, ``particle``, ``velocity`` px/frame): the
+        gap rates come from their velocities
+        (:func:`rbcvision.clusters.gap_rates`).
 
     Returns
     -------
@@ -97,7 +102,7 @@ def public_pairs(p: pd.DataFrame, cal: Calibration) -> pd.DataFrame:
         "center_distance_px": p["center_distance_px"].to_numpy(float),
         "gap_px": p["gap_px"].to_numpy(float), "min_gap_px": p["min_gap_px"].to_numpy(float),
     })
-    rate = gap_rates(p)
+    rate = gap_rates(p, cells)
     df["gap_rate_um_s"] = cal.um_per_s(rate)
     df["gap_rate_px_frame"] = rate
     return contracts.conform(df, "pairs")
@@ -179,28 +184,6 @@ def _planar(t: pd.DataFrame, cal: Calibration) -> dict:
 def _column(df: pd.DataFrame, name: str) -> np.ndarray:
     """``df[name]`` as float64, NaN where the stage did not give it."""
     return df[name].to_numpy(float) if name in df else np.full(len(df), np.nan)
-
-
-def gap_rates(p: pd.DataFrame, window: int = 5) -> np.ndarray:
-    """Per pairs row: d gap_px/dframe of its pair of tracks at that frame.
-
-    Rows of one ``channel``, ``front_particle`` and ``back_particle`` (both
-    linked) form a series of gaps, fitted as each cell's velocity is
-    (:func:`rbcvision.link.velocity.cell_velocities`, ``window`` rows around each):
-    a gap that closes and then holds has its rate where it closes and ~0 where
-    it holds. NaN for unlinked cells and pairs seen in one frame.
-    """
-    from ..link.velocity import cell_velocities
-
-    if not len(p):
-        return np.full(0, np.nan)
-    key = p[["channel", "front_particle", "back_particle"]].to_numpy(np.int64)
-    linked = (key[:, 1] >= 0) & (key[:, 2] >= 0)
-    _, pair = np.unique(key, axis=0, return_inverse=True)
-    rows = pd.DataFrame({"particle": np.where(linked, pair.reshape(-1), -1),
-                         "frame": p["frame"].to_numpy(np.int64),
-                         "s": p["gap_px"].to_numpy(float)})
-    return cell_velocities(rows, window)[0]
 
 
 def internal_cells(cells: pd.DataFrame) -> pd.DataFrame:

@@ -32,6 +32,8 @@ from dataclasses import asdict, dataclass, replace
 import numpy as np
 from scipy import ndimage as ndi
 
+from .morphology import fill_basins, h_maxima
+
 #: smoothing of the contrast energy the segmenter traces (px): wider joins a cell's
 #: dark and bright parts more surely, and nearby cells too (1.5-2.5 px tried, see
 #: docs/image_stages.md)
@@ -233,22 +235,16 @@ def contrast_energy(fg: np.ndarray, sigma_px: float) -> np.ndarray:
 def filled_energy(fg: np.ndarray, sigma_px: float) -> np.ndarray:
     """:func:`contrast_energy` with its enclosed basins filled, per frame.
 
-    Grey-level reconstruction by erosion from the image border (scikit-image's): a
+    Grey-level reconstruction by erosion from the image border (4-connected): a
     basin enclosed by higher values (the pale inside of a ring-shaped cell's energy)
-    rises to the lowest point of its rim; a valley open to the border (between two cells) keeps
-    its values, so touching cells still narrow where they meet.
+    rises to the lowest point of its rim; a valley open to the border (between two
+    cells) keeps its values, so touching cells still narrow where they meet.
     """
-    from skimage.morphology import reconstruction
-
     e = contrast_energy(fg, sigma_px)
     frames = e[None] if e.ndim == 2 else e
-    cross = np.array([[0, 1, 0], [1, 1, 1], [0, 1, 0]], bool)
-    for i, f in enumerate(frames):
-        if f.size == 0:
-            continue
-        seed = np.full_like(f, f.max())
-        seed[0], seed[-1], seed[:, 0], seed[:, -1] = f[0], f[-1], f[:, 0], f[:, -1]
-        frames[i] = reconstruction(seed, f, method="erosion", footprint=cross)
+    for i in range(len(frames)):
+        if frames[i].size:
+            frames[i] = fill_basins(frames[i])
     return e
 
 
@@ -524,7 +520,6 @@ def split_outline(xy: np.ndarray, *, depth: float, apart: float) -> list:
     at half its level.
     """
     import cv2
-    from skimage.morphology import h_maxima
     from skimage.segmentation import watershed
 
     from ..edges import outer_contours
