@@ -16,6 +16,7 @@ import pytest
 from rbcvision.background import estimate_background
 from rbcvision.reading import ReadParams, open_recording
 from rbcvision.segment import detect_cells
+from rbcvision.segment.optics import optics_of_recording
 
 DISC = np.pi * 19.0 ** 2  # the hand-measured cell: 38 px across
 
@@ -24,14 +25,19 @@ pytestmark = pytest.mark.real
 
 @pytest.fixture(scope="module")
 def frames(fourslits):
-    # the background from the whole recording, as the pipeline takes it: from its
-    # first 12 frames alone the cell at (266, 422) sits in most of the samples
-    # (the chamber's cells barely move), and its outline depends on which
+    # the background and the optics from the whole recording, as the pipeline takes
+    # them: from its first 12 frames alone the cell at (266, 422) sits in most of
+    # the samples (the chamber's cells barely move), and its outline depends on
+    # which. The optics are recognised as relief (a dark crescent, the other side
+    # faint): the phase path completes the crescent to the cell
     with open_recording(fourslits) as rec:
         bg = estimate_background(rec)
+        optics = optics_of_recording(rec, bg)
+    assert optics.kind == "relief"
     with open_recording(fourslits, params=ReadParams(last_frame=12)) as rec:
         start, chunk = next(rec.iter_chunks(12))
-        return detect_cells(bg.foreground(chunk, start), start, [], noise=bg.noise)
+        return detect_cells(bg.foreground(chunk, start), start, [], noise=bg.noise,
+                            optics=optics)
 
 
 def test_isolated_ring_cell_is_outlined_whole(frames):

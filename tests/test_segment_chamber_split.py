@@ -93,6 +93,44 @@ def test_crescent_completed_to_its_cell():
     assert np.hypot(*(centre - (50, 40))) < 1.0 and abs(radius - r) < 1.0
 
 
+def _arc(cx, cy, r, deg0, deg1, k):
+    t = np.radians(np.linspace(deg0, deg1, k))
+    return np.column_stack([cx + r * np.cos(t), cy + r * np.sin(t)])
+
+
+def test_chord_cut_disc_completed_to_its_cell():
+    # a disc (r = 19 px) cut by a straight chord over 110 degrees of its rim (the
+    # faint side of a real ring cell, closed straight by the fill): convex, so not a
+    # crescent by its hull, but completed by its long straight side
+    xy = _arc(60, 50, 19.0, 125, 375, 120)
+    out = crescent_cell(xy)
+    centre = out.mean(axis=0)
+    radius = np.hypot(*(out - centre).T).mean()
+    assert np.hypot(*(centre - (60, 50))) < 0.5 and abs(radius - 19.0) < 0.5
+
+
+def test_chord_cut_square_not_completed():
+    # a straight side with an arc that is no ellipse's (three sides of a square)
+    side = np.linspace(0, 30, 31)
+    xy = np.vstack([np.column_stack([side, np.zeros(31)]),
+                    np.column_stack([np.full(31, 30.0), side]),
+                    np.column_stack([side[::-1], np.full(31, 30.0)]),
+                    np.column_stack([np.zeros(31), side[::-1]])])
+    assert np.array_equal(crescent_cell(xy), xy)
+
+
+def test_completion_clipped_to_the_image():
+    # the crescent of a cell whose centre is 6 px inside the image's left edge
+    outer = _arc(6, 40, 16.0, -100, 100, 60)
+    inner = _arc(6, 40, 11.0, 100, -100, 60)
+    xy = np.vstack([outer, inner])
+    free = crescent_cell(xy)
+    clipped = crescent_cell(xy, shape=(80, 60))
+    assert free[:, 0].min() < -8
+    assert clipped[:, 0].min() == -0.5 and clipped[:, 0].max() <= 59.5
+    assert np.array_equal(clipped[free[:, 0] > -0.5], free[free[:, 0] > -0.5])
+
+
 def test_round_outline_not_completed():
     xy = _circle(30, 30, 12)
     assert crescent_cell(xy) is not None and np.array_equal(crescent_cell(xy), xy)

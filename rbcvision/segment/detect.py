@@ -124,7 +124,7 @@ def detect_cells(foreground: np.ndarray, start_index: int, channels, *,
         cells = _trace_frames(tracer, work, active, thr, start_index, frame_step,
                               segment.min_area_px, counts)
         if phase:
-            cells = phase_cells(cells, optics, channels, measure, segment)
+            cells = phase_cells(cells, optics, channels, measure, segment, (h, w))
         counts.update(_quality_sums(tracer))
         # lone cells are fitted or not by the chunk's edge width ("auto"): known only
         # now that its cells are traced, so the refinement's settings are resolved here

@@ -356,12 +356,14 @@ def resolve_optics(setting: str, recognised: CellOptics) -> CellOptics:
     return replace(recognised, kind=setting, forced=True)
 
 
-def phase_cells(cells: list, optics: CellOptics, channels, measure, params) -> list:
+def phase_cells(cells: list, optics: CellOptics, channels, measure, params,
+                shape: tuple[int, int] | None = None) -> list:
     """A chunk's traced cells (phase optics) moved to the physical boundary; outside
     the channels, touching cells then split (:func:`split_outline`) and crescents
     completed (:func:`crescent_cell`); those then smaller than ``params.min_area_px``
     or than ``params.min_area_fraction`` of the chunk's median whole cell (specks of
-    a neighbour's ring, a cell's tip entering the view) dropped."""
+    a neighbour's ring, a cell's tip entering the view) dropped. ``shape``: the
+    image's ``(h, w)``, to which completed cells are clipped."""
     from ..measure import measure_cell
 
     def measured(cell, xy, cut):
@@ -389,7 +391,7 @@ def phase_cells(cells: list, optics: CellOptics, channels, measure, params) -> l
         cut = len(pieces) > 1
         for q in pieces:
             moved.append(measured(c, q, cut))
-            whole = crescent_cell(q)
+            whole = crescent_cell(q, shape=shape, chords=not (cut or c.cut))
             completed.append(None if whole is q else measured(c, whole, cut))
     # a completion much larger than the chunk's median cell (the arc of touching
     # cells' joined crescents) keeps its crescent
@@ -568,12 +570,16 @@ _MAX_COMPLETION = 8.0
 #: an ellipse fitted to a crescent's arc with axes further apart than this ratio is
 #: replaced by a circle fitted to the arc
 _MAX_AXES = 1.6
+#: a chord-cut disc's arc is completed when it lies within this fraction of the
+#: fitted ellipse's mean semi-axis of it (rms)
+_MAX_ARC_RMS = 0.1
 #: a completed cell larger than this many times the chunk's median cell keeps its
 #: crescent (the arc of touching cells' joined crescents)
 _MAX_COMPLETED_CELLS = 1.8
 
 
-def crescent_cell(xy: np.ndarray) -> np.ndarray:
+def crescent_cell(xy: np.ndarray, *, shape: tuple[int, int] | None = None,
+                  chords: bool = True) -> np.ndarray:
     """The whole cell of a crescent-shaped outline ``(K, 2)`` (px): an ellipse fitted
     to the crescent's outer arc; other outlines as they are.
 
@@ -584,6 +590,15 @@ def crescent_cell(xy: np.ndarray) -> np.ndarray:
     the hull's long edges (the chord across the pale side). A fit that is not a
     plausible cell (axes over 2.5:1, more than 3 times the hull, centre outside the
     hull's box) keeps the outline.
+
+    A convex outline with one long straight side (a hull edge over a fifth of the
+    hull's perimeter) is a disc cut by a chord: the crescent's faint side was below
+    the threshold and the fill closed it straight. Its arc is completed the same way
+    when the arc lies on the fitted ellipse (rms off it at most a tenth of the mean
+    semi-axis), unless ``chords`` is False (a piece split off a touching neighbour,
+    whose straight side is the cut). With the image's ``shape`` ``(h, w)`` a
+    completion is clipped to the image (a cell cut by the border is its part in
+    view, as a traced one is).
     """
     import cv2
 
@@ -595,19 +610,23 @@ def crescent_cell(xy: np.ndarray) -> np.ndarray:
     hull = cv2.convexHull(xy.astype(np.float32)).reshape(-1, 2).astype(np.float64)
     hull_area = abs(_shoelace(hull))
     area = abs(_shoelace(xy))
-    if not (area > 0 and hull_area >= _DENT_HULL * area):
+    if not area > 0:
         return xy
-    if hull_area < _CRESCENT_HULL * area:
-        return densify(hull, 1.0)   # a dent: the hull is the cell
     edges = np.roll(hull, -1, axis=0) - hull
     lengths = np.hypot(edges[:, 0], edges[:, 1])
+    long_edges = lengths > _CHORD_FRACTION * lengths.sum()
+    chord_cut = chords and hull_area < _CRESCENT_HULL * area and long_edges.any()
+    if not chord_cut:
+        if hull_area < _DENT_HULL * area:
+            return xy
+        if hull_area < _CRESCENT_HULL * area:
+            return densify(hull, 1.0)   # a dent: the hull is the cell
     # distance of each outline point to each hull edge (segment)
     rel = xy[:, None, :] - hull[None, :, :]
     t = np.clip((rel * edges[None]).sum(-1) / np.maximum(lengths ** 2, 1e-12), 0, 1)
     dist = np.hypot(*(rel - t[..., None] * edges[None]).transpose(2, 0, 1))
     nearest = dist.argmin(axis=1)
     on_hull = dist[np.arange(len(xy)), nearest] <= 1.0
-    long_edges = lengths > _CHORD_FRACTION * lengths.sum()
     arc = xy[on_hull & ~long_edges[nearest]]
     if len(arc) < 6:
         return xy
@@ -619,11 +638,30 @@ def crescent_cell(xy: np.ndarray) -> np.ndarray:
         angle = 0.0
     if not (math.isfinite(a) and math.pi / 4 * a * b <= _MAX_COMPLETION * hull_area):
         return xy
+    if chord_cut and _ellipse_rms(arc, cx, cy, a, b, angle) > _MAX_ARC_RMS * (a + b) / 4:
+        return xy
     k = max(16, int(math.pi * (a + b) / 2))
     phi = np.linspace(0, 2 * math.pi, k, endpoint=False)
     ca, sa = math.cos(math.radians(angle)), math.sin(math.radians(angle))
     ex, ey = 0.5 * a * np.cos(phi), 0.5 * b * np.sin(phi)
-    return np.column_stack([cx + ex * ca - ey * sa, cy + ex * sa + ey * ca])
+    out = np.column_stack([cx + ex * ca - ey * sa, cy + ex * sa + ey * ca])
+    if shape is not None:
+        # the ellipse is convex: clamped to the image's extent it is the part in view
+        np.clip(out, -0.5, (shape[1] - 0.5, shape[0] - 0.5), out=out)
+    return out
+
+
+def _ellipse_rms(xy: np.ndarray, cx: float, cy: float, a: float, b: float,
+                 angle: float) -> float:
+    """Root-mean-square distance (px, to first order) of points ``(K, 2)`` from the
+    ellipse of centre ``(cx, cy)``, axes ``a``, ``b`` (px, full lengths) and
+    ``angle`` (degrees, OpenCV's convention)."""
+    ca, sa = math.cos(math.radians(angle)), math.sin(math.radians(angle))
+    dx, dy = xy[:, 0] - cx, xy[:, 1] - cy
+    u, v = (dx * ca + dy * sa) / (0.5 * a), (-dx * sa + dy * ca) / (0.5 * b)
+    rho = np.hypot(u, v)
+    return float(np.sqrt(np.mean(((rho - 1.0) * np.hypot(dx, dy) / np.maximum(rho, 1e-9))
+                                 ** 2)))
 
 
 def _circle_fit(xy: np.ndarray) -> tuple[float, float, float]:
