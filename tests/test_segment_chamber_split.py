@@ -15,7 +15,7 @@ from rbcvision.background import background_from_samples
 from rbcvision.render import optics_preset
 from rbcvision.render.optics import render_frame
 from rbcvision.segment import detect_cells
-from rbcvision.segment.optics import CellOptics, _shallow_split, crescent_cell
+from rbcvision.segment.optics import CellOptics, _disc_split, _shallow_split, crescent_cell
 
 UM = 0.25
 DIAMETER_PX = 7.8 / UM
@@ -129,6 +129,24 @@ def test_completion_clipped_to_the_image():
     assert free[:, 0].min() < -8
     assert clipped[:, 0].min() == -0.5 and clipped[:, 0].max() <= 59.5
     assert np.array_equal(clipped[free[:, 0] > -0.5], free[free[:, 0] > -0.5])
+
+
+def test_disc_split_of_touching_discs_and_not_of_an_oval():
+    # two touching discs (centres 1.7 radii apart) are two circles; one oval of the
+    # same area has no neck (convex) and stays whole
+    t = np.linspace(0, 2 * math.pi, 400, endpoint=False)
+    a, b = _circle(60, 60, 18, 400), _circle(60 + 1.7 * 18, 60, 18, 400)
+    union = np.vstack([a[np.hypot(*(a - (60 + 1.7 * 18, 60)).T) > 18],
+                       b[np.hypot(*(b - (60, 60)).T) > 18]])
+    union = union[np.argsort(np.arctan2(union[:, 1] - 60, union[:, 0] - 75.3))]
+    typical = math.pi * 18 ** 2
+    pieces = _disc_split(union, typical, 18.0, None)
+    assert len(pieces) == 2
+    centres = sorted(q.mean(axis=0)[0] for q in pieces)
+    assert abs(centres[0] - 60) < 1 and abs(centres[1] - 90.6) < 1
+    oval = np.column_stack([75 + 28 * np.cos(t), 60 + 21 * np.sin(t)])
+    kept = _disc_split(oval, typical, 18.0, None)
+    assert len(kept) == 1 and kept[0] is oval
 
 
 def test_round_outline_not_completed():

@@ -376,16 +376,22 @@ def phase_cells(cells: list, optics: CellOptics, channels, measure, params,
     free = [abs(_shoelace(xy)) for c, xy in zip(cells, insets, strict=True)
             if c.channel < 0 and not c.border]
     typical = _typical_area(free)
+    # a crescent's hull is nearer its cell's disc than its own area is
+    disc_radius = math.sqrt(_typical_area(
+        [_hull_area(xy) for c, xy in zip(cells, insets, strict=True)
+         if c.channel < 0 and not c.border]) / math.pi)
     for c, xy in zip(cells, insets, strict=True):
         if c.channel >= 0:
             moved.append(measured(c, xy, False))
             completed.append(None)
             continue
-        # outside the channels (no axis orders the cells) touching cells are split
-        # where the distance to the edge of their moved outline has a saddle: the
-        # traced one, outside the cells by the inset, narrows too little between them
-        pieces = (split_outline(xy, depth=_FREE_SPLIT_DEPTH, apart=params.min_piece_widths)
-                  if params.split else [xy])
+        # outside the channels (no axis orders the cells) touching round cells are
+        # the circles along their outline; else split where the distance to the edge
+        # of their moved outline has a saddle: the traced one, outside the cells by
+        # the inset, narrows too little between them
+        pieces = _disc_split(xy, typical, disc_radius, shape) if params.split else [xy]
+        if params.split and len(pieces) == 1:
+            pieces = split_outline(xy, depth=_FREE_SPLIT_DEPTH, apart=params.min_piece_widths)
         if params.split and len(pieces) == 1:
             pieces = _shallow_split(xy, typical, params.min_piece_widths)
         cut = len(pieces) > 1
@@ -440,6 +446,42 @@ def _shallow_split(xy: np.ndarray, typical: float, apart: float) -> list:
                                for q in pieces):
         return pieces
     return [xy]
+
+
+#: an outline at least this many times the typical one's area (two touching cells'
+#: crescents under relief: each is about a third of its cell) ...
+_DISC_SPLIT_SIZE = 0.5
+#: ... and at most this solid (its area over its hull's: touching discs meet at a
+#: neck; one oval cell of the same area is convex) is read as touching discs
+_DISC_SPLIT_SOLIDITY = 0.95
+
+
+def _hull_area(xy: np.ndarray) -> float:
+    import cv2
+
+    return abs(_shoelace(cv2.convexHull(xy.astype(np.float32)).reshape(-1, 2)
+                         .astype(np.float64)))
+
+
+def _disc_split(xy: np.ndarray, typical: float, radius: float, shape) -> list:
+    """An outline with a neck, as the circles along it when there are at least two
+    (:func:`~rbcvision.segment.discs.outline_circles`; ``typical``: a typical
+    outline's area, px^2; ``radius``: a typical cell's, px); else ``[xy]``."""
+    from .discs import circle_outline, outline_circles
+
+    area = abs(_shoelace(xy))
+    if not (typical > 0 and radius > 0 and area >= _DISC_SPLIT_SIZE * typical):
+        return [xy]
+    if area > _DISC_SPLIT_SOLIDITY * _hull_area(xy):
+        return [xy]
+    circles = outline_circles(xy, radius)
+    if len(circles) < 2:
+        return [xy]
+    pieces = [circle_outline(*c) for c in circles]
+    if shape is not None:
+        for q in pieces:
+            np.clip(q, -0.5, (shape[1] - 0.5, shape[0] - 0.5), out=q)
+    return pieces
 
 
 def _distinct(cells: list) -> list:

@@ -1,0 +1,201 @@
+"""Touching round cells outside the channels, found as the circles along their outline.
+
+In a chamber the cells lie flat and are seen as discs of about one size. Where
+several touch, their traced region is one blob whose outline is a chain of circular
+arcs, one per cell, meeting at concave corners; under relief or defocus a cell's
+faint side may be missing, so the saddle the split looks for between touching cells
+is often not there at all. The arcs are: each boundary point, moved along its
+inward normal by a candidate radius, lands on its cell's centre (a Hough transform
+over centre and radius in which each point votes once per radius along its normal,
+not around a whole circle, so the votes of one arc pile up at one place). The
+circles are taken one at a time, the best supported first, each removing the
+points it explains (scikit-image's ``hough_circle`` votes around whole circles from
+an edge image and has no way to remove what a found circle explains; the outline
+here is already traced, sub-pixel, with its normals).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class DiscParams:
+    """How circles are read off an outline.
+
+    Attributes
+    ----------
+    radius_range : tuple of float
+        Radii searched, as fractions of the typical cell's radius.
+    min_cover : float
+        Least share of a circle's circumference its supporting points must cover
+        (a cell inside a chain of touching cells shows two quarters of its rim).
+    tol_px : float
+        A point supports a circle within this distance of it (px) ...
+    max_angle_deg : float
+        ... with its inward normal within this angle of the direction to the centre.
+    min_apart : float
+        Two circles' centres are at least this fraction of their radii's sum apart
+        (two touching discs: 1; overlapping by half a diameter: 0.75) ...
+    max_inside : float
+        ... and at most this share of a circle's supporting points lies inside an
+        earlier circle (the arcs of two touching cells lie outside each other; two
+        circles read off one cell's outline overlap).
+    max_circles : int
+        Most circles read off one outline.
+    """
+
+    radius_range: tuple[float, float] = (0.8, 1.25)
+    min_cover: float = 0.25
+    tol_px: float = 2.0
+    max_angle_deg: float = 35.0
+    min_apart: float = 0.5
+    max_inside: float = 0.2
+    max_circles: int = 8
+
+
+def resample(xy: np.ndarray, step: float = 1.0) -> np.ndarray:
+    """Points every ``step`` px of arc length along a closed outline ``(K, 2)``."""
+    closed = np.vstack([xy, xy[:1]])
+    arc = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(closed, axis=0).T))])
+    n = max(int(arc[-1] / step), 3)
+    t = np.arange(n) * (arc[-1] / n)
+    return np.column_stack([np.interp(t, arc, closed[:, 0]), np.interp(t, arc, closed[:, 1])])
+
+
+def inward_normals(pts: np.ndarray) -> np.ndarray:
+    """Unit inward normals of a closed, evenly sampled outline ``(K, 2)`` (from the
+    chord between the points 2 apart, so one pixel's step does not tilt them)."""
+    tangent = np.roll(pts, -2, axis=0) - np.roll(pts, 2, axis=0)
+    norm = np.hypot(tangent[:, 0], tangent[:, 1])
+    norm[norm == 0] = 1.0
+    n = np.column_stack([-tangent[:, 1], tangent[:, 0]]) / norm[:, None]
+    x, y = pts[:, 0], pts[:, 1]
+    area2 = float(np.dot(x, np.roll(y, -1)) - np.dot(np.roll(x, -1), y))
+    return n if area2 > 0 else -n   # (-ty, tx) points inward on a positive loop
+
+
+def outline_circles(xy: np.ndarray, radius_px: float,
+                    params: DiscParams = DiscParams()) -> list[tuple[float, float, float]]:
+    """The circles ``(cx, cy, r)`` (px) whose arcs make up a closed outline.
+
+    Parameters
+    ----------
+    xy : (K, 2) ndarray
+        A closed outline (px).
+    radius_px : float
+        The typical cell's radius (px); radii in ``params.radius_range`` of it are
+        searched.
+    params : DiscParams
+
+    Returns
+    -------
+    list of tuple
+        Circles, the best supported first; empty if none covers ``params.min_cover``
+        of its circumference with points of the outline.
+    """
+    if not (radius_px > 0 and len(xy) >= 8):
+        return []
+    pts = resample(np.asarray(xy, np.float64))
+    normals = inward_normals(pts)
+    lo, hi = (f * radius_px for f in params.radius_range)
+    radii = np.arange(max(math.floor(lo), 2), math.ceil(hi) + 1, dtype=np.float64)
+    origin = pts.min(axis=0) - hi - 2
+    shape = tuple(int(v) for v in np.ceil(pts.max(axis=0) + hi + 2 - origin)[::-1] + 1)
+    cos_min = math.cos(math.radians(params.max_angle_deg))
+    free = np.ones(len(pts), bool)
+    circles: list[tuple[float, float, float]] = []
+    for _ in range(params.max_circles):
+        best = _best_centre(pts[free], normals[free], radii, origin, shape)
+        if best is None:
+            break
+        circle = _supported_fit(pts, normals, free, best, params.tol_px, cos_min)
+        if circle is None:
+            break
+        (cx, cy, r), support = circle
+        if support.sum() < params.min_cover * 2 * math.pi * r:
+            break
+        free &= ~support
+        if not (lo <= r <= hi) or any(
+                math.hypot(cx - x, cy - y) < params.min_apart * (r + q)
+                or _share_inside(pts[support], (x, y, q), params.tol_px) > params.max_inside
+                for x, y, q in circles):
+            continue   # its points are spent either way: the next circle is another's
+        circles.append((cx, cy, r))
+        if free.sum() < params.min_cover * 2 * math.pi * lo:
+            break
+    return circles
+
+
+def _share_inside(pts: np.ndarray, circle, tol: float) -> float:
+    """Share of ``pts`` further than ``tol`` inside ``circle`` ``(cx, cy, r)``."""
+    cx, cy, r = circle
+    return float(np.mean(np.hypot(pts[:, 0] - cx, pts[:, 1] - cy) < r - tol))
+
+
+def _best_centre(pts, normals, radii, origin, shape):
+    """``(cx, cy, r)`` with the most votes per unit of circumference, or None."""
+    if len(pts) < 3:
+        return None
+    import cv2
+
+    h, w = shape
+    c = pts[None] + radii[:, None, None] * normals[None] - origin   # (R, P, 2)
+    ix = np.clip(np.rint(c[..., 0]).astype(np.int64), 0, w - 1)
+    iy = np.clip(np.rint(c[..., 1]).astype(np.int64), 0, h - 1)
+    flat = (np.arange(len(radii))[:, None] * h + iy) * w + ix
+    votes = np.bincount(flat.ravel(), minlength=len(radii) * h * w).astype(np.float32)
+    votes = votes.reshape(len(radii), h, w)
+    # a point's normal is good to a few degrees: its vote lands within ~1 px (a
+    # Gaussian per radius, then [1, 2, 1] / 4 across neighbouring radii)
+    for i in range(len(radii)):
+        votes[i] = cv2.GaussianBlur(votes[i], (0, 0), 1.2, borderType=cv2.BORDER_CONSTANT)
+    padded = np.pad(votes, ((1, 1), (0, 0), (0, 0)))   # zeros beyond the radii searched
+    votes = 0.5 * votes + 0.25 * (padded[:-2] + padded[2:])
+    votes /= radii[:, None, None]
+    k = int(np.argmax(votes))
+    ri, yi, xi = np.unravel_index(k, votes.shape)
+    if not votes[ri, yi, xi] > 0:
+        return None
+    return xi + origin[0], yi + origin[1], radii[ri]
+
+
+def _supported_fit(pts, normals, free, guess, tol, cos_min):
+    """The circle fitted to the free points that support ``guess`` and the mask of
+    all free points that support the fit (or None)."""
+    def support(cx, cy, r):
+        d = np.array([cx, cy]) - pts
+        dist = np.hypot(d[:, 0], d[:, 1])
+        facing = (d * normals).sum(axis=1) >= cos_min * np.maximum(dist, 1e-9)
+        return free & facing & (np.abs(dist - r) <= tol)
+
+    on = support(*guess)
+    if on.sum() < 6:
+        return None
+    fit = _circle_fit(pts[on])
+    if not all(math.isfinite(v) for v in fit):
+        return None
+    return fit, support(*fit)
+
+
+def _circle_fit(xy: np.ndarray) -> tuple[float, float, float]:
+    """Least-squares (algebraic) circle through points ``(K, 2)``: centre and radius
+    (px; NaN if degenerate)."""
+    mx, my = xy.mean(axis=0)
+    x, y = xy[:, 0] - mx, xy[:, 1] - my
+    m = np.column_stack([x, y, np.ones_like(x)])
+    (p, q, c), *_ = np.linalg.lstsq(m, x * x + y * y, rcond=None)
+    r2 = c + 0.25 * (p * p + q * q)
+    if not r2 > 0:
+        return math.nan, math.nan, math.nan
+    return float(0.5 * p + mx), float(0.5 * q + my), float(math.sqrt(r2))
+
+
+def circle_outline(cx: float, cy: float, r: float) -> np.ndarray:
+    """A circle as a closed outline ``(K, 2)``, about 1 px between vertices."""
+    k = max(16, int(2 * math.pi * r))
+    t = np.linspace(0, 2 * math.pi, k, endpoint=False)
+    return np.column_stack([cx + r * np.cos(t), cy + r * np.sin(t)])
