@@ -175,19 +175,22 @@ def _supported_fit(pts, normals, free, guess, tol, cos_min):
     on = support(*guess)
     if on.sum() < 6:
         return None
-    fit = _circle_fit(pts[on])
+    fit = circle_fit(pts[on])
     if not all(math.isfinite(v) for v in fit):
         return None
     return fit, support(*fit)
 
 
-def _circle_fit(xy: np.ndarray) -> tuple[float, float, float]:
+def circle_fit(xy: np.ndarray) -> tuple[float, float, float]:
     """Least-squares (algebraic) circle through points ``(K, 2)``: centre and radius
     (px; NaN if degenerate)."""
     mx, my = xy.mean(axis=0)
     x, y = xy[:, 0] - mx, xy[:, 1] - my
     m = np.column_stack([x, y, np.ones_like(x)])
-    (p, q, c), *_ = np.linalg.lstsq(m, x * x + y * y, rcond=None)
+    try:
+        (p, q, c), *_ = np.linalg.lstsq(m, x * x + y * y, rcond=None)
+    except np.linalg.LinAlgError:
+        return math.nan, math.nan, math.nan
     r2 = c + 0.25 * (p * p + q * q)
     if not r2 > 0:
         return math.nan, math.nan, math.nan

@@ -485,9 +485,12 @@ def _disc_split(xy: np.ndarray, typical: float, radius: float, shape) -> list:
 
 
 def _distinct(cells: list) -> list:
-    """``cells`` less those outside the channels that lie mostly (over half of their
-    equivalent disc) on a larger one's of the same frame: two pieces of one cell's
-    crescent, each completed to the cell."""
+    """``cells`` less those outside the channels that share more than
+    :data:`_MAX_SHARED` of their equivalent disc with a larger one's of the same
+    frame: two pieces of one cell's crescent, each completed to the cell (and two
+    circles read off one outline less than ~1.5 radii apart: counting them as one
+    cell costs the four-slits frames recall 0.877 -> 0.865 but keeps 0.19 false
+    detections per frame off single cells)."""
     order = sorted(range(len(cells)), key=lambda i: -cells[i].measures["area"])
     disc = [(c.measures["x"], c.measures["y"], math.sqrt(c.measures["area"] / math.pi))
             for c in cells]
@@ -645,6 +648,7 @@ def crescent_cell(xy: np.ndarray, *, shape: tuple[int, int] | None = None,
     import cv2
 
     from ..geometry import densify
+    from .discs import circle_fit
 
     xy = np.asarray(xy, np.float64)
     if len(xy) < 8:
@@ -675,7 +679,7 @@ def crescent_cell(xy: np.ndarray, *, shape: tuple[int, int] | None = None,
     (cx, cy), (a, b), angle = cv2.fitEllipse(arc.astype(np.float32))
     if not (min(a, b) > 0 and max(a, b) <= _MAX_AXES * min(a, b)):
         # a short arc leaves the ellipse's width free: a circle is the safer cell
-        cx, cy, r = _circle_fit(arc)
+        cx, cy, r = circle_fit(arc)
         a = b = 2 * r
         angle = 0.0
     if not (math.isfinite(a) and math.pi / 4 * a * b <= _MAX_COMPLETION * hull_area):
@@ -704,22 +708,6 @@ def _ellipse_rms(xy: np.ndarray, cx: float, cy: float, a: float, b: float,
     rho = np.hypot(u, v)
     return float(np.sqrt(np.mean(((rho - 1.0) * np.hypot(dx, dy) / np.maximum(rho, 1e-9))
                                  ** 2)))
-
-
-def _circle_fit(xy: np.ndarray) -> tuple[float, float, float]:
-    """Centre and radius (px) of the least-squares circle through points ``(K, 2)``
-    (algebraic fit; NaN if degenerate)."""
-    x, y = xy[:, 0] - xy[:, 0].mean(), xy[:, 1] - xy[:, 1].mean()
-    m = np.column_stack([x, y, np.ones_like(x)])
-    try:
-        (p, q, c), *_ = np.linalg.lstsq(m, x * x + y * y, rcond=None)
-    except np.linalg.LinAlgError:
-        return math.nan, math.nan, math.nan
-    r2 = c + 0.25 * (p * p + q * q)
-    if not r2 > 0:
-        return math.nan, math.nan, math.nan
-    return (float(0.5 * p + xy[:, 0].mean()), float(0.5 * q + xy[:, 1].mean()),
-            float(math.sqrt(r2)))
 
 
 def inset_outline(xy: np.ndarray, d: float, *, along: float | None = None,
