@@ -170,6 +170,23 @@ def densify(xy: np.ndarray, step: float) -> np.ndarray:
     return xy[i] + t[:, None] * (nxt[i] - xy[i])
 
 
+def edge_distance(mask: np.ndarray) -> np.ndarray:
+    """Euclidean distance (px, float32) of each pixel of a uint8 ``mask`` to the
+    nearest zero pixel, exactly and the same on every call.
+
+    OpenCV's precise transform (Felzenszwalb's algorithm) is exact up to ~1e-6 but
+    that last digit changes from call to call on one input (opencv-python-headless
+    5.1; scipy's ``distance_transform_edt`` is exact and 4x slower here): the maxima
+    and saddles read off it then tie differently, and the four-slits frames' splits
+    changed from run to run. Squared distances are integers: rounding them restores
+    the exact value.
+    """
+    import cv2
+
+    d = cv2.distanceTransform(mask, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+    return np.sqrt(np.rint(d * d))
+
+
 def outline_mask(xy: np.ndarray, shape) -> np.ndarray:
     """Mask (float32, ``shape``) of the pixels within outline ``xy`` (crop px), grown by 1 px."""
     import cv2

@@ -8,6 +8,7 @@ from hypothesis import strategies as st
 from rbcvision.geometry import (
     Channel,
     densify,
+    edge_distance,
     horizontal_channel,
     line_crossings,
     min_distance,
@@ -139,3 +140,19 @@ def test_to_axis_nb_is_channel_to_axis(theta, ox, oy):
     s_ref, off_ref = ch.to_axis(xy[:, 0], xy[:, 1])
     np.testing.assert_allclose(s, s_ref, rtol=0, atol=1e-9)
     np.testing.assert_allclose(off, off_ref, rtol=0, atol=1e-9)
+
+
+def test_edge_distance_is_exact_and_the_same_on_every_call():
+    # the distance to the nearest zero pixel of blobs of any shape, against
+    # scipy's exact transform, and one answer over repeated calls (OpenCV's own
+    # changed in its last digits from call to call on the same input)
+    from scipy import ndimage as ndi
+
+    rng = np.random.default_rng(5)
+    mask = (ndi.gaussian_filter(rng.random((140, 90)), 4) > 0.5).astype(np.uint8)
+    mask[0], mask[-1], mask[:, 0], mask[:, -1] = 0, 0, 0, 0
+    d = edge_distance(mask)
+    assert np.array_equal(d, ndi.distance_transform_edt(mask).astype(np.float32))
+    for _ in range(50):
+        rng.random(rng.integers(10, 5000))   # other allocations between the calls
+        assert np.array_equal(edge_distance(mask), d)

@@ -32,6 +32,7 @@ from dataclasses import asdict, dataclass, replace
 import numpy as np
 from scipy import ndimage as ndi
 
+from ..geometry import edge_distance
 from .morphology import fill_basins, h_maxima
 
 #: smoothing of the contrast energy the segmenter traces (px): wider joins a cell's
@@ -577,7 +578,7 @@ def split_outline(xy: np.ndarray, *, depth: float, apart: float) -> list:
         return [xy]
     ss = 2
     mask, lo = _raster(xy, ss)
-    dist = cv2.distanceTransform(mask, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+    dist = edge_distance(mask)
     dmax = float(dist.max())
     if dmax <= 0:
         return [xy]
@@ -751,7 +752,7 @@ def inset_outline(xy: np.ndarray, d: float, *, along: float | None = None,
     ss = _INSET_SUPERSAMPLE
     mask, lo = _raster(xy, ss)
     if d > 0:
-        dist = cv2.distanceTransform(mask, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+        dist = edge_distance(mask)
         mask = (dist > d * ss).astype(np.uint8)
         if close_px > 0:
             r = int(round(close_px * ss))

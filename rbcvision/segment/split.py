@@ -13,7 +13,7 @@ import numpy as np
 from scipy.ndimage import label, maximum_position
 
 from ..edges import outer_contours
-from ..geometry import Channel, on_border, outline_mask, to_axis_nb
+from ..geometry import Channel, edge_distance, on_border, outline_mask, to_axis_nb
 from .junction import end_profile, junction, notches, width_profile
 from .settings import SegmentParams
 
@@ -149,7 +149,7 @@ def watershed_pieces(around, xy, level, origin, p: SegmentParams, *,
     from skimage.segmentation import watershed
 
     mask = outline_mask(xy - origin, around.shape).astype(np.uint8)
-    dist = cv2.distanceTransform(mask, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+    dist = edge_distance(mask)
     inside = mask.view(bool)
     dmax = float(dist.max())
     apart = p.min_piece_widths * 2 * dmax
