@@ -15,7 +15,7 @@ from rbcvision.background import background_from_samples
 from rbcvision.render import optics_preset
 from rbcvision.render.optics import render_frame
 from rbcvision.segment import detect_cells
-from rbcvision.segment.optics import CellOptics, _shallow_split, crescent_cell
+from rbcvision.segment.optics import CellOptics, _disc_split, _shallow_split, crescent_cell
 
 UM = 0.25
 DIAMETER_PX = 7.8 / UM
@@ -91,6 +91,62 @@ def test_crescent_completed_to_its_cell():
     centre = xy.mean(axis=0)
     radius = np.hypot(*(xy - centre).T).mean()
     assert np.hypot(*(centre - (50, 40))) < 1.0 and abs(radius - r) < 1.0
+
+
+def _arc(cx, cy, r, deg0, deg1, k):
+    t = np.radians(np.linspace(deg0, deg1, k))
+    return np.column_stack([cx + r * np.cos(t), cy + r * np.sin(t)])
+
+
+def test_chord_cut_disc_completed_to_its_cell():
+    # a disc (r = 19 px) cut by a straight chord over 110 degrees of its rim (the
+    # faint side of a real ring cell, closed straight by the fill): convex, so not a
+    # crescent by its hull, but completed by its long straight side
+    xy = _arc(60, 50, 19.0, 125, 375, 120)
+    out = crescent_cell(xy)
+    centre = out.mean(axis=0)
+    radius = np.hypot(*(out - centre).T).mean()
+    assert np.hypot(*(centre - (60, 50))) < 0.5 and abs(radius - 19.0) < 0.5
+
+
+def test_chord_cut_square_not_completed():
+    # a straight side with an arc that is no ellipse's (three sides of a square)
+    side = np.linspace(0, 30, 31)
+    xy = np.vstack([np.column_stack([side, np.zeros(31)]),
+                    np.column_stack([np.full(31, 30.0), side]),
+                    np.column_stack([side[::-1], np.full(31, 30.0)]),
+                    np.column_stack([np.zeros(31), side[::-1]])])
+    assert np.array_equal(crescent_cell(xy), xy)
+
+
+def test_completion_clipped_to_the_image():
+    # the crescent of a cell whose centre is 6 px inside the image's left edge
+    outer = _arc(6, 40, 16.0, -100, 100, 60)
+    inner = _arc(6, 40, 11.0, 100, -100, 60)
+    xy = np.vstack([outer, inner])
+    free = crescent_cell(xy)
+    clipped = crescent_cell(xy, shape=(80, 60))
+    assert free[:, 0].min() < -8
+    assert clipped[:, 0].min() == -0.5 and clipped[:, 0].max() <= 59.5
+    assert np.array_equal(clipped[free[:, 0] > -0.5], free[free[:, 0] > -0.5])
+
+
+def test_disc_split_of_touching_discs_and_not_of_an_oval():
+    # two touching discs (centres 1.7 radii apart) are two circles; one oval of the
+    # same area has no neck (convex) and stays whole
+    t = np.linspace(0, 2 * math.pi, 400, endpoint=False)
+    a, b = _circle(60, 60, 18, 400), _circle(60 + 1.7 * 18, 60, 18, 400)
+    union = np.vstack([a[np.hypot(*(a - (60 + 1.7 * 18, 60)).T) > 18],
+                       b[np.hypot(*(b - (60, 60)).T) > 18]])
+    union = union[np.argsort(np.arctan2(union[:, 1] - 60, union[:, 0] - 75.3))]
+    typical = math.pi * 18 ** 2
+    pieces = _disc_split(union, typical, 18.0, None)
+    assert len(pieces) == 2
+    centres = sorted(q.mean(axis=0)[0] for q in pieces)
+    assert abs(centres[0] - 60) < 1 and abs(centres[1] - 90.6) < 1
+    oval = np.column_stack([75 + 28 * np.cos(t), 60 + 21 * np.sin(t)])
+    kept = _disc_split(oval, typical, 18.0, None)
+    assert len(kept) == 1 and kept[0] is oval
 
 
 def test_round_outline_not_completed():

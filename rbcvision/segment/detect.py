@@ -114,7 +114,7 @@ def detect_cells(foreground: np.ndarray, start_index: int, channels, *,
         # closed, filled and saturated: the tracer's interior contrast is then the
         # saturation and the outline lies at the threshold, around the whole cell,
         # however strong its darkest part (a dark crescent beside a faint bright side)
-        optics.saturate(work, thr)
+        optics.saturate(work, thr, in_channels=bool(channels))
     peak = work.reshape(n, -1).max(axis=1) if work.size else np.zeros(n)
     active = np.flatnonzero(peak > thr)
     counts["empty_frames"] = int(n - active.size)
@@ -124,7 +124,7 @@ def detect_cells(foreground: np.ndarray, start_index: int, channels, *,
         cells = _trace_frames(tracer, work, active, thr, start_index, frame_step,
                               segment.min_area_px, counts)
         if phase:
-            cells = phase_cells(cells, optics, channels, measure, segment)
+            cells = phase_cells(cells, optics, channels, measure, segment, (h, w))
         counts.update(_quality_sums(tracer))
         # lone cells are fitted or not by the chunk's edge width ("auto"): known only
         # now that its cells are traced, so the refinement's settings are resolved here

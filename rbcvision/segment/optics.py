@@ -32,6 +32,7 @@ from dataclasses import asdict, dataclass, replace
 import numpy as np
 from scipy import ndimage as ndi
 
+from ..geometry import edge_distance
 from .morphology import fill_basins, h_maxima
 
 #: smoothing of the contrast energy the segmenter traces (px): wider joins a cell's
@@ -122,6 +123,13 @@ class CellOptics:
     level_sigmas: float = 2.0
     #: radius of the closing that bridges a ring's faint side, px
     close_px: float = 3.0
+    #: ... in a channel, where the notch split reads the outline's width profile: a
+    #: relief cell's pale middle, pinched to 2-4 px of ~22 at 3 px, reads there as the
+    #: junction of two cells (rendered relief pairs in a channel, 0.2-0.35 um/px, seeds
+    #: 2-6: found once 312 -> 322 of 330 at 0.25 um/px, 151 -> 156 of 156 at 0.2, 179 ->
+    #: 208 of 284 at 0.35; defocus unchanged). Not outside channels: neighbours in a
+    #: chamber merge at 4 px (four-slits frames: false detections 0.52 -> 0.74 per frame)
+    channel_close_px: float = 4.0
 
     @property
     def inset_px(self) -> float:
@@ -150,16 +158,16 @@ class CellOptics:
         return inset_outline(xy, self.inset_px, along=direction, dark_px=dark,
                              bright_px=bright, close_px=self.close_px)
 
-    def saturate(self, work: np.ndarray, thr: float) -> None:
+    def saturate(self, work: np.ndarray, thr: float, *, in_channels: bool = False) -> None:
         """Make each cell of the traced image ``work`` (n, H, W; in place) one solid
-        blob: its mask above ``thr`` closed (a disc of radius ``close_px``: the gaps
-        of a ring's faint side) and filled, set to at least, and everything capped
-        at, ``level_sigmas * thr`` (the outline then lies at ``thr`` with
-        ``edge_level`` 0.5)."""
+        blob: its mask above ``thr`` closed (a disc of radius ``close_px``, or
+        ``channel_close_px`` where ``in_channels``: the gaps of a ring's faint side)
+        and filled, set to at least, and everything capped at, ``level_sigmas * thr``
+        (the outline then lies at ``thr`` with ``edge_level`` 0.5)."""
         import cv2
 
         cap = np.float32(self.level_sigmas * thr)
-        r = int(round(self.close_px))
+        r = int(round(self.channel_close_px if in_channels else self.close_px))
         disc = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
         for f in work:
             mask = (f > thr).astype(np.uint8)
@@ -349,12 +357,14 @@ def resolve_optics(setting: str, recognised: CellOptics) -> CellOptics:
     return replace(recognised, kind=setting, forced=True)
 
 
-def phase_cells(cells: list, optics: CellOptics, channels, measure, params) -> list:
+def phase_cells(cells: list, optics: CellOptics, channels, measure, params,
+                shape: tuple[int, int] | None = None) -> list:
     """A chunk's traced cells (phase optics) moved to the physical boundary; outside
     the channels, touching cells then split (:func:`split_outline`) and crescents
     completed (:func:`crescent_cell`); those then smaller than ``params.min_area_px``
     or than ``params.min_area_fraction`` of the chunk's median whole cell (specks of
-    a neighbour's ring, a cell's tip entering the view) dropped."""
+    a neighbour's ring, a cell's tip entering the view) dropped. ``shape``: the
+    image's ``(h, w)``, to which completed cells are clipped."""
     from ..measure import measure_cell
 
     def measured(cell, xy, cut):
@@ -367,22 +377,28 @@ def phase_cells(cells: list, optics: CellOptics, channels, measure, params) -> l
     free = [abs(_shoelace(xy)) for c, xy in zip(cells, insets, strict=True)
             if c.channel < 0 and not c.border]
     typical = _typical_area(free)
+    # a crescent's hull is nearer its cell's disc than its own area is
+    disc_radius = math.sqrt(_typical_area(
+        [_hull_area(xy) for c, xy in zip(cells, insets, strict=True)
+         if c.channel < 0 and not c.border]) / math.pi)
     for c, xy in zip(cells, insets, strict=True):
         if c.channel >= 0:
             moved.append(measured(c, xy, False))
             completed.append(None)
             continue
-        # outside the channels (no axis orders the cells) touching cells are split
-        # where the distance to the edge of their moved outline has a saddle: the
-        # traced one, outside the cells by the inset, narrows too little between them
-        pieces = (split_outline(xy, depth=_FREE_SPLIT_DEPTH, apart=params.min_piece_widths)
-                  if params.split else [xy])
+        # outside the channels (no axis orders the cells) touching round cells are
+        # the circles along their outline; else split where the distance to the edge
+        # of their moved outline has a saddle: the traced one, outside the cells by
+        # the inset, narrows too little between them
+        pieces = _disc_split(xy, typical, disc_radius, shape) if params.split else [xy]
+        if params.split and len(pieces) == 1:
+            pieces = split_outline(xy, depth=_FREE_SPLIT_DEPTH, apart=params.min_piece_widths)
         if params.split and len(pieces) == 1:
             pieces = _shallow_split(xy, typical, params.min_piece_widths)
         cut = len(pieces) > 1
         for q in pieces:
             moved.append(measured(c, q, cut))
-            whole = crescent_cell(q)
+            whole = crescent_cell(q, shape=shape, chords=not (cut or c.cut))
             completed.append(None if whole is q else measured(c, whole, cut))
     # a completion much larger than the chunk's median cell (the arc of touching
     # cells' joined crescents) keeps its crescent
@@ -433,10 +449,49 @@ def _shallow_split(xy: np.ndarray, typical: float, apart: float) -> list:
     return [xy]
 
 
+#: an outline at least this many times the typical one's area (two touching cells'
+#: crescents under relief: each is about a third of its cell) ...
+_DISC_SPLIT_SIZE = 0.5
+#: ... and at most this solid (its area over its hull's: touching discs meet at a
+#: neck; one oval cell of the same area is convex) is read as touching discs
+_DISC_SPLIT_SOLIDITY = 0.95
+
+
+def _hull_area(xy: np.ndarray) -> float:
+    import cv2
+
+    return abs(_shoelace(cv2.convexHull(xy.astype(np.float32)).reshape(-1, 2)
+                         .astype(np.float64)))
+
+
+def _disc_split(xy: np.ndarray, typical: float, radius: float, shape) -> list:
+    """An outline with a neck, as the circles along it when there are at least two
+    (:func:`~rbcvision.segment.discs.outline_circles`; ``typical``: a typical
+    outline's area, px^2; ``radius``: a typical cell's, px); else ``[xy]``."""
+    from .discs import circle_outline, outline_circles
+
+    area = abs(_shoelace(xy))
+    if not (typical > 0 and radius > 0 and area >= _DISC_SPLIT_SIZE * typical):
+        return [xy]
+    if area > _DISC_SPLIT_SOLIDITY * _hull_area(xy):
+        return [xy]
+    circles = outline_circles(xy, radius)
+    if len(circles) < 2:
+        return [xy]
+    pieces = [circle_outline(*c) for c in circles]
+    if shape is not None:
+        for q in pieces:
+            np.clip(q, -0.5, (shape[1] - 0.5, shape[0] - 0.5), out=q)
+    return pieces
+
+
 def _distinct(cells: list) -> list:
-    """``cells`` less those outside the channels that lie mostly (over half of their
-    equivalent disc) on a larger one's of the same frame: two pieces of one cell's
-    crescent, each completed to the cell."""
+    """``cells`` less those outside the channels that share more than
+    :data:`_MAX_SHARED` of their equivalent disc with a larger one's of the same
+    frame: two pieces of one cell's crescent, each completed to the cell (and two
+    circles read off one outline less than ~1.5 radii apart: counting them as one
+    cell costs the four-slits frames recall 0.877 -> 0.865 but keeps 0.19 false
+    detections per frame off single cells)."""
     order = sorted(range(len(cells)), key=lambda i: -cells[i].measures["area"])
     disc = [(c.measures["x"], c.measures["y"], math.sqrt(c.measures["area"] / math.pi))
             for c in cells]
@@ -523,7 +578,7 @@ def split_outline(xy: np.ndarray, *, depth: float, apart: float) -> list:
         return [xy]
     ss = 2
     mask, lo = _raster(xy, ss)
-    dist = cv2.distanceTransform(mask, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+    dist = edge_distance(mask)
     dmax = float(dist.max())
     if dmax <= 0:
         return [xy]
@@ -561,12 +616,16 @@ _MAX_COMPLETION = 8.0
 #: an ellipse fitted to a crescent's arc with axes further apart than this ratio is
 #: replaced by a circle fitted to the arc
 _MAX_AXES = 1.6
+#: a chord-cut disc's arc is completed when it lies within this fraction of the
+#: fitted ellipse's mean semi-axis of it (rms)
+_MAX_ARC_RMS = 0.1
 #: a completed cell larger than this many times the chunk's median cell keeps its
 #: crescent (the arc of touching cells' joined crescents)
 _MAX_COMPLETED_CELLS = 1.8
 
 
-def crescent_cell(xy: np.ndarray) -> np.ndarray:
+def crescent_cell(xy: np.ndarray, *, shape: tuple[int, int] | None = None,
+                  chords: bool = True) -> np.ndarray:
     """The whole cell of a crescent-shaped outline ``(K, 2)`` (px): an ellipse fitted
     to the crescent's outer arc; other outlines as they are.
 
@@ -577,10 +636,20 @@ def crescent_cell(xy: np.ndarray) -> np.ndarray:
     the hull's long edges (the chord across the pale side). A fit that is not a
     plausible cell (axes over 2.5:1, more than 3 times the hull, centre outside the
     hull's box) keeps the outline.
+
+    A convex outline with one long straight side (a hull edge over a fifth of the
+    hull's perimeter) is a disc cut by a chord: the crescent's faint side was below
+    the threshold and the fill closed it straight. Its arc is completed the same way
+    when the arc lies on the fitted ellipse (rms off it at most a tenth of the mean
+    semi-axis), unless ``chords`` is False (a piece split off a touching neighbour,
+    whose straight side is the cut). With the image's ``shape`` ``(h, w)`` a
+    completion is clipped to the image (a cell cut by the border is its part in
+    view, as a traced one is).
     """
     import cv2
 
     from ..geometry import densify
+    from .discs import circle_fit
 
     xy = np.asarray(xy, np.float64)
     if len(xy) < 8:
@@ -588,51 +657,58 @@ def crescent_cell(xy: np.ndarray) -> np.ndarray:
     hull = cv2.convexHull(xy.astype(np.float32)).reshape(-1, 2).astype(np.float64)
     hull_area = abs(_shoelace(hull))
     area = abs(_shoelace(xy))
-    if not (area > 0 and hull_area >= _DENT_HULL * area):
+    if not area > 0:
         return xy
-    if hull_area < _CRESCENT_HULL * area:
-        return densify(hull, 1.0)   # a dent: the hull is the cell
     edges = np.roll(hull, -1, axis=0) - hull
     lengths = np.hypot(edges[:, 0], edges[:, 1])
+    long_edges = lengths > _CHORD_FRACTION * lengths.sum()
+    chord_cut = chords and hull_area < _CRESCENT_HULL * area and long_edges.any()
+    if not chord_cut:
+        if hull_area < _DENT_HULL * area:
+            return xy
+        if hull_area < _CRESCENT_HULL * area:
+            return densify(hull, 1.0)   # a dent: the hull is the cell
     # distance of each outline point to each hull edge (segment)
     rel = xy[:, None, :] - hull[None, :, :]
     t = np.clip((rel * edges[None]).sum(-1) / np.maximum(lengths ** 2, 1e-12), 0, 1)
     dist = np.hypot(*(rel - t[..., None] * edges[None]).transpose(2, 0, 1))
     nearest = dist.argmin(axis=1)
     on_hull = dist[np.arange(len(xy)), nearest] <= 1.0
-    long_edges = lengths > _CHORD_FRACTION * lengths.sum()
     arc = xy[on_hull & ~long_edges[nearest]]
     if len(arc) < 6:
         return xy
     (cx, cy), (a, b), angle = cv2.fitEllipse(arc.astype(np.float32))
     if not (min(a, b) > 0 and max(a, b) <= _MAX_AXES * min(a, b)):
         # a short arc leaves the ellipse's width free: a circle is the safer cell
-        cx, cy, r = _circle_fit(arc)
+        cx, cy, r = circle_fit(arc)
         a = b = 2 * r
         angle = 0.0
     if not (math.isfinite(a) and math.pi / 4 * a * b <= _MAX_COMPLETION * hull_area):
+        return xy
+    if chord_cut and _ellipse_rms(arc, cx, cy, a, b, angle) > _MAX_ARC_RMS * (a + b) / 4:
         return xy
     k = max(16, int(math.pi * (a + b) / 2))
     phi = np.linspace(0, 2 * math.pi, k, endpoint=False)
     ca, sa = math.cos(math.radians(angle)), math.sin(math.radians(angle))
     ex, ey = 0.5 * a * np.cos(phi), 0.5 * b * np.sin(phi)
-    return np.column_stack([cx + ex * ca - ey * sa, cy + ex * sa + ey * ca])
+    out = np.column_stack([cx + ex * ca - ey * sa, cy + ex * sa + ey * ca])
+    if shape is not None:
+        # the ellipse is convex: clamped to the image's extent it is the part in view
+        np.clip(out, -0.5, (shape[1] - 0.5, shape[0] - 0.5), out=out)
+    return out
 
 
-def _circle_fit(xy: np.ndarray) -> tuple[float, float, float]:
-    """Centre and radius (px) of the least-squares circle through points ``(K, 2)``
-    (algebraic fit; NaN if degenerate)."""
-    x, y = xy[:, 0] - xy[:, 0].mean(), xy[:, 1] - xy[:, 1].mean()
-    m = np.column_stack([x, y, np.ones_like(x)])
-    try:
-        (p, q, c), *_ = np.linalg.lstsq(m, x * x + y * y, rcond=None)
-    except np.linalg.LinAlgError:
-        return math.nan, math.nan, math.nan
-    r2 = c + 0.25 * (p * p + q * q)
-    if not r2 > 0:
-        return math.nan, math.nan, math.nan
-    return (float(0.5 * p + xy[:, 0].mean()), float(0.5 * q + xy[:, 1].mean()),
-            float(math.sqrt(r2)))
+def _ellipse_rms(xy: np.ndarray, cx: float, cy: float, a: float, b: float,
+                 angle: float) -> float:
+    """Root-mean-square distance (px, to first order) of points ``(K, 2)`` from the
+    ellipse of centre ``(cx, cy)``, axes ``a``, ``b`` (px, full lengths) and
+    ``angle`` (degrees, OpenCV's convention)."""
+    ca, sa = math.cos(math.radians(angle)), math.sin(math.radians(angle))
+    dx, dy = xy[:, 0] - cx, xy[:, 1] - cy
+    u, v = (dx * ca + dy * sa) / (0.5 * a), (-dx * sa + dy * ca) / (0.5 * b)
+    rho = np.hypot(u, v)
+    return float(np.sqrt(np.mean(((rho - 1.0) * np.hypot(dx, dy) / np.maximum(rho, 1e-9))
+                                 ** 2)))
 
 
 def inset_outline(xy: np.ndarray, d: float, *, along: float | None = None,
@@ -676,7 +752,7 @@ def inset_outline(xy: np.ndarray, d: float, *, along: float | None = None,
     ss = _INSET_SUPERSAMPLE
     mask, lo = _raster(xy, ss)
     if d > 0:
-        dist = cv2.distanceTransform(mask, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+        dist = edge_distance(mask)
         mask = (dist > d * ss).astype(np.uint8)
         if close_px > 0:
             r = int(round(close_px * ss))
