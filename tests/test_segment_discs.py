@@ -81,6 +81,14 @@ def test_chain_of_three_is_three_circles():
     assert _matched(found, truth, 1.0, 1.0)
 
 
+def test_long_cluster_is_all_its_cells():
+    # a zigzag of 12 touching cells (a chamber's cluster along a wall): more circles
+    # than a small cap would allow, each found
+    truth = [(30 + 27 * i, 60 + (12 if i % 2 else 0), 16 + (i % 3) * 0.5) for i in range(12)]
+    found = outline_circles(_traced(_discs(truth, (140, 400))), 16.5)
+    assert _matched(found, truth, 1.2, 1.2)
+
+
 def test_joined_crescents_are_their_cells():
     # two overlapping cells seen as the dark crescents of their rims (relief: the
     # other sides faint), joined where one's crescent ends on the other's: an

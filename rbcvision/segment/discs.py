@@ -45,7 +45,8 @@ class DiscParams:
         earlier circle (the arcs of two touching cells lie outside each other; two
         circles read off one cell's outline overlap).
     max_circles : int
-        Most circles read off one outline.
+        Most circles read off one outline (a chamber's cluster of touching cells
+        can hold 15 and more: the search stops earlier when no circle is left).
     """
 
     radius_range: tuple[float, float] = (0.8, 1.25)
@@ -54,7 +55,7 @@ class DiscParams:
     max_angle_deg: float = 35.0
     min_apart: float = 0.5
     max_inside: float = 0.2
-    max_circles: int = 8
+    max_circles: int = 40
 
 
 def resample(xy: np.ndarray, step: float = 1.0) -> np.ndarray:
@@ -108,16 +109,20 @@ def outline_circles(xy: np.ndarray, radius_px: float,
     cos_min = math.cos(math.radians(params.max_angle_deg))
     free = np.ones(len(pts), bool)
     circles: list[tuple[float, float, float]] = []
-    for _ in range(params.max_circles):
-        best = _best_centre(pts[free], normals[free], radii, origin, shape)
-        if best is None:
+    for _ in range(3 * params.max_circles):   # (rejected circles spend points too)
+        if len(circles) >= params.max_circles:
             break
-        circle = _supported_fit(pts, normals, free, best, params.tol_px, cos_min)
+        # the best voted guess may have too few points facing it (votes of concave
+        # stretches pile up too): the next guesses are tried before giving up
+        circle = None
+        for guess in _best_centres(pts[free], normals[free], radii, origin, shape):
+            fit = _supported_fit(pts, normals, free, guess, params.tol_px, cos_min)
+            if fit is not None and fit[1].sum() >= params.min_cover * 2 * math.pi * fit[0][2]:
+                circle = fit
+                break
         if circle is None:
             break
         (cx, cy, r), support = circle
-        if support.sum() < params.min_cover * 2 * math.pi * r:
-            break
         free &= ~support
         if not (lo <= r <= hi) or any(
                 math.hypot(cx - x, cy - y) < params.min_apart * (r + q)
@@ -136,10 +141,11 @@ def _share_inside(pts: np.ndarray, circle, tol: float) -> float:
     return float(np.mean(np.hypot(pts[:, 0] - cx, pts[:, 1] - cy) < r - tol))
 
 
-def _best_centre(pts, normals, radii, origin, shape):
-    """``(cx, cy, r)`` with the most votes per unit of circumference, or None."""
+def _best_centres(pts, normals, radii, origin, shape, k: int = 4) -> list:
+    """Up to ``k`` guesses ``(cx, cy, r)``, the most votes per unit of circumference
+    first, each at least 3 px from the ones before (any radius)."""
     if len(pts) < 3:
-        return None
+        return []
     import cv2
 
     h, w = shape
@@ -156,11 +162,15 @@ def _best_centre(pts, normals, radii, origin, shape):
     padded = np.pad(votes, ((1, 1), (0, 0), (0, 0)))   # zeros beyond the radii searched
     votes = 0.5 * votes + 0.25 * (padded[:-2] + padded[2:])
     votes /= radii[:, None, None]
-    k = int(np.argmax(votes))
-    ri, yi, xi = np.unravel_index(k, votes.shape)
-    if not votes[ri, yi, xi] > 0:
-        return None
-    return xi + origin[0], yi + origin[1], radii[ri]
+    best = votes.max(axis=0)   # over the radii
+    out = []
+    for _ in range(k):
+        yi, xi = np.unravel_index(int(np.argmax(best)), best.shape)
+        if not best[yi, xi] > 0:
+            break
+        out.append((xi + origin[0], yi + origin[1], radii[int(np.argmax(votes[:, yi, xi]))]))
+        best[max(yi - 3, 0):yi + 4, max(xi - 3, 0):xi + 4] = 0
+    return out
 
 
 def _supported_fit(pts, normals, free, guess, tol, cos_min):
