@@ -112,14 +112,7 @@ def outline_circles(xy: np.ndarray, radius_px: float,
     for _ in range(3 * params.max_circles):   # (rejected circles spend points too)
         if len(circles) >= params.max_circles:
             break
-        # the best voted guess may have too few points facing it (votes of concave
-        # stretches pile up too): the next guesses are tried before giving up
-        circle = None
-        for guess in _best_centres(pts[free], normals[free], radii, origin, shape):
-            fit = _supported_fit(pts, normals, free, guess, params.tol_px, cos_min)
-            if fit is not None and fit[1].sum() >= params.min_cover * 2 * math.pi * fit[0][2]:
-                circle = fit
-                break
+        circle = _next_circle(pts, normals, free, radii, origin, shape, params, cos_min)
         if circle is None:
             break
         (cx, cy, r), support = circle
@@ -133,6 +126,17 @@ def outline_circles(xy: np.ndarray, radius_px: float,
         if free.sum() < params.min_cover * 2 * math.pi * lo:
             break
     return circles
+
+
+def _next_circle(pts, normals, free, radii, origin, shape, params, cos_min):
+    """The best supported circle of the ``free`` points and its support mask, or
+    None: the best voted guess may have too few points facing it (the votes of
+    concave stretches pile up too), so the next guesses are tried before giving up."""
+    for guess in _best_centres(pts[free], normals[free], radii, origin, shape):
+        fit = _supported_fit(pts, normals, free, guess, params.tol_px, cos_min)
+        if fit is not None and fit[1].sum() >= params.min_cover * 2 * math.pi * fit[0][2]:
+            return fit
+    return None
 
 
 def _share_inside(pts: np.ndarray, circle, tol: float) -> float:
