@@ -71,6 +71,9 @@ def note_if_cold(command: str) -> bool:
 #: ``benchmarks/first_run.py --plan``; a kernel renamed or a signature changed since
 #: only costs the helper a useless compile (the run compiles what it needs itself).
 PLAN: tuple[tuple[str, str, tuple[str, ...]], ...] = (
+    ('rbcvision.background', '_mode_kernel', (
+        'float32[:, ::1], float32[::1], float64, int64, int64, int64',
+    )),
     ('rbcvision.background', '_contrast', (
         'uint8[:, ::1], float32[:, ::1], int64[::1], int64[::1], float32[::1], '
         'int64[::1], bool, int64, int64',
