@@ -16,7 +16,13 @@ from rbcvision.errors import RbcVisionError
 from rbcvision.render import ChannelSpec, SceneSpec, optics_preset, render_recording
 from rbcvision.render.scene import random_train
 from rbcvision.segment import SegmentParams, detect_cells
-from rbcvision.segment.optics import CellOptics, inset_outline, recognise_optics, resolve_optics
+from rbcvision.segment.optics import (
+    CellOptics,
+    inset_outline,
+    inset_pieces,
+    recognise_optics,
+    resolve_optics,
+)
 
 UM = 0.25
 
@@ -116,6 +122,26 @@ def test_inset_outline_moves_a_circle_inward(clockwise):
     moved = inset_outline(xy, 0.0, along=0.0, dark_px=1.0, bright_px=3.0)
     assert np.allclose([moved[:, 0].min(), moved[:, 0].max()], [43.0, 59.0], atol=0.05)
     assert np.allclose([moved[:, 1].min(), moved[:, 1].max()], [30.0, 50.0], atol=0.05)
+
+
+def test_inset_keeps_every_piece_a_thin_bridge_leaves():
+    # two discs (r = 15 and 12 px) joined by a bridge 4 px wide: the inset by 3 px
+    # cuts the bridge; both discs are pieces, the larger first
+    import cv2
+
+    mask = np.zeros((80, 140), np.uint8)
+    cv2.circle(mask, (40, 40), 15, 1, -1)
+    cv2.circle(mask, (100, 40), 12, 1, -1)
+    mask[38:42, 40:100] = 1
+    contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    xy = contours[0].reshape(-1, 2).astype(np.float64)
+    pieces = inset_pieces(xy, 3.0)
+    assert len(pieces) == 2
+    centres = [q.mean(axis=0) for q in pieces]
+    assert np.allclose(centres[0], [40, 40], atol=0.5)
+    assert np.allclose(centres[1], [100, 40], atol=0.5)
+    assert np.array_equal(inset_outline(xy, 3.0), pieces[0])
+    assert len(CellOptics(kind="relief").inset_pieces(xy)) == 2
 
 
 def test_forced_optics_and_bad_setting():

@@ -152,11 +152,17 @@ class CellOptics:
         return _RELIEF_INSET_PX
 
     def inset(self, xy: np.ndarray) -> np.ndarray:
-        """A traced outline ``(K, 2)`` moved to the physical boundary (px)."""
+        """A traced outline ``(K, 2)`` moved to the physical boundary (px): the
+        largest of :meth:`inset_pieces`."""
+        return max(self.inset_pieces(xy), key=lambda q: abs(_shoelace(q)))
+
+    def inset_pieces(self, xy: np.ndarray) -> list:
+        """Every piece a traced outline ``(K, 2)`` leaves when moved to the physical
+        boundary (px): touching cells joined by a thin bridge come apart."""
         dark, bright = self.relief_inset_px
         direction = math.radians(self.relief_direction_deg) if dark or bright else None
-        return inset_outline(xy, self.inset_px, along=direction, dark_px=dark,
-                             bright_px=bright, close_px=self.close_px)
+        return inset_pieces(xy, self.inset_px, along=direction, dark_px=dark,
+                            bright_px=bright, close_px=self.close_px)
 
     def saturate(self, work: np.ndarray, thr: float, *, in_channels: bool = False) -> None:
         """Make each cell of the traced image ``work`` (n, H, W; in place) one solid
@@ -373,7 +379,11 @@ def phase_cells(cells: list, optics: CellOptics, channels, measure, params,
                        cut=cell.cut or cut)
 
     moved, completed = [], []
-    insets = [optics.inset(c.outline) for c in cells]
+    # outside the channels every piece the inset leaves is kept (a cell joined to
+    # its neighbours by a thin bridge comes apart there); in a channel the largest
+    parts = [optics.inset_pieces(c.outline) if c.channel < 0 else [optics.inset(c.outline)]
+             for c in cells]
+    insets = [max(p, key=lambda q: abs(_shoelace(q))) for p in parts]
     free = [abs(_shoelace(xy)) for c, xy in zip(cells, insets, strict=True)
             if c.channel < 0 and not c.border]
     typical = _typical_area(free)
@@ -381,20 +391,13 @@ def phase_cells(cells: list, optics: CellOptics, channels, measure, params,
     disc_radius = math.sqrt(_typical_area(
         [_hull_area(xy) for c, xy in zip(cells, insets, strict=True)
          if c.channel < 0 and not c.border]) / math.pi)
-    for c, xy in zip(cells, insets, strict=True):
+    for c, part in zip(cells, parts, strict=True):
         if c.channel >= 0:
-            moved.append(measured(c, xy, False))
+            moved.append(measured(c, part[0], False))
             completed.append(None)
             continue
-        # outside the channels (no axis orders the cells) touching round cells are
-        # the circles along their outline; else split where the distance to the edge
-        # of their moved outline has a saddle: the traced one, outside the cells by
-        # the inset, narrows too little between them
-        pieces = _disc_split(xy, typical, disc_radius, shape) if params.split else [xy]
-        if params.split and len(pieces) == 1:
-            pieces = split_outline(xy, depth=_FREE_SPLIT_DEPTH, apart=params.min_piece_widths)
-        if params.split and len(pieces) == 1:
-            pieces = _shallow_split(xy, typical, params.min_piece_widths)
+        pieces = [q for xy in part
+                  for q in _free_pieces(xy, typical, disc_radius, shape, params)]
         cut = len(pieces) > 1
         for q in pieces:
             moved.append(measured(c, q, cut))
@@ -423,6 +426,22 @@ _SHALLOW_SPLIT_DEPTH = 0.05
 #: ... if every piece is at least this fraction of the typical outline (whole cells,
 #: not the halves of one cell that a shallow saddle also cuts)
 _SHALLOW_PIECE = 0.6
+
+
+def _free_pieces(xy: np.ndarray, typical: float, disc_radius: float, shape,
+                 params) -> list:
+    """A moved outline outside the channels as its cells: where no axis orders
+    them, touching round cells are the circles along their outline; else it is
+    split where the distance to its edge has a saddle (the traced outline, outside
+    the cells by the inset, narrows too little between them)."""
+    if not params.split:
+        return [xy]
+    pieces = _disc_split(xy, typical, disc_radius, shape)
+    if len(pieces) == 1:
+        pieces = split_outline(xy, depth=_FREE_SPLIT_DEPTH, apart=params.min_piece_widths)
+    if len(pieces) == 1:
+        pieces = _shallow_split(xy, typical, params.min_piece_widths)
+    return pieces
 
 
 def _typical_area(areas) -> float:
@@ -711,10 +730,15 @@ def _ellipse_rms(xy: np.ndarray, cx: float, cy: float, a: float, b: float,
                                  ** 2)))
 
 
-def inset_outline(xy: np.ndarray, d: float, *, along: float | None = None,
-                  dark_px: float = 0.0, bright_px: float = 0.0,
-                  close_px: float = 0.0) -> np.ndarray:
-    """A closed outline ``(K, 2)`` moved inward: its inside eroded, the new edge traced.
+def inset_outline(xy: np.ndarray, d: float, **kw) -> np.ndarray:
+    """The largest of :func:`inset_pieces` (same parameters)."""
+    return max(inset_pieces(xy, d, **kw), key=lambda q: abs(_shoelace(q)))
+
+
+def inset_pieces(xy: np.ndarray, d: float, *, along: float | None = None,
+                 dark_px: float = 0.0, bright_px: float = 0.0,
+                 close_px: float = 0.0) -> list:
+    """A closed outline ``(K, 2)`` moved inward: its inside eroded, the new edges traced.
 
     Parameters
     ----------
@@ -737,9 +761,9 @@ def inset_outline(xy: np.ndarray, d: float, *, along: float | None = None,
 
     Returns
     -------
-    (K, 2) float64
-        The largest piece left; an outline too small for the inset keeps its
-        centroid and shrinks to a tenth of its size instead.
+    list of (K, 2) float64
+        The pieces left, largest first; an outline too small for the inset keeps
+        its centroid and shrinks to a tenth of its size instead.
     """
     import cv2
 
@@ -748,7 +772,7 @@ def inset_outline(xy: np.ndarray, d: float, *, along: float | None = None,
     xy = np.asarray(xy, np.float64)
     half = 0.5 * (dark_px + bright_px) if along is not None else 0.0
     if len(xy) < 3 or (d <= 0 and half <= 0):
-        return xy
+        return [xy]
     ss = _INSET_SUPERSAMPLE
     mask, lo = _raster(xy, ss)
     if d > 0:
@@ -762,12 +786,15 @@ def inset_outline(xy: np.ndarray, d: float, *, along: float | None = None,
         loops = outer_contours(soft, 0.5, 1.0)
         if not loops:
             c = xy.mean(axis=0)
-            return c + 0.1 * (xy - c)
-        xy = (max(loops, key=lambda q: abs(_shoelace(q))) + 0.5) / ss - 0.5 + lo
+            return [c + 0.1 * (xy - c)]
+        loops.sort(key=lambda q: -abs(_shoelace(q)))
+        pieces = [(q + 0.5) / ss - 0.5 + lo for q in loops]
+    else:
+        pieces = [xy]
     if half > 0:
-        xy = _moved_along(xy, np.array([math.cos(along), math.sin(along)]), dark_px,
-                          bright_px)
-    return xy
+        u = np.array([math.cos(along), math.sin(along)])
+        pieces = [_moved_along(q, u, dark_px, bright_px) for q in pieces]
+    return pieces
 
 
 def _moved_along(xy: np.ndarray, u: np.ndarray, dark_px: float, bright_px: float):
