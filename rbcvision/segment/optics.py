@@ -32,7 +32,7 @@ from dataclasses import asdict, dataclass, replace
 import numpy as np
 from scipy import ndimage as ndi
 
-from ..geometry import edge_distance
+from ..geometry import edge_distance, shift_clip
 from .morphology import fill_basins, h_maxima
 
 #: smoothing of the contrast energy the segmenter traces (px): wider joins a cell's
@@ -154,7 +154,7 @@ class CellOptics:
     def inset(self, xy: np.ndarray) -> np.ndarray:
         """A traced outline ``(K, 2)`` moved to the physical boundary (px): the
         largest of :meth:`inset_pieces`."""
-        return max(self.inset_pieces(xy), key=lambda q: abs(_shoelace(q)))
+        return self.inset_pieces(xy)[0]
 
     def inset_pieces(self, xy: np.ndarray) -> list:
         """Every piece a traced outline ``(K, 2)`` leaves when moved to the physical
@@ -383,7 +383,7 @@ def phase_cells(cells: list, optics: CellOptics, channels, measure, params,
     # its neighbours by a thin bridge comes apart there); in a channel the largest
     parts = [optics.inset_pieces(c.outline) if c.channel < 0 else [optics.inset(c.outline)]
              for c in cells]
-    insets = [max(p, key=lambda q: abs(_shoelace(q))) for p in parts]
+    insets = [p[0] for p in parts]
     free = [abs(_shoelace(xy)) for c, xy in zip(cells, insets, strict=True)
             if c.channel < 0 and not c.border]
     typical = _typical_area(free)
@@ -498,10 +498,9 @@ def _disc_split(xy: np.ndarray, typical: float, radius: float, shape) -> list:
     if len(circles) < 2:
         return [xy]
     pieces = [circle_outline(*c) for c in circles]
-    if shape is not None:
-        for q in pieces:
-            np.clip(q, -0.5, (shape[1] - 0.5, shape[0] - 0.5), out=q)
-    return pieces
+    if shape is None:
+        return pieces
+    return [shift_clip(q, 0, 0, shape[1], shape[0]) for q in pieces]
 
 
 def _distinct(cells: list) -> list:
@@ -713,7 +712,7 @@ def crescent_cell(xy: np.ndarray, *, shape: tuple[int, int] | None = None,
     out = np.column_stack([cx + ex * ca - ey * sa, cy + ex * sa + ey * ca])
     if shape is not None:
         # the ellipse is convex: clamped to the image's extent it is the part in view
-        np.clip(out, -0.5, (shape[1] - 0.5, shape[0] - 0.5), out=out)
+        out = shift_clip(out, 0, 0, shape[1], shape[0])
     return out
 
 
@@ -732,7 +731,7 @@ def _ellipse_rms(xy: np.ndarray, cx: float, cy: float, a: float, b: float,
 
 def inset_outline(xy: np.ndarray, d: float, **kw) -> np.ndarray:
     """The largest of :func:`inset_pieces` (same parameters)."""
-    return max(inset_pieces(xy, d, **kw), key=lambda q: abs(_shoelace(q)))
+    return inset_pieces(xy, d, **kw)[0]
 
 
 def inset_pieces(xy: np.ndarray, d: float, *, along: float | None = None,
@@ -787,14 +786,13 @@ def inset_pieces(xy: np.ndarray, d: float, *, along: float | None = None,
         if not loops:
             c = xy.mean(axis=0)
             return [c + 0.1 * (xy - c)]
-        loops.sort(key=lambda q: -abs(_shoelace(q)))
         pieces = [(q + 0.5) / ss - 0.5 + lo for q in loops]
     else:
         pieces = [xy]
     if half > 0:
         u = np.array([math.cos(along), math.sin(along)])
         pieces = [_moved_along(q, u, dark_px, bright_px) for q in pieces]
-    return pieces
+    return sorted(pieces, key=lambda q: -abs(_shoelace(q)))
 
 
 def _moved_along(xy: np.ndarray, u: np.ndarray, dark_px: float, bright_px: float):
