@@ -6,6 +6,7 @@ circles' radii are ~0.5 px short of the drawn ones).
 """
 
 import math
+from dataclasses import replace
 
 import cv2
 import numpy as np
@@ -15,6 +16,8 @@ from hypothesis import strategies as st
 
 from rbcvision.segment.discs import (
     DiscParams,
+    arc_cover,
+    centre_fit,
     circle_outline,
     inward_normals,
     outline_circles,
@@ -116,12 +119,66 @@ def test_no_circle_on_a_short_outline_or_without_radius():
 
 
 def test_cover_threshold_decides():
-    # a sixth of a circle closed through its centre: 17 % of its circumference
+    # a sixth of a circle closed through its centre: 17 % of its circumference (the
+    # circle lies outside the outline's hull, which is not what is tested here)
     t = np.radians(np.linspace(0, 60, 40))
     arc = np.column_stack([60 + 20 * np.cos(t), 60 + 20 * np.sin(t)])
     xy = np.vstack([arc, [[60, 60]]])
-    assert outline_circles(xy, 20.0) == []
-    assert len(outline_circles(xy, 20.0, DiscParams(min_cover=0.12))) == 1
+    anywhere = DiscParams(max_outside=1.0)
+    assert outline_circles(xy, 20.0, anywhere) == []
+    found = outline_circles(xy, 20.0, replace(anywhere, min_cover=0.12))
+    assert _matched(found, [(60, 60, 20)], 0.5, 0.5)
+
+
+def test_circle_bulging_out_of_the_outline_is_not_kept():
+    # the same sixth of a circle closed through its centre: the circle lies 5/6
+    # outside the outline's hull
+    t = np.radians(np.linspace(0, 60, 40))
+    xy = np.vstack([np.column_stack([60 + 20 * np.cos(t), 60 + 20 * np.sin(t)]), [[60, 60]]])
+    assert outline_circles(xy, 20.0, DiscParams(min_cover=0.12)) == []
+    assert len(outline_circles(xy, 20.0, DiscParams(min_cover=0.12, max_outside=1.0))) == 1
+
+
+def test_hull_share_ignores_the_image_beyond_its_border():
+    # two touching discs cut by the image's left border at x = 0
+    truth = [(6, 60, 18), (42, 60, 18)]
+    xy = _traced(_discs(truth))
+    assert len(outline_circles(xy, 18.0, DiscParams(max_outside=0.1))) < 2
+    found = outline_circles(xy, 18.0, DiscParams(max_outside=0.1), image_shape=(160, 220))
+    assert _matched(found, truth, 1.5, 1.5)
+
+
+@settings(max_examples=30, deadline=None, derandomize=True)
+@given(r=st.floats(8, 25), span=st.floats(60, 180), start=st.floats(0, 360),
+       seed=st.integers(0, 10_000))
+def test_centre_fit_of_a_short_noisy_arc(r, span, start, seed):
+    rng = np.random.default_rng(seed)
+    t = np.radians(start + np.linspace(0, span, 60))
+    xy = np.column_stack([30 + r * np.cos(t), -12 + r * np.sin(t)])
+    xy += rng.normal(0, 0.2, xy.shape)
+    mid = np.radians(start + span / 2)
+    cx, cy = centre_fit(xy, r, (30 + 0.3 * r * np.cos(mid), -12 + 0.3 * r * np.sin(mid)))
+    assert math.hypot(cx - 30, cy + 12) < 0.6
+
+
+def test_arc_cover_counts_the_arc_not_the_points():
+    t = np.radians(np.linspace(0, 90, 200, endpoint=False))
+    arc = np.column_stack([10 + 15 * np.cos(t), 20 + 15 * np.sin(t)])
+    assert arc_cover(arc, (10, 20, 15)) == pytest.approx(0.25, abs=0.02)
+    assert arc_cover(np.vstack([arc, arc]), (10, 20, 15)) == arc_cover(arc, (10, 20, 15))
+    # 30 points along a 6-px stretch tangent to the circle cover only 6 px of it
+    line = np.column_stack([np.linspace(22, 28, 30), np.full(30, 5.0)])
+    assert arc_cover(line, (25, 20, 15)) < 8 / (2 * math.pi * 15)
+
+
+@pytest.mark.parametrize("small", [11.5, 12.0, 12.5])
+def test_chain_cell_below_the_radii_searched_is_found(small):
+    # the third cell of a chain is 0.72-0.78 of the typical radius, below the
+    # searched 0.8: its rim's free fit is out of range, the refit at 0.8 keeps it
+    truth = [(60, 60, 16), (91, 62, 16), (119, 64, small)]
+    found = outline_circles(_traced(_discs(truth)), 16.0)
+    assert len(found) == 3
+    assert _matched(found, truth, 1.5, 3.5)
 
 
 @settings(max_examples=25, deadline=None, derandomize=True)

@@ -47,6 +47,11 @@ class DiscParams:
     max_circles : int
         Most circles read off one outline (a chamber's cluster of touching cells
         can hold 15 and more: the search stops earlier when no circle is left).
+    max_outside : float
+        Most of a circle's disc that may lie outside the outline's convex hull (a
+        cell of a chain lies inside the chain's hull; a circle read off the straight
+        sides of a cell squeezed in a slit bulges out of it: measured on the real
+        four-slits frames, 0.87-1.0 inside against 0.44).
     """
 
     radius_range: tuple[float, float] = (0.8, 1.25)
@@ -56,6 +61,7 @@ class DiscParams:
     min_apart: float = 0.5
     max_inside: float = 0.2
     max_circles: int = 40
+    max_outside: float = 0.25
 
 
 def resample(xy: np.ndarray, step: float = 1.0) -> np.ndarray:
@@ -79,8 +85,9 @@ def inward_normals(pts: np.ndarray) -> np.ndarray:
     return n if area2 > 0 else -n   # (-ty, tx) points inward on a positive loop
 
 
-def outline_circles(xy: np.ndarray, radius_px: float,
-                    params: DiscParams = DiscParams()) -> list[tuple[float, float, float]]:
+def outline_circles(xy: np.ndarray, radius_px: float, params: DiscParams = DiscParams(),
+                    image_shape: tuple[int, int] | None = None
+                    ) -> list[tuple[float, float, float]]:
     """The circles ``(cx, cy, r)`` (px) whose arcs make up a closed outline.
 
     Parameters
@@ -91,6 +98,9 @@ def outline_circles(xy: np.ndarray, radius_px: float,
         The typical cell's radius (px); radii in ``params.radius_range`` of it are
         searched.
     params : DiscParams
+    image_shape : (h, w), optional
+        The image's size: the parts of a circle beyond its border (a cell cut by
+        it) do not count as outside the outline.
 
     Returns
     -------
@@ -107,17 +117,19 @@ def outline_circles(xy: np.ndarray, radius_px: float,
     origin = pts.min(axis=0) - hi - 2
     shape = tuple(int(v) for v in np.ceil(pts.max(axis=0) + hi + 2 - origin)[::-1] + 1)
     cos_min = math.cos(math.radians(params.max_angle_deg))
+    hull = _HullMask(pts, hi, image_shape)
     free = np.ones(len(pts), bool)
     circles: list[tuple[float, float, float]] = []
     for _ in range(3 * params.max_circles):   # (rejected circles spend points too)
         if len(circles) >= params.max_circles:
             break
-        circle = _next_circle(pts, normals, free, radii, origin, shape, params, cos_min)
+        circle = _next_circle(pts, normals, free, radii, (lo, hi), origin, shape, params,
+                              cos_min)
         if circle is None:
             break
         (cx, cy, r), support = circle
         free &= ~support
-        if not (lo <= r <= hi) or any(
+        if not (lo <= r <= hi) or hull.outside(cx, cy, r) > params.max_outside or any(
                 math.hypot(cx - x, cy - y) < params.min_apart * (r + q)
                 or _share_inside(pts[support], (x, y, q), params.tol_px) > params.max_inside
                 for x, y, q in circles):
@@ -128,15 +140,59 @@ def outline_circles(xy: np.ndarray, radius_px: float,
     return circles
 
 
-def _next_circle(pts, normals, free, radii, origin, shape, params, cos_min):
+class _HullMask:
+    """The convex hull of outline points ``(K, 2)`` as a mask reaching ``pad`` px
+    beyond them, and the image's extent (``image_shape``, or unbounded)."""
+
+    def __init__(self, pts: np.ndarray, pad: float, image_shape=None):
+        import cv2
+
+        self.origin = np.floor(pts.min(axis=0) - 2 * pad - 2)
+        w, h = (int(v) for v in np.ceil(pts.max(axis=0) + 2 * pad + 2 - self.origin) + 1)
+        hull = cv2.convexHull(np.rint(pts - self.origin).astype(np.int32))
+        self.mask = np.zeros((h, w), np.uint8)
+        cv2.fillConvexPoly(self.mask, hull, 1)
+        yy, xx = np.mgrid[0:h, 0:w]
+        self.x, self.y = xx + self.origin[0], yy + self.origin[1]
+        self.valid = np.ones((h, w), bool)
+        if image_shape is not None:
+            self.valid = ((self.x >= 0) & (self.x <= image_shape[1] - 1)
+                          & (self.y >= 0) & (self.y <= image_shape[0] - 1))
+
+    def outside(self, cx: float, cy: float, r: float) -> float:
+        """Share of the disc ``(cx, cy, r)`` within the image that is outside the
+        hull (1 for a disc beyond the mask: its centre far from the outline)."""
+        x, y = cx - self.origin[0], cy - self.origin[1]
+        sl = np.s_[max(math.floor(y - r), 0):math.ceil(y + r) + 1,
+                   max(math.floor(x - r), 0):math.ceil(x + r) + 1]
+        disc = (self.x[sl] - cx) ** 2 + (self.y[sl] - cy) ** 2 <= r * r
+        disc &= self.valid[sl]
+        n = int(disc.sum())
+        if n == 0:
+            return 1.0
+        return 1.0 - float(self.mask[sl][disc].sum()) / n
+
+
+def _next_circle(pts, normals, free, radii, r_range, origin, shape, params, cos_min):
     """The best supported circle of the ``free`` points and its support mask, or
     None: the best voted guess may have too few points facing it (the votes of
     concave stretches pile up too), so the next guesses are tried before giving up."""
     for guess in _best_centres(pts[free], normals[free], radii, origin, shape):
-        fit = _supported_fit(pts, normals, free, guess, params.tol_px, cos_min)
-        if fit is not None and fit[1].sum() >= params.min_cover * 2 * math.pi * fit[0][2]:
+        fit = _supported_fit(pts, normals, free, guess, params.tol_px, cos_min, r_range)
+        if fit is not None and arc_cover(pts[fit[1]], fit[0]) >= params.min_cover:
             return fit
     return None
+
+
+def arc_cover(pts: np.ndarray, circle) -> float:
+    """Share of ``circle``'s ``(cx, cy, r)`` circumference that points ``(K, 2)``
+    cover, in steps of 1 px of arc (a count of points would also count a straight
+    stretch running along the circle, as an elongated cell's side does)."""
+    cx, cy, r = circle
+    n = max(int(round(2 * math.pi * r)), 1)
+    theta = np.arctan2(pts[:, 1] - cy, pts[:, 0] - cx)
+    bins = np.floor((theta + math.pi) / (2 * math.pi) * n).astype(np.int64) % n
+    return float(np.unique(bins).size) / n
 
 
 def _share_inside(pts: np.ndarray, circle, tol: float) -> float:
@@ -177,9 +233,14 @@ def _best_centres(pts, normals, radii, origin, shape, k: int = 4) -> list:
     return out
 
 
-def _supported_fit(pts, normals, free, guess, tol, cos_min):
+def _supported_fit(pts, normals, free, guess, tol, cos_min, radius_range):
     """The circle fitted to the free points that support ``guess`` and the mask of
-    all free points that support the fit (or None)."""
+    all free points that support the fit (or None). A fit outside ``radius_range``
+    (px) is refitted with its radius at the nearer end of the range: a third of a
+    rim (a cell's part of a chain) defines its centre better than its radius (on a
+    real frame a 14-px guess fitted 11 px, and its points were then spent on a
+    circle too small to keep), while an elongated cell's end, far from a circle of
+    the range, keeps too few points on the refit to count."""
     def support(cx, cy, r):
         d = np.array([cx, cy]) - pts
         dist = np.hypot(d[:, 0], d[:, 1])
@@ -192,6 +253,9 @@ def _supported_fit(pts, normals, free, guess, tol, cos_min):
     fit = circle_fit(pts[on])
     if not all(math.isfinite(v) for v in fit):
         return None
+    if not radius_range[0] <= fit[2] <= radius_range[1]:
+        r = min(max(fit[2], radius_range[0]), radius_range[1])
+        fit = (*centre_fit(pts[on], r, guess[:2]), r)
     return fit, support(*fit)
 
 
@@ -209,6 +273,21 @@ def circle_fit(xy: np.ndarray) -> tuple[float, float, float]:
     if not r2 > 0:
         return math.nan, math.nan, math.nan
     return float(0.5 * p + mx), float(0.5 * q + my), float(math.sqrt(r2))
+
+
+def centre_fit(xy: np.ndarray, r: float, start, iters: int = 20) -> tuple[float, float]:
+    """The centre of the circle of radius ``r`` nearest (least squares of the
+    distances) to points ``(K, 2)``, by Gauss-Newton from ``start``."""
+    c = np.asarray(start, np.float64)
+    for _ in range(iters):
+        d = c - xy
+        dist = np.maximum(np.hypot(d[:, 0], d[:, 1]), 1e-9)
+        jac = d / dist[:, None]   # d dist / d centre
+        step, *_ = np.linalg.lstsq(jac, r - dist, rcond=None)
+        c = c + step
+        if np.hypot(*step) < 1e-3:
+            break
+    return float(c[0]), float(c[1])
 
 
 def circle_outline(cx: float, cy: float, r: float) -> np.ndarray:

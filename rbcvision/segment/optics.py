@@ -494,7 +494,7 @@ def _disc_split(xy: np.ndarray, typical: float, radius: float, shape) -> list:
         return [xy]
     if area > _DISC_SPLIT_SOLIDITY * _hull_area(xy):
         return [xy]
-    circles = outline_circles(xy, radius)
+    circles = outline_circles(xy, radius, image_shape=shape)
     if len(circles) < 2:
         return [xy]
     pieces = [circle_outline(*c) for c in circles]
