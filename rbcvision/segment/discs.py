@@ -50,8 +50,8 @@ class DiscParams:
     max_outside : float
         Most of a circle's disc that may lie outside the outline's convex hull (a
         cell of a chain lies inside the chain's hull; a circle read off the straight
-        sides of a cell squeezed in a slit bulges out of it: measured on the real
-        four-slits frames, 0.87-1.0 inside against 0.44).
+        sides of a cell squeezed in a slit bulges out of it: on the real four-slits
+        frames one lay 56 % outside, the circles kept lie 0-25 %, median 0).
     """
 
     radius_range: tuple[float, float] = (0.8, 1.25)
@@ -154,8 +154,9 @@ class _HullMask:
         cv2.fillConvexPoly(self.mask, hull, 1)
         yy, xx = np.mgrid[0:h, 0:w]
         self.x, self.y = xx + self.origin[0], yy + self.origin[1]
-        self.valid = np.ones((h, w), bool)
-        if image_shape is not None:
+        if image_shape is None:
+            self.valid = np.ones((h, w), bool)
+        else:
             self.valid = ((self.x >= 0) & (self.x <= image_shape[1] - 1)
                           & (self.y >= 0) & (self.y <= image_shape[0] - 1))
 
@@ -239,8 +240,8 @@ def _supported_fit(pts, normals, free, guess, tol, cos_min, radius_range):
     (px) is refitted with its radius at the nearer end of the range: a third of a
     rim (a cell's part of a chain) defines its centre better than its radius (on a
     real frame a 14-px guess fitted 11 px, and its points were then spent on a
-    circle too small to keep), while an elongated cell's end, far from a circle of
-    the range, keeps too few points on the refit to count."""
+    circle too small to keep). The end of a cell squeezed in a slit fits such a
+    circle too; :attr:`DiscParams.max_outside` is what rejects most of those."""
     def support(cx, cy, r):
         d = np.array([cx, cy]) - pts
         dist = np.hypot(d[:, 0], d[:, 1])
