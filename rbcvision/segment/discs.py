@@ -129,7 +129,8 @@ def outline_circles(xy: np.ndarray, radius_px: float, params: DiscParams = DiscP
             break
         (cx, cy, r), support = circle
         free &= ~support
-        if not (lo <= r <= hi) or hull.outside(cx, cy, r) > params.max_outside or any(
+        # (a fit's radius is in [lo, hi]: _supported_fit refits it there)
+        if hull.outside(cx, cy, r) > params.max_outside or any(
                 math.hypot(cx - x, cy - y) < params.min_apart * (r + q)
                 or _share_inside(pts[support], (x, y, q), params.tol_px) > params.max_inside
                 for x, y, q in circles):
@@ -142,7 +143,7 @@ def outline_circles(xy: np.ndarray, radius_px: float, params: DiscParams = DiscP
 
 class _HullMask:
     """The convex hull of outline points ``(K, 2)`` as a mask reaching ``pad`` px
-    beyond them, and the image's extent (``image_shape``, or unbounded)."""
+    beyond them, and the image's extent (``image_shape`` (h, w), or unbounded)."""
 
     def __init__(self, pts: np.ndarray, pad: float, image_shape=None):
         import cv2
@@ -152,26 +153,24 @@ class _HullMask:
         hull = cv2.convexHull(np.rint(pts - self.origin).astype(np.int32))
         self.mask = np.zeros((h, w), np.uint8)
         cv2.fillConvexPoly(self.mask, hull, 1)
-        yy, xx = np.mgrid[0:h, 0:w]
-        self.x, self.y = xx + self.origin[0], yy + self.origin[1]
-        if image_shape is None:
-            self.valid = np.ones((h, w), bool)
-        else:
-            self.valid = ((self.x >= 0) & (self.x <= image_shape[1] - 1)
-                          & (self.y >= 0) & (self.y <= image_shape[0] - 1))
+        self.image_shape = image_shape
 
     def outside(self, cx: float, cy: float, r: float) -> float:
         """Share of the disc ``(cx, cy, r)`` within the image that is outside the
         hull (1 for a disc beyond the mask: its centre far from the outline)."""
         x, y = cx - self.origin[0], cy - self.origin[1]
-        sl = np.s_[max(math.floor(y - r), 0):math.ceil(y + r) + 1,
-                   max(math.floor(x - r), 0):math.ceil(x + r) + 1]
-        disc = (self.x[sl] - cx) ** 2 + (self.y[sl] - cy) ** 2 <= r * r
-        disc &= self.valid[sl]
+        i0, j0 = max(math.floor(y - r), 0), max(math.floor(x - r), 0)
+        mask = self.mask[i0:math.ceil(y + r) + 1, j0:math.ceil(x + r) + 1]
+        yy, xx = np.ogrid[i0:i0 + mask.shape[0], j0:j0 + mask.shape[1]]
+        yy, xx = yy + self.origin[1], xx + self.origin[0]   # image px
+        disc = (xx - cx) ** 2 + (yy - cy) ** 2 <= r * r
+        if self.image_shape is not None:
+            h, w = self.image_shape
+            disc &= (xx >= 0) & (xx <= w - 1) & (yy >= 0) & (yy <= h - 1)
         n = int(disc.sum())
         if n == 0:
             return 1.0
-        return 1.0 - float(self.mask[sl][disc].sum()) / n
+        return 1.0 - float(mask[disc].sum()) / n
 
 
 def _next_circle(pts, normals, free, radii, r_range, origin, shape, params, cos_min):
